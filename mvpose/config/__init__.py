@@ -1,0 +1,1 @@
+"""Typed, validated configuration (TOML -> frozen dataclasses)."""
