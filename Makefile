@@ -1,0 +1,44 @@
+# mvpose — batch entry points.  `make help` lists them.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+SHARED ?= ../shared
+OUT ?= out
+
+.PHONY: help install test test-fast coverage lint format bench demo clean
+
+help:  ## list targets
+	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+
+install: $(BIN)/python  ## create .venv and install mvpose with its test tools
+	$(BIN)/pip install -q -e '.[test]'
+
+test:  ## the test suite, JIT on (the README's test command)
+	$(BIN)/pytest -q
+
+test-fast:  ## the suite without the slow tests
+	$(BIN)/pytest -q -m "not slow"
+
+coverage:  ## coverage with NUMBA_DISABLE_JIT=1 so kernel bodies are measured too
+	NUMBA_DISABLE_JIT=1 $(BIN)/pytest -q -m "not slow" --cov --cov-report=term-missing:skip-covered
+
+lint:  ## ruff lint and format check
+	$(BIN)/ruff check mvpose cli tests benchmarks
+	$(BIN)/ruff format --check mvpose cli tests benchmarks
+
+format:  ## apply ruff formatting and fixes
+	$(BIN)/ruff check --fix mvpose cli tests benchmarks
+	$(BIN)/ruff format mvpose cli tests benchmarks
+
+bench:  ## benchmarks: print time per call / per frame for each stage
+	$(BIN)/python benchmarks/run_all.py
+
+demo:  ## the README's main job on the embedded default data
+	bash scripts/demo.sh $(OUT)
+
+clean:
+	rm -rf $(OUT) .pytest_cache .ruff_cache .coverage htmlcov

@@ -1,0 +1,1 @@
+"""The ``mvpose`` command line: thin click commands over the :mod:`mvpose` library."""

@@ -1,0 +1,51 @@
+"""Entry point of the ``mvpose`` command.
+
+Commands are imported lazily, so ``mvpose --help`` and ``mvpose --version``
+answer without importing numpy-heavy modules or compiling kernels.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import click
+
+from mvpose import __version__
+
+# name -> (module, attribute, one-line help shown by `mvpose --help`)
+COMMANDS: dict[str, tuple[str, str, str]] = {
+    "check-sequence": (
+        "mvpose_cli.sequence_commands",
+        "check_sequence",
+        "Validate a sequence folder and summarise its cameras and frames.",
+    ),
+}
+
+
+class LazyGroup(click.Group):
+    """A click group whose sub-commands are imported only when they run."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name not in COMMANDS:
+            return None
+        module, attr, _ = COMMANDS[cmd_name]
+        return getattr(importlib.import_module(module), attr)
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        rows = [(name, COMMANDS[name][2]) for name in self.list_commands(ctx)]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="mvpose")
+def cli() -> None:
+    """Markerless 3D upper-body pose from a few calibrated cameras, on a CPU.
+
+    Implements Hofmann & Gavrila, "Multi-view 3D Human Pose Estimation in
+    Complex Environment" (IJCV 2012). Run `mvpose COMMAND --help` for the
+    options of each command.
+    """
