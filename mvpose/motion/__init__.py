@@ -1,0 +1,1 @@
+"""Motion sources for synthetic sequences: BVH reading, retargeting, procedural motion."""
