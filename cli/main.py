@@ -14,6 +14,11 @@ from mvpose import __version__
 
 # name -> (module, attribute, one-line help shown by `mvpose --help`)
 COMMANDS: dict[str, tuple[str, str, str]] = {
+    "simulate": (
+        "mvpose_cli.simulate_command",
+        "simulate_command",
+        "Write synthetic multi-view sequences with exact ground truth.",
+    ),
     "check-sequence": (
         "mvpose_cli.sequence_commands",
         "check_sequence",

@@ -22,9 +22,7 @@ from mvpose.body._superquadric_kernels import inside_outside_scalar
 
 
 @njit(cache=True, nogil=True)
-def _a_into_b(
-    sq, radius, box, pts, patch_centre, patch_radius, patch_start, part_patch, tr, a, b, limit
-):
+def _a_into_b(sq, radius, box, pts, patch_centre, patch_radius, patch_start, part_patch, tr, a, b, limit):
     """True if a surface sample of part a lies inside part b (F_b < limit); tr is (P, 4, 4)."""
     # relative transform: p_b = M p_a + d, M = R_b^T R_a, d = R_b^T (t_a - t_b)
     tx_ = tr[a, 0, 3] - tr[b, 0, 3]
@@ -79,9 +77,7 @@ def _a_into_b(
 
 
 @njit(cache=True, nogil=True)
-def _pair_collides(
-    sq, radius, box, pts, patch_centre, patch_radius, patch_start, part_patch, tr, a, b, limit
-):
+def _pair_collides(sq, radius, box, pts, patch_centre, patch_radius, patch_start, part_patch, tr, a, b, limit):
     """Bounding-sphere rejection, then samples of a in b and of b in a."""
     dx = tr[a, 0, 3] - tr[b, 0, 3]
     dy = tr[a, 1, 3] - tr[b, 1, 3]
@@ -89,13 +85,9 @@ def _pair_collides(
     rr = radius[a] + radius[b]
     if dx * dx + dy * dy + dz * dz > rr * rr:
         return False
-    if _a_into_b(
-        sq, radius, box, pts, patch_centre, patch_radius, patch_start, part_patch, tr, a, b, limit
-    ):
+    if _a_into_b(sq, radius, box, pts, patch_centre, patch_radius, patch_start, part_patch, tr, a, b, limit):
         return True
-    return _a_into_b(
-        sq, radius, box, pts, patch_centre, patch_radius, patch_start, part_patch, tr, b, a, limit
-    )
+    return _a_into_b(sq, radius, box, pts, patch_centre, patch_radius, patch_start, part_patch, tr, b, a, limit)
 
 
 @njit(cache=True, nogil=True, parallel=True)

@@ -62,9 +62,7 @@ def _set_transform(out, rot, origin, centre):
 
 
 @njit(cache=True, nogil=True)
-def _arm(
-    pose, side, rt, origin, centres, limb_lengths, part0, dof0, transforms, keypoints, kp0, axes, pivots
-):
+def _arm(pose, side, rt, origin, centres, limb_lengths, part0, dof0, transforms, keypoints, kp0, axes, pivots):
     """One arm. side = +1 (left) or -1 (right, the mirror image y -> -y)."""
     phi = pose[dof0]
     theta = pose[dof0 + 1]
@@ -99,9 +97,7 @@ def _arm(
 
 
 @njit(cache=True, nogil=True)
-def forward_kinematics_one(
-    pose, root, centres, joint_offsets, limb_lengths, transforms, keypoints, axes, pivots
-):
+def forward_kinematics_one(pose, root, centres, joint_offsets, limb_lengths, transforms, keypoints, axes, pivots):
     """Forward kinematics of one pose (13,) rad, root (3,) m, into preallocated outputs.
 
     transforms (P,4,4): superquadric-local -> world; keypoints (8,3); axes/pivots (13,3).
@@ -142,11 +138,26 @@ def forward_kinematics_one(
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def forward_kinematics_batch(
-    poses, roots, centres, joint_offsets, limb_lengths, transforms, keypoints, axes, pivots
-):
+def forward_kinematics_batch(poses, roots, centres, joint_offsets, limb_lengths, transforms, keypoints, axes, pivots):
     """Batch of N poses; each iteration writes only its own slice."""
     for n in prange(poses.shape[0]):
+        forward_kinematics_one(
+            poses[n],
+            roots[n],
+            centres,
+            joint_offsets,
+            limb_lengths,
+            transforms[n],
+            keypoints[n],
+            axes[n],
+            pivots[n],
+        )
+
+
+@njit(cache=True, nogil=True)
+def forward_kinematics_serial(poses, roots, centres, joint_offsets, limb_lengths, transforms, keypoints, axes, pivots):
+    """As :func:`forward_kinematics_batch` on one thread (no thread-pool start-up for small N)."""
+    for n in range(poses.shape[0]):
         forward_kinematics_one(
             poses[n],
             roots[n],

@@ -100,9 +100,7 @@ class SuperquadricSpec:
     e2: float = field(metadata=_SQUARE)
     tx: float = field(default=0.0, metadata=_TAPER)
     ty: float = field(default=0.0, metadata=_TAPER)
-    centre: tuple[float, float, float] = field(
-        default=(0.0, 0.0, 0.0), metadata=meta(unit="m", min=-1.0, max=1.0)
-    )
+    centre: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata=meta(unit="m", min=-1.0, max=1.0))
 
     def params(self) -> np.ndarray:
         return np.array([self.a1, self.a2, self.a3, self.e1, self.e2, self.tx, self.ty])

@@ -107,9 +107,7 @@ def collision_samples(sq_params, spacing: float = 0.015, patch: int = 6) -> Coll
     )
 
 
-def non_adjacent_pairs(
-    parent: Sequence[int], exclude: Sequence[tuple[int, int]] = ()
-) -> np.ndarray:
+def non_adjacent_pairs(parent: Sequence[int], exclude: Sequence[tuple[int, int]] = ()) -> np.ndarray:
     """(K, 2) int64 pairs (i < j) of parts that are not parent and child, minus ``exclude``.
 
     ``parent[p]`` is the parent part of p (-1 for the root), e.g.
@@ -131,15 +129,10 @@ def _prepare(sq_params, transforms, pairs, surface_samples, margin, spacing):
     if surface_samples is None:
         surface_samples = collision_samples(table, spacing=spacing)
     elif not isinstance(surface_samples, CollisionSamples):
+        raise ValueError("surface_samples must be a CollisionSamples from collision_samples(sq_params)")
+    elif surface_samples.sq_params.shape != table.shape or not np.array_equal(surface_samples.sq_params, table):
         raise ValueError(
-            "surface_samples must be a CollisionSamples from collision_samples(sq_params)"
-        )
-    elif surface_samples.sq_params.shape != table.shape or not np.array_equal(
-        surface_samples.sq_params, table
-    ):
-        raise ValueError(
-            "surface_samples were built for other sq_params; "
-            "rebuild them with collision_samples(sq_params)"
+            "surface_samples were built for other sq_params; rebuild them with collision_samples(sq_params)"
         )
     P = table.shape[0]
     tr = np.ascontiguousarray(transforms, dtype=np.float64)
@@ -147,28 +140,20 @@ def _prepare(sq_params, transforms, pairs, surface_samples, margin, spacing):
     if single:
         tr = tr[None]
     if tr.ndim != 4 or tr.shape[1:] != (P, 4, 4):
-        raise ValueError(
-            f"transforms must have shape (N, {P}, 4, 4) or ({P}, 4, 4), got {np.shape(transforms)}"
-        )
+        raise ValueError(f"transforms must have shape (N, {P}, 4, 4) or ({P}, 4, 4), got {np.shape(transforms)}")
     if not np.all(np.isfinite(tr)):
         raise ValueError("transforms must be finite")
     rot = tr[..., :3, :3]
     err = np.abs(np.einsum("...ji,...jk->...ik", rot, rot) - np.eye(3))
     if err.size and float(err.max()) > 1e-6:
-        raise ValueError(
-            "transforms must be rigid: the 3x3 blocks must be rotations (R^T R = I within 1e-6)"
-        )
+        raise ValueError("transforms must be rigid: the 3x3 blocks must be rotations (R^T R = I within 1e-6)")
     pr = np.ascontiguousarray(pairs, dtype=np.int64)
     if pr.ndim != 2 or pr.shape[1] != 2:
         raise ValueError(f"pairs must have shape (K, 2), got {np.shape(pairs)}")
     if pr.size and (pr.min() < 0 or pr.max() >= P or np.any(pr[:, 0] == pr[:, 1])):
-        raise ValueError(
-            f"pairs must hold two different part indices in [0, {P}), got {pr.tolist()}"
-        )
+        raise ValueError(f"pairs must hold two different part indices in [0, {P}), got {pr.tolist()}")
     if not (np.isfinite(margin) and 0.0 <= margin < 1.0):
-        raise ValueError(
-            f"margin must be in [0, 1) (F_B < 1 - margin counts as inside), got {margin}"
-        )
+        raise ValueError(f"margin must be in [0, 1) (F_B < 1 - margin counts as inside), got {margin}")
     s = surface_samples
     args = (
         s.sq_params,

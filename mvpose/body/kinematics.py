@@ -33,6 +33,9 @@ import numpy as np
 from mvpose.body import _kinematics_kernels as _k
 from mvpose.body.body_model import KEYPOINT_PART, N_ANGLES, BodyModel
 
+#: Batches at least this large use the multi-threaded kernel.
+PARALLEL_MIN_POSES = 256
+
 
 @dataclass(frozen=True, eq=False)
 class ForwardKinematics:
@@ -70,9 +73,17 @@ def forward_kinematics(model: BodyModel, poses, roots) -> ForwardKinematics:
     keypoints = np.empty((n, 8, 3))
     axes = np.empty((n, N_ANGLES, 3))
     pivots = np.empty((n, N_ANGLES, 3))
-    _k.forward_kinematics_batch(
-        p, r, model.part_centres, model.joint_offsets, model.limb_lengths,
-        transforms, keypoints, axes, pivots,
+    kernel = _k.forward_kinematics_batch if n >= PARALLEL_MIN_POSES else _k.forward_kinematics_serial
+    kernel(
+        p,
+        r,
+        model.part_centres,
+        model.joint_offsets,
+        model.limb_lengths,
+        transforms,
+        keypoints,
+        axes,
+        pivots,
     )
     return ForwardKinematics(transforms, keypoints, axes, pivots)
 
@@ -99,15 +110,18 @@ def point_jacobians(model: BodyModel, fk: ForwardKinematics, index: int, parts, 
     if prt.size and (prt.min() < 0 or prt.max() >= model.n_parts):
         raise ValueError(f"part indices must lie in [0, {model.n_parts})")
     return _k.point_jacobians(
-        pts, prt, np.ascontiguousarray(fk.dof_axes[index]),
-        np.ascontiguousarray(fk.dof_pivots[index]), model.dof_part_mask,
+        pts,
+        prt,
+        np.ascontiguousarray(fk.dof_axes[index]),
+        np.ascontiguousarray(fk.dof_pivots[index]),
+        model.dof_part_mask,
     )
 
 
 def keypoint_jacobians(model: BodyModel, poses, roots) -> tuple[np.ndarray, np.ndarray]:
     """Keypoints (N,8,3) and their Jacobians (N,8,3,16) w.r.t. (π, x)."""
     fk = forward_kinematics(model, poses, roots)
-    jac = np.empty(fk.keypoints.shape[:2] + (3, 16))
+    jac = np.empty((*fk.keypoints.shape[:2], 3, 16))
     for n in range(fk.keypoints.shape[0]):
         jac[n] = point_jacobians(model, fk, n, KEYPOINT_PART, fk.keypoints[n])
     return fk.keypoints, jac

@@ -35,9 +35,7 @@ def check_params(params, name: str = "params") -> tuple[float, ...]:
     """
     p = np.asarray(params, dtype=np.float64)
     if p.shape != (7,):
-        raise ValueError(
-            f"{name} must have shape (7,) = (a1, a2, a3, e1, e2, tx, ty), got shape {p.shape}"
-        )
+        raise ValueError(f"{name} must have shape (7,) = (a1, a2, a3, e1, e2, tx, ty), got shape {p.shape}")
     if not np.all(np.isfinite(p)):
         raise ValueError(f"{name} must be finite, got {p.tolist()}")
     a1, a2, a3, e1, e2, tx, ty = (float(x) for x in p)
@@ -67,9 +65,7 @@ def _angles(u, v) -> tuple[np.ndarray, np.ndarray]:
     uu = np.ascontiguousarray(u, dtype=np.float64)
     vv = np.ascontiguousarray(v, dtype=np.float64)
     if uu.ndim != 1 or uu.shape != vv.shape:
-        raise ValueError(
-            f"u and v must be 1-D of equal length, got shapes {uu.shape} and {vv.shape}"
-        )
+        raise ValueError(f"u and v must be 1-D of equal length, got shapes {uu.shape} and {vv.shape}")
     if not (np.all(np.isfinite(uu)) and np.all(np.isfinite(vv))):
         raise ValueError("u and v must be finite (radians)")
     return uu, vv

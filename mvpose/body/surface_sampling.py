@@ -172,9 +172,7 @@ def sample_surface_linear(params, n_u: int, n_v: int) -> SurfaceGrid:
     return _grid(p, u, v)
 
 
-def tessellate(
-    params, n_u: int, n_v: int, sampling: str = "equal_distance"
-) -> tuple[np.ndarray, np.ndarray]:
+def tessellate(params, n_u: int, n_v: int, sampling: str = "equal_distance") -> tuple[np.ndarray, np.ndarray]:
     """Closed triangle mesh of the superquadric: vertices (V, 3) local (m), triangles (T, 3) int32.
 
     ``n_u`` latitude bands (>= 2), ``n_v`` longitudes (>= 3).  Vertex 0 is the

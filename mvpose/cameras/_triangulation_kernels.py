@@ -66,9 +66,7 @@ def _cost(X, Rs, ts, intr, dists, px, use, J):
     total = 0.0
     for c in range(Rs.shape[0]):
         if use[c]:
-            u, v = project_point_jacobian(
-                X, Rs[c], ts[c], intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3], dists[c], J
-            )
+            u, v = project_point_jacobian(X, Rs[c], ts[c], intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3], dists[c], J)
             du = u - px[c, 0]
             dv = v - px[c, 1]
             total += du * du + dv * dv
@@ -226,9 +224,7 @@ def triangulate_kernel(
             z = R[2, 0] * X[0] + R[2, 1] * X[1] + R[2, 2] * X[2] + ts[c, 2]
             if not z > 0.0:
                 in_front = False
-            u, v = project_point_jacobian(
-                X, R, ts[c], intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3], dists[c], J
-            )
+            u, v = project_point_jacobian(X, R, ts[c], intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3], dists[c], J)
             e = np.sqrt((u - px[c, 0]) ** 2 + (v - px[c, 1]) ** 2)
             errors_out[i, c] = e
             if not e <= max_err:

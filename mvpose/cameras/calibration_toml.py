@@ -45,8 +45,7 @@ def read_calibration(path: str | Path) -> list[PinholeCamera]:
     path = Path(path)
     if not path.is_file():
         raise CalibrationError(
-            f"calibration file {path} does not exist; give the path of a Pose2Sim/OpenCV "
-            "calibration.toml"
+            f"calibration file {path} does not exist; give the path of a Pose2Sim/OpenCV calibration.toml"
         )
     try:
         with path.open("rb") as fh:
@@ -79,9 +78,7 @@ def _camera_from_table(path: Path, section: str, table: dict) -> PinholeCamera:
     where = f"{path}: [{section}]"
     for key in _REQUIRED:
         if key not in table:
-            raise CalibrationError(
-                f"{where}: missing key {key!r}; add it (see the Pose2Sim layout)"
-            )
+            raise CalibrationError(f"{where}: missing key {key!r}; add it (see the Pose2Sim layout)")
     name = table.get("name", section)
     if not isinstance(name, str) or not name:
         raise CalibrationError(f"{where}: key 'name' must be a non-empty string, got {name!r}")
@@ -114,9 +111,7 @@ def _numbers(where: str, key: str, value, shapes) -> np.ndarray:
             f"{where}: key {key!r} must be an array of numbers of shape {wanted}, got {value!r}"
         ) from exc
     if a.shape not in shapes:
-        raise CalibrationError(
-            f"{where}: key {key!r} must have shape {wanted}, got shape {list(a.shape)}"
-        )
+        raise CalibrationError(f"{where}: key {key!r} must have shape {wanted}, got shape {list(a.shape)}")
     if not np.all(np.isfinite(a)):
         raise CalibrationError(f"{where}: key {key!r} contains nan or inf: {a.tolist()}")
     return a
@@ -146,9 +141,7 @@ def calibration_text(cameras: Sequence[PinholeCamera]) -> str:
     if dupes:
         raise CalibrationError(f"write_calibration: duplicate camera names {dupes}")
     if any(n in _IGNORED_TABLES for n in names):
-        raise CalibrationError(
-            f"write_calibration: a camera may not be named {_IGNORED_TABLES}; rename it"
-        )
+        raise CalibrationError(f"write_calibration: a camera may not be named {_IGNORED_TABLES}; rename it")
     blocks = []
     for cam in cameras:
         matrix = "[ " + ", ".join(_array(row) for row in cam.K) + "]"

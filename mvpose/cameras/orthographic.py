@@ -48,9 +48,7 @@ class OrthographicCamera:
             raise CalibrationError(f"orthographic camera: centre must be finite, got {self.centre}")
         w, h = (float(s) for s in self.size)
         if not (w.is_integer() and h.is_integer() and w > 0 and h > 0):
-            raise CalibrationError(
-                f"orthographic camera: size must be positive whole numbers (w, h), got {self.size}"
-            )
+            raise CalibrationError(f"orthographic camera: size must be positive whole numbers (w, h), got {self.size}")
         object.__setattr__(self, "R", _readonly(R))
         object.__setattr__(self, "scale", scale)
         object.__setattr__(self, "centre", (cx, cy))
@@ -79,9 +77,7 @@ class OrthographicCamera:
         x = np.cross(z, u)
         nx = np.linalg.norm(x)
         if not np.isfinite(nx) or nx < 1e-9 * max(np.linalg.norm(u), 1e-300):
-            raise CalibrationError(
-                f"view_direction {z} is parallel to up {u}; choose another up vector"
-            )
+            raise CalibrationError(f"view_direction {z} is parallel to up {u}; choose another up vector")
         x /= nx
         y = np.cross(z, x)
         w, h = size
@@ -106,12 +102,9 @@ class OrthographicCamera:
         el = float(elevation_rad)
         if not (math.isfinite(az) and math.isfinite(el) and abs(el) < math.pi / 2):
             raise CalibrationError(
-                f"azimuth must be finite and |elevation| < pi/2 rad, got {azimuth_rad}, "
-                f"{elevation_rad}"
+                f"azimuth must be finite and |elevation| < pi/2 rad, got {azimuth_rad}, {elevation_rad}"
             )
-        position = np.array(
-            [math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)]
-        )
+        position = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
         return cls.looking_at(-position, (0.0, 0.0, 1.0), scale, size)
 
     @property

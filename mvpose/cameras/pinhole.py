@@ -35,13 +35,9 @@ def _checked_array(value, shape: tuple[int, ...], what: str, camera: str) -> np.
     try:
         a = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise CalibrationError(
-            f"camera {camera!r}: {what} must be numbers of shape {shape}, got {value!r}"
-        ) from exc
+        raise CalibrationError(f"camera {camera!r}: {what} must be numbers of shape {shape}, got {value!r}") from exc
     if a.shape != shape:
-        raise CalibrationError(
-            f"camera {camera!r}: {what} must have shape {shape}, got shape {a.shape}"
-        )
+        raise CalibrationError(f"camera {camera!r}: {what} must have shape {shape}, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         raise CalibrationError(f"camera {camera!r}: {what} contains NaN or inf: {a.tolist()}")
     return a
@@ -51,13 +47,10 @@ def _checked_size(size, camera: str) -> tuple[int, int]:
     try:
         w, h = (float(s) for s in size)
     except (TypeError, ValueError) as exc:
-        raise CalibrationError(
-            f"camera {camera!r}: size must be [width, height] in pixels, got {size!r}"
-        ) from exc
+        raise CalibrationError(f"camera {camera!r}: size must be [width, height] in pixels, got {size!r}") from exc
     if not (w.is_integer() and h.is_integer() and w > 0 and h > 0):
         raise CalibrationError(
-            f"camera {camera!r}: size must be two positive whole numbers [width, height], "
-            f"got {list(size)!r}"
+            f"camera {camera!r}: size must be two positive whole numbers [width, height], got {list(size)!r}"
         )
     return int(w), int(h)
 
@@ -66,8 +59,7 @@ def _checked_dist(dist, camera: str) -> np.ndarray:
     d = np.asarray(dist, dtype=np.float64).reshape(-1)
     if d.shape not in ((4,), (5,)):
         raise CalibrationError(
-            f"camera {camera!r}: distortions must be [k1, k2, p1, p2] or [k1, k2, p1, p2, k3], "
-            f"got {d.size} values"
+            f"camera {camera!r}: distortions must be [k1, k2, p1, p2] or [k1, k2, p1, p2, k3], got {d.size} values"
         )
     if d.size == 4:
         d = np.append(d, 0.0)
@@ -98,18 +90,15 @@ class PinholeCamera:
         K = _checked_array(self.K, (3, 3), "matrix K", name)
         if not np.array_equal(K[2], [0.0, 0.0, 1.0]) or K[1, 0] != 0.0:
             raise CalibrationError(
-                f"camera {name!r}: matrix K must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], "
-                f"got {K.tolist()}"
+                f"camera {name!r}: matrix K must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], got {K.tolist()}"
             )
         if K[0, 1] != 0.0:
             raise CalibrationError(
-                f"camera {name!r}: matrix K has skew K[0][1] = {K[0, 1]}; skew is not "
-                "supported, set it to 0"
+                f"camera {name!r}: matrix K has skew K[0][1] = {K[0, 1]}; skew is not supported, set it to 0"
             )
         if K[0, 0] <= 0.0 or K[1, 1] <= 0.0:
             raise CalibrationError(
-                f"camera {name!r}: focal lengths fx, fy must be > 0 pixels, "
-                f"got fx={K[0, 0]}, fy={K[1, 1]}"
+                f"camera {name!r}: focal lengths fx, fy must be > 0 pixels, got fx={K[0, 0]}, fy={K[1, 1]}"
             )
         R = _checked_array(self.R, (3, 3), "rotation R", name)
         err = float(np.max(np.abs(R @ R.T - np.eye(3))))
@@ -123,9 +112,7 @@ class PinholeCamera:
         object.__setattr__(self, "R", _readonly(R))
         object.__setattr__(self, "t", _readonly(_checked_array(self.t, (3,), "translation", name)))
         if self._rvec is not None:
-            object.__setattr__(
-                self, "_rvec", _readonly(_checked_array(self._rvec, (3,), "rotation", name))
-            )
+            object.__setattr__(self, "_rvec", _readonly(_checked_array(self._rvec, (3,), "rotation", name)))
 
     # -- construction -------------------------------------------------------
 
@@ -137,9 +124,7 @@ class PinholeCamera:
 
     def with_image_size(self, width: int, height: int) -> PinholeCamera:
         """Same intrinsics and pose, a new image size (w, h) in pixels."""
-        return PinholeCamera(
-            self.name, (width, height), self.K, self.dist, self.R, self.t, _rvec=self._rvec
-        )
+        return PinholeCamera(self.name, (width, height), self.K, self.dist, self.R, self.t, _rvec=self._rvec)
 
     def scaled(self, factor: float) -> PinholeCamera:
         """The camera for the image resized by ``factor`` (e.g. 0.5 for half size).
@@ -228,14 +213,10 @@ class PinholeCamera:
             np.ascontiguousarray(p), self.R, self.t, self.fx, self.fy, self.cx, self.cy, self.dist
         )
 
-    def undistort_pixels(
-        self, pixels: np.ndarray, iterations: int = UNDISTORT_ITERATIONS
-    ) -> np.ndarray:
+    def undistort_pixels(self, pixels: np.ndarray, iterations: int = UNDISTORT_ITERATIONS) -> np.ndarray:
         """Pixels (M,2) -> undistorted normalised coordinates (M,2) (x/z, y/z)."""
         px = _pixels(pixels)
-        return _k.undistort_pixels(
-            px, self.fx, self.fy, self.cx, self.cy, self.dist, int(iterations)
-        )
+        return _k.undistort_pixels(px, self.fx, self.fy, self.cx, self.cy, self.dist, int(iterations))
 
     def pixel_rays(self, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Viewing rays of pixels (M,2): (origins (M,3) = centre, unit directions (M,3)), world."""
@@ -264,9 +245,7 @@ class PinholeCamera:
         return (
             self.name == other.name
             and self.size == other.size
-            and all(
-                np.array_equal(getattr(self, a), getattr(other, a)) for a in ("K", "dist", "R", "t")
-            )
+            and all(np.array_equal(getattr(self, a), getattr(other, a)) for a in ("K", "dist", "R", "t"))
         )
 
     def __hash__(self) -> int:

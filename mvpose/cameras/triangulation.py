@@ -98,17 +98,13 @@ def triangulate_points(
     n_cams = len(Rs)
     px = np.asarray(pixels, dtype=np.float64)
     if px.ndim != 3 or px.shape[1:] != (n_cams, 2):
-        raise ValueError(
-            f"pixels must have shape (N, {n_cams}, 2) for {n_cams} cameras, got {px.shape}"
-        )
+        raise ValueError(f"pixels must have shape (N, {n_cams}, 2) for {n_cams} cameras, got {px.shape}")
     if valid is None:
         use = np.ones(px.shape[:2], dtype=np.bool_)
     else:
         use = np.asarray(valid)
         if use.shape != px.shape[:2] or use.dtype != np.bool_:
-            raise ValueError(
-                f"valid must be a bool array of shape {px.shape[:2]}, got {use.dtype} {use.shape}"
-            )
+            raise ValueError(f"valid must be a bool array of shape {px.shape[:2]}, got {use.dtype} {use.shape}")
     threshold = float(threshold_px)
     if not threshold >= 0.0:
         raise ValueError(f"threshold_px must be >= 0 pixels, got {threshold_px}")

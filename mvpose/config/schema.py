@@ -22,8 +22,8 @@ def meta(
     *,
     doc: str = "",
     unit: str = "",
-    min: float | None = None,  # noqa: A002 - reads naturally at the call site
-    max: float | None = None,  # noqa: A002
+    min: float | None = None,
+    max: float | None = None,
     choices: tuple[Any, ...] | None = None,
     length: int | None = None,
 ) -> dict[str, Any]:

@@ -257,9 +257,7 @@ def parse_bvh(text: str, source: str = "<string>") -> BvhClip:
     counts = [len(c) for c in out["channels"]]
     n_channels = int(sum(counts))
 
-    rows = [
-        (i + 1, s) for i, s in enumerate(all_lines[motion_at + 1 :], start=motion_at) if s.strip()
-    ]
+    rows = [(i + 1, s) for i, s in enumerate(all_lines[motion_at + 1 :], start=motion_at) if s.strip()]
     if len(rows) < 2 or not rows[0][1].strip().startswith("Frames:"):
         raise BvhError(f"{source}, line {motion_at + 2}: expected 'Frames: <n>' after MOTION")
     try:
@@ -282,9 +280,7 @@ def parse_bvh(text: str, source: str = "<string>") -> BvhClip:
             "channel values; re-export the take or fix the frame count"
         )
     if len(data) > n_frames:
-        raise BvhError(
-            f"{source}, line {data[n_frames][0]}: more motion rows than 'Frames: {n_frames}'"
-        )
+        raise BvhError(f"{source}, line {data[n_frames][0]}: more motion rows than 'Frames: {n_frames}'")
     tokens: list[str] = []
     for line_no, s in data:
         vals = s.split()

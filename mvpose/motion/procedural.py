@@ -152,9 +152,7 @@ def _schedule(rng, duration, activities, area_radius, start_xy, start_heading) -
             if kind == "wave":
                 freq, amp = rng.uniform(1.5, 2.5), rng.uniform(18, 28) * DEG
                 for s in sides:
-                    plan.waves.append(
-                        (t + tr * 0.7, t + tr + hold, s, freq, amp, rng.uniform(0, 6))
-                    )
+                    plan.waves.append((t + tr * 0.7, t + tr + hold, s, freq, amp, rng.uniform(0, 6)))
             t += tr + hold
         elif name == POINT:
             s = int(rng.integers(2))
@@ -185,11 +183,12 @@ def _schedule(rng, duration, activities, area_radius, start_xy, start_heading) -
                 t0 += length + (rng.uniform(0.3, 0.8) if i == 0 else 0.0)
             t = t0 + 0.3
         elif name == WALK:
-            while True:  # a target in the platform disc, 1.5 m away or more
-                r, a = area_radius * np.sqrt(rng.random()), rng.uniform(-np.pi, np.pi)
-                target = np.asarray(start_xy) + r * np.array([np.cos(a), np.sin(a)])
-                if np.linalg.norm(target - xy) >= min(1.5, area_radius):
-                    break
+            # A target in the platform disc, far from here: the farthest of a few random candidates
+            # (a bounded draw; a rejection loop never ends when the disc is small).
+            r = area_radius * np.sqrt(rng.random(16))
+            a = rng.uniform(-np.pi, np.pi, 16)
+            cands = np.asarray(start_xy) + r[:, None] * np.stack([np.cos(a), np.sin(a)], axis=1)
+            target = cands[int(np.argmax(np.linalg.norm(cands - xy, axis=1)))]
             d = target - xy
             turn = (np.arctan2(d[1], d[0]) - heading + np.pi) % (2 * np.pi) - np.pi
             tr = plan.key(t, pose)

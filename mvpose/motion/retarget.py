@@ -259,9 +259,7 @@ def _targets(
     markers[:, 0] = kp[:, 2] + _MARKER_RADIUS * twist_axes[:, 0]
     markers[:, 1] = kp[:, 5] + _MARKER_RADIUS * twist_axes[:, 1]
     markers[:, 2] = pivot + r_h @ _marker_joint_points(model)[2]
-    legs = np.stack(
-        [np.stack([p(n) for n in jm.left_leg], 1), np.stack([p(n) for n in jm.right_leg], 1)], 1
-    )
+    legs = np.stack([np.stack([p(n) for n in jm.left_leg], 1), np.stack([p(n) for n in jm.right_leg], 1)], 1)
     return _Targets(kp, markers, r_t, r_h, legs, s, t44, has_twist)
 
 
@@ -366,18 +364,14 @@ def retarget_bvh(
     lo = np.concatenate([ANGLE_BOUNDS[:, 0], np.full(3, -np.inf)])
     hi = np.concatenate([ANGLE_BOUNDS[:, 1], np.full(3, np.inf)])
     inner = 1e-9 * np.where(np.isfinite(hi - lo), hi - lo, 1.0)
-    w_marker = np.array(
-        [twist_weight * tg.has_twist[0], twist_weight * tg.has_twist[1], head_weight]
-    )
+    w_marker = np.array([twist_weight * tg.has_twist[0], twist_weight * tg.has_twist[1], head_weight])
     n = clip.n_frames
     poses = np.empty((n, 13))
     roots = np.empty((n, 3))
     residual = np.empty(n)
     x_prev = None
     for f in range(n):
-        guess = np.clip(
-            _initial_guess(tg, f, None if x_prev is None else x_prev[2]), lo + inner, hi - inner
-        )
+        guess = np.clip(_initial_guess(tg, f, None if x_prev is None else x_prev[2]), lo + inner, hi - inner)
         prob = _FrameProblem(model, tg.keypoints[f], tg.markers[f], w_marker, x_prev, prev_weight)
         x0 = guess
         if x_prev is not None:

@@ -25,9 +25,7 @@ from pathlib import Path
 
 from mvpose.motion.bvh import BvhError
 
-BENCHMARK_STYLES: frozenset[str] = frozenset(
-    {"normal", "active", "elderly", "old", "exhausted", "tired"}
-)
+BENCHMARK_STYLES: frozenset[str] = frozenset({"normal", "active", "elderly", "old", "exhausted", "tired"})
 
 
 @dataclass(frozen=True)

@@ -33,9 +33,7 @@ class CameraNameMatch:
     ambiguous: tuple[str, ...]
 
 
-def match_camera_names(
-    calibration_names: Sequence[str], media_names: Sequence[str]
-) -> CameraNameMatch:
+def match_camera_names(calibration_names: Sequence[str], media_names: Sequence[str]) -> CameraNameMatch:
     """Pair calibration camera names with media names (exact, then normalised)."""
     media_left = list(media_names)
     pairs: dict[str, str] = {}
@@ -49,9 +47,7 @@ def match_camera_names(
             continue
         key = normalise_camera_name(name)
         hits = [m for m in media_left if normalise_camera_name(m) == key]
-        rivals = [
-            c for c in calibration_names if c not in pairs and normalise_camera_name(c) == key
-        ]
+        rivals = [c for c in calibration_names if c not in pairs and normalise_camera_name(c) == key]
         if len(hits) == 1 and len(rivals) == 1:
             pairs[name] = hits[0]
             media_left.remove(hits[0])

@@ -77,15 +77,12 @@ class _FrameSourceBase:
             )
         return index
 
-    def iter_frames(
-        self, start: int = 0, stop: int | None = None
-    ) -> Iterator[tuple[int, np.ndarray]]:
+    def iter_frames(self, start: int = 0, stop: int | None = None) -> Iterator[tuple[int, np.ndarray]]:
         """Yield ``(index, image)`` for frames ``start <= index < stop`` in order."""
         stop = self.n_frames if stop is None else stop
         if not 0 <= start <= stop <= self.n_frames:
             raise SequenceError(
-                f"{self.path}: frame range [{start}, {stop}) is outside [0, {self.n_frames}) "
-                f"({self.n_frames} frames)"
+                f"{self.path}: frame range [{start}, {stop}) is outside [0, {self.n_frames}) ({self.n_frames} frames)"
             )
         for index in range(start, stop):
             yield index, self.read(index)
@@ -121,8 +118,7 @@ class VideoFrameSource(_FrameSourceBase):
         self.path = Path(path)
         if not self.path.is_file():
             raise SequenceError(
-                f"video file {self.path} does not exist; put the camera's video there "
-                f"or fix the sequence folder"
+                f"video file {self.path} does not exist; put the camera's video there or fix the sequence folder"
             )
         self._cap = self._open()
         count = round(self._cap.get(cv2.CAP_PROP_FRAME_COUNT))
@@ -257,12 +253,9 @@ class ImageFolderFrameSource(_FrameSourceBase):
         self.path = Path(folder)
         if not self.path.is_dir():
             raise SequenceError(
-                f"image folder {self.path} does not exist; put the camera's frames there as "
-                f"<frame>.png or .jpg"
+                f"image folder {self.path} does not exist; put the camera's frames there as <frame>.png or .jpg"
             )
-        files = [
-            p for p in self.path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS
-        ]
+        files = [p for p in self.path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS]
         if not files:
             raise SequenceError(
                 f"image folder {self.path} holds no .png/.jpg frames; add the frames as "
@@ -304,10 +297,7 @@ class ImageFolderFrameSource(_FrameSourceBase):
         self._closed = True
 
     def __repr__(self) -> str:
-        return (
-            f"ImageFolderFrameSource({str(self.path)!r}, n_frames={self.n_frames}, "
-            f"size={self.width}x{self.height})"
-        )
+        return f"ImageFolderFrameSource({str(self.path)!r}, n_frames={self.n_frames}, size={self.width}x{self.height})"
 
 
 def open_frame_source(path: str | Path) -> VideoFrameSource | ImageFolderFrameSource:

@@ -92,10 +92,7 @@ def _float_array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray
 def _int_array(name: str, value: object, n: int) -> np.ndarray:
     arr = np.asarray(value)
     if arr.shape != (n,) or (arr.size and not np.issubdtype(arr.dtype, np.integer)):
-        raise SequenceError(
-            f"PoseTable: {name} must be an integer array of shape ({n},), got "
-            f"{arr.dtype} {arr.shape}"
-        )
+        raise SequenceError(f"PoseTable: {name} must be an integer array of shape ({n},), got {arr.dtype} {arr.shape}")
     return np.ascontiguousarray(arr, dtype=np.int64)
 
 
@@ -140,8 +137,7 @@ class PoseTable:
         extras = (self.log_likelihood, self.rank, self.source)
         if any(e is not None for e in extras) and any(e is None for e in extras):
             raise SequenceError(
-                "PoseTable: give log_likelihood, rank and source together (poses.csv) or none "
-                "of them (groundtruth.csv)"
+                "PoseTable: give log_likelihood, rank and source together (poses.csv) or none of them (groundtruth.csv)"
             )
         if self.log_likelihood is not None:
             put(self, "log_likelihood", _float_array("log_likelihood", self.log_likelihood, (n,)))
@@ -152,8 +148,7 @@ class PoseTable:
             bad = sorted({s for s in source.tolist() if s not in (*SOURCE_VALUES, "")})
             if bad:
                 raise SequenceError(
-                    f"PoseTable: source values {bad} are not allowed; use "
-                    f"{', '.join(SOURCE_VALUES)} or '' (missing)"
+                    f"PoseTable: source values {bad} are not allowed; use {', '.join(SOURCE_VALUES)} or '' (missing)"
                 )
             put(self, "source", source)
 
@@ -250,8 +245,7 @@ def read_pose_table(path: str | Path) -> PoseTable:
                 continue
             if len(row) != len(header):
                 raise SequenceError(
-                    f"{path}, line {line}: {len(row)} cells but the header has {len(header)}; "
-                    f"fix the row"
+                    f"{path}, line {line}: {len(row)} cells but the header has {len(header)}; fix the row"
                 )
 
             def parse(j: int, kind, missing: object, row=row, line=line) -> object:
@@ -263,15 +257,12 @@ def read_pose_table(path: str | Path) -> PoseTable:
                 except (ValueError, ArithmeticError):
                     what = "integer" if kind is int else "number"
                     raise SequenceError(
-                        f"{path}, line {line}, column '{header[j]}': {cell!r} is not a valid "
-                        f"{what}; fix the value"
+                        f"{path}, line {line}, column '{header[j]}': {cell!r} is not a valid {what}; fix the value"
                     ) from None
 
             frame = parse(col["frame"], int, None)
             if frame is None:
-                raise SequenceError(
-                    f"{path}, line {line}: column 'frame' is empty; every row needs its frame"
-                )
+                raise SequenceError(f"{path}, line {line}: column 'frame' is empty; every row needs its frame")
             frames.append(frame)
             times.append(parse(col["time"], float, math.nan))
             persons.append(parse(col["person"], int, MISSING_INT))

@@ -87,8 +87,7 @@ def _frame_range(frames: object, n_frames: int, root: Path) -> range:
         frames = range(int(start), n_frames if stop is None else int(stop))
     if not isinstance(frames, range) or frames.step <= 0:
         raise SequenceError(
-            f"{root}: frames must be None, (start, stop), a slice or a range with a positive "
-            f"step, got {frames!r}"
+            f"{root}: frames must be None, (start, stop), a slice or a range with a positive step, got {frames!r}"
         )
     if frames.start < 0 or frames.stop > n_frames or frames.start >= frames.stop:
         raise SequenceError(
@@ -190,8 +189,7 @@ class Sequence:
             raise SequenceError(f"{self.path}: frame index must be an integer, got {index!r}")
         if not 0 <= index < self.n_frames:
             raise SequenceError(
-                f"{self.path}: frame {index} is outside [0, {self.n_frames}): the sequence has "
-                f"{self.n_frames} frames"
+                f"{self.path}: frame {index} is outside [0, {self.n_frames}): the sequence has {self.n_frames} frames"
             )
         return int(index)
 
@@ -200,9 +198,7 @@ class Sequence:
         index = self._check(index)
         return [source.read(index) for source in self.sources]
 
-    def iter_frames(
-        self, start: int | None = None, stop: int | None = None
-    ) -> Iterator[tuple[int, list[np.ndarray]]]:
+    def iter_frames(self, start: int | None = None, stop: int | None = None) -> Iterator[tuple[int, list[np.ndarray]]]:
         """Yield ``(frame_index, [image per camera])`` in order, one frame set at a time.
 
         Without arguments iterates the selected ``frames``; ``start``/``stop``
@@ -328,12 +324,8 @@ def _resolve_frame_rate(
     names: list[str],
     argument: float | None,
 ) -> float:
-    if argument is not None and (
-        isinstance(argument, bool) or not np.isfinite(argument) or argument <= 0
-    ):
-        raise SequenceError(
-            f"frame_rate must be a positive number of frames per second, got {argument!r}"
-        )
+    if argument is not None and (isinstance(argument, bool) or not np.isfinite(argument) or argument <= 0):
+        raise SequenceError(f"frame_rate must be a positive number of frames per second, got {argument!r}")
     fps = {n: s.fps for n, s in zip(names, sources, strict=True) if s.fps is not None}
     if info.frame_rate is not None:
         rate, origin = info.frame_rate, f"{root / 'sequence.toml'}"

@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from mvpose.errors import SequenceError
 
-SEQUENCE_TOML_KEYS = ("frame_rate", "up_axis", "floor_height", "notes")
+SEQUENCE_TOML_KEYS = ("frame_rate", "up_axis", "floor_height", "notes", "simulation")
 UP_AXES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
 
 
@@ -32,13 +32,13 @@ class SequenceInfo:
     up_axis: str = "+Z"
     floor_height: float = 0.0
     notes: str = ""
+    #: Provenance written by ``mvpose simulate`` (seed, settings, motion sources); free-form.
+    simulation: dict = field(default_factory=dict)
 
 
 def _number(path: Path, key: str, value: object) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise SequenceError(
-            f"{path}: key '{key}' must be a finite number, got {value!r}; fix the value"
-        )
+        raise SequenceError(f"{path}: key '{key}' must be a finite number, got {value!r}; fix the value")
     return float(value)
 
 
@@ -62,9 +62,7 @@ def read_sequence_toml(path: str | Path) -> SequenceInfo:
     if "frame_rate" in data:
         rate = _number(path, "frame_rate", data["frame_rate"])
         if rate <= 0:
-            raise SequenceError(
-                f"{path}: key 'frame_rate' must be > 0 frames per second, got {rate!r}"
-            )
+            raise SequenceError(f"{path}: key 'frame_rate' must be > 0 frames per second, got {rate!r}")
         kwargs["frame_rate"] = rate
     if "up_axis" in data:
         axis = data["up_axis"]
@@ -72,9 +70,7 @@ def read_sequence_toml(path: str | Path) -> SequenceInfo:
         if norm is not None and len(norm) == 1:
             norm = "+" + norm
         if norm not in UP_AXES:
-            raise SequenceError(
-                f"{path}: key 'up_axis' must be one of {', '.join(UP_AXES)}, got {axis!r}"
-            )
+            raise SequenceError(f"{path}: key 'up_axis' must be one of {', '.join(UP_AXES)}, got {axis!r}")
         kwargs["up_axis"] = norm
     if "floor_height" in data:
         kwargs["floor_height"] = _number(path, "floor_height", data["floor_height"])
@@ -82,4 +78,8 @@ def read_sequence_toml(path: str | Path) -> SequenceInfo:
         if not isinstance(data["notes"], str):
             raise SequenceError(f"{path}: key 'notes' must be a string, got {data['notes']!r}")
         kwargs["notes"] = data["notes"]
+    if "simulation" in data:
+        if not isinstance(data["simulation"], dict):
+            raise SequenceError(f"{path}: 'simulation' must be a table, got {data['simulation']!r}")
+        kwargs["simulation"] = data["simulation"]
     return SequenceInfo(**kwargs)

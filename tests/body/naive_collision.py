@@ -11,9 +11,7 @@ def inside_outside_naive(params, pts: np.ndarray) -> np.ndarray:
     x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
     xp = x / (tx * z / a3 + 1.0)
     yp = y / (ty * z / a3 + 1.0)
-    return ((np.abs(xp) / a1) ** (2 / e2) + (np.abs(yp) / a2) ** (2 / e2)) ** (e2 / e1) + (
-        np.abs(z) / a3
-    ) ** (2 / e1)
+    return ((np.abs(xp) / a1) ** (2 / e2) + (np.abs(yp) / a2) ** (2 / e2)) ** (e2 / e1) + (np.abs(z) / a3) ** (2 / e1)
 
 
 def min_max_f_on_grid(pa, ta: np.ndarray, pb, tb: np.ndarray, step: float = 0.004) -> float:
@@ -26,9 +24,7 @@ def min_max_f_on_grid(pa, ta: np.ndarray, pb, tb: np.ndarray, step: float = 0.00
     lo, hi = [], []
     for p, t in ((pa, ta), (pb, tb)):
         half = np.array([p[0] * (1 + abs(p[5])), p[1] * (1 + abs(p[6])), p[2]])
-        corners = (
-            np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
-        )
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
         world = corners @ t[:3, :3].T + t[:3, 3]
         lo.append(world.min(0))
         hi.append(world.max(0))

@@ -17,7 +17,9 @@ def test_matches_explicit_mean_over_keypoints(body, random_poses):
     other = np.roll(poses, 1, axis=0)
     d = pose_distance_cm(body, poses, roots, other, roots)
     ka, kb = keypoints(body, poses, roots), keypoints(body, other, roots)
-    explicit = [100 * np.mean([np.sqrt(((ka[n, i] - kb[n, i]) ** 2).sum()) for i in range(8)]) for n in range(len(poses))]
+    explicit = [
+        100 * np.mean([np.sqrt(((ka[n, i] - kb[n, i]) ** 2).sum()) for i in range(8)]) for n in range(len(poses))
+    ]
     assert_allclose(d, explicit, rtol=1e-12)
 
 

@@ -68,9 +68,7 @@ def _fd_gradient(params, pts, h=1e-7):
     for k in range(3):
         d = np.zeros(3)
         d[k] = h
-        g[:, k] = (
-            inside_outside_naive(params, pts + d) - inside_outside_naive(params, pts - d)
-        ) / (2 * h)
+        g[:, k] = (inside_outside_naive(params, pts + d) - inside_outside_naive(params, pts - d)) / (2 * h)
     return g
 
 
@@ -167,10 +165,7 @@ def test_closed_form_volume_vs_quadrature(params):
     def area(z):
         return area0 * (1 + tx * z / a3) * (1 + ty * z / a3) * (1 - abs(z / a3) ** (2 / e1)) ** e1
 
-    vol = sum(
-        quad(area, lo, hi, epsabs=0.0, epsrel=1e-11, limit=200)[0]
-        for lo, hi in ((-a3, 0.0), (0.0, a3))
-    )
+    vol = sum(quad(area, lo, hi, epsabs=0.0, epsrel=1e-11, limit=200)[0] for lo, hi in ((-a3, 0.0), (0.0, a3)))
     assert_allclose(closed_form_volume(params), vol, rtol=1e-7)
     if e1 == e2 == 1 and tx == ty == 0:
         assert_allclose(closed_form_volume(params), 4 / 3 * np.pi * a1 * a2 * a3, rtol=1e-12)

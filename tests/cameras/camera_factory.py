@@ -62,9 +62,7 @@ def random_rig(rng: np.random.Generator, n: int, distortion: float = 1.0) -> lis
     """n cameras spread around the target (azimuths roughly evenly spaced)."""
     base = rng.uniform(-np.pi, np.pi)
     return [
-        random_camera(
-            rng, f"cam_{i + 1:02d}", base + 2 * np.pi * i / n + rng.uniform(-0.3, 0.3), distortion
-        )
+        random_camera(rng, f"cam_{i + 1:02d}", base + 2 * np.pi * i / n + rng.uniform(-0.3, 0.3), distortion)
         for i in range(n)
     ]
 

@@ -73,9 +73,7 @@ def test_undistort_pixels_inverts_projection(camera, rng):
 
 
 def test_pixel_rays_project_back(camera, rng):
-    px = np.column_stack(
-        [rng.uniform(0, camera.width - 1, 30), rng.uniform(0, camera.height - 1, 30)]
-    )
+    px = np.column_stack([rng.uniform(0, camera.width - 1, 30), rng.uniform(0, camera.height - 1, 30)])
     origins, dirs = camera.pixel_rays(px)
     assert_allclose(origins, np.broadcast_to(camera.centre, origins.shape), atol=1e-12)
     assert_allclose(np.linalg.norm(dirs, axis=1), 1.0, atol=1e-14)
@@ -87,9 +85,7 @@ def test_pixel_rays_project_back(camera, rng):
 
 def test_in_image(camera):
     w, h = camera.size
-    px = np.array(
-        [[0, 0], [-0.5, -0.5], [w - 0.51, h - 0.51], [w - 0.5, 0], [0, -0.6], [np.nan, 1]]
-    )
+    px = np.array([[0, 0], [-0.5, -0.5], [w - 0.51, h - 0.51], [w - 0.5, 0], [0, -0.6], [np.nan, 1]])
     assert camera.in_image(px).tolist() == [True, True, True, False, False, False]
 
 
@@ -121,9 +117,7 @@ def test_arrays_read_only_and_equality(camera, rng):
 
 
 def _kwargs(camera):
-    return dict(
-        name="cam_x", size=camera.size, K=camera.K, dist=camera.dist, R=camera.R, t=camera.t
-    )
+    return dict(name="cam_x", size=camera.size, K=camera.K, dist=camera.dist, R=camera.R, t=camera.t)
 
 
 @pytest.mark.parametrize(

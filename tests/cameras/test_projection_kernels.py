@@ -66,9 +66,9 @@ def test_jacobian_matches_central_differences(rng):
         for j in range(3):
             e = np.zeros(3)
             e[j] = h
-            numeric[:, :, j] = (
-                k.project_points(pts + e, *_args(cam)) - k.project_points(pts - e, *_args(cam))
-            ) / (2 * h)
+            numeric[:, :, j] = (k.project_points(pts + e, *_args(cam)) - k.project_points(pts - e, *_args(cam))) / (
+                2 * h
+            )
         scale = np.abs(J).max(axis=(1, 2), keepdims=True)
         assert np.all(np.abs(J - numeric) <= 1e-6 * scale)
 
@@ -94,9 +94,7 @@ def test_undistort_matches_cv2_undistort_points(rng):
         assert_allclose(ours5, theirs5, rtol=0, atol=1e-12)
         ours20 = k.undistort_pixels(px, cam.fx, cam.fy, cam.cx, cam.cy, cam.dist, 20)
         crit = (cv2.TERM_CRITERIA_COUNT, 20, 0.0)
-        theirs20 = cv2.undistortPoints(
-            px.reshape(-1, 1, 2), cam.K, cam.dist, None, None, None, crit
-        ).reshape(-1, 2)
+        theirs20 = cv2.undistortPoints(px.reshape(-1, 1, 2), cam.K, cam.dist, None, None, None, crit).reshape(-1, 2)
         assert_allclose(ours20, theirs20, rtol=0, atol=1e-12)
         gap = max(gap, np.abs(ours5 - ours20).max())
     assert gap > 1e-11  # the two iteration counts are told apart at this tolerance

@@ -47,10 +47,7 @@ def test_matches_scipy_least_squares_with_cv2(rng, rig):
 
     def residual(X, obs):
         return np.concatenate(
-            [
-                cv2.projectPoints(X[None], c.rvec, c.t, c.K, c.dist)[0].ravel() - o
-                for c, o in zip(rig, obs, strict=True)
-            ]
+            [cv2.projectPoints(X[None], c.rvec, c.t, c.K, c.dist)[0].ravel() - o for c, o in zip(rig, obs, strict=True)]
         )
 
     for i in range(5):

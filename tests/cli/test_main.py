@@ -5,9 +5,9 @@ import time
 from pathlib import Path
 
 from click.testing import CliRunner
+from mvpose_cli.main import COMMANDS, cli
 
 from mvpose import __version__
-from mvpose_cli.main import COMMANDS, cli
 
 MVPOSE = Path(sys.executable).with_name("mvpose")
 

@@ -47,9 +47,7 @@ def bvh_from_model(model, poses, roots, frame_time=1 / 30) -> BvhClip:
             pos[:, j0 + i] = fk.keypoints[:, k0 + i]
             rot[:, j0 + i] = tr[:, part0 + min(i, 1), :3, :3]
         lat = (1 - 2 * side) * 0.09
-        for i, p in enumerate(
-            [(0.0, lat, -0.03), (0.02, lat, 0.0), (0.0, lat, 0.0), (0.13, lat, 0.0)]
-        ):
+        for i, p in enumerate([(0.0, lat, -0.03), (0.02, lat, 0.0), (0.0, lat, 0.0), (0.13, lat, 0.0)]):
             j = 10 + 4 * side + i
             pos[:, j] = hips + np.array(p)
         hip_h = model_hip_height(model)

@@ -79,6 +79,12 @@ def test_min_jerk_closed_form():
     assert np.allclose(pm.min_jerk(tau), 10 * tau**3 - 15 * tau**4 + 6 * tau**5)
     # Peak speed of the profile is 1.875 (used for the transition lengths).
     h = 1e-6
-    assert (pm.min_jerk(np.array([0.5 + h])) - pm.min_jerk(np.array([0.5 - h])))[0] / (2 * h) == (
-        pytest.approx(1.875)
-    )
+    assert (pm.min_jerk(np.array([0.5 + h])) - pm.min_jerk(np.array([0.5 - h])))[0] / (2 * h) == (pytest.approx(1.875))
+
+
+def test_walking_in_a_small_area_terminates_and_stays_inside():
+    # Regression: the walk target was drawn by rejection and never found one in a small disc.
+    from mvpose.motion.procedural import generate_motion
+
+    clip = generate_motion(3, 8.0, 20.0, activities=["walk", "walk", "walk"], area_radius=1.2)
+    assert np.linalg.norm(clip.roots[:, :2], axis=1).max() < 1.2 + 0.3

@@ -44,27 +44,21 @@ def test_heading_and_centre_place_the_take(body):
     a = retarget_bvh(clip, body)
     b = retarget_bvh(clip, body, centre=(2.0, -1.0), heading=np.pi / 2)
     assert_allclose(b.poses[:, 2], a.poses[:, 2] + np.pi / 2, atol=1e-6)
-    assert_allclose(
-        b.poses[:, [0, 1, 3, 4, 5, 6, 7, 8]], a.poses[:, [0, 1, 3, 4, 5, 6, 7, 8]], atol=1e-6
-    )
+    assert_allclose(b.poses[:, [0, 1, 3, 4, 5, 6, 7, 8]], a.poses[:, [0, 1, 3, 4, 5, 6, 7, 8]], atol=1e-6)
     assert_allclose(b.legs[:, :, 0, :2].mean((0, 1)), [2.0, -1.0], atol=1e-9)
 
 
 def test_missing_joint_is_a_clear_error(body):
     poses = _smooth_poses(5, 2)
     clip = bvh_from_model(body, poses, roots_on_floor(body, poses, np.zeros((2, 2))))
-    clip = type(clip)(
-        **{**clip.__dict__, "joint_names": ("X",) + clip.joint_names[1:2] + ("Y",) * 16}
-    )
+    clip = type(clip)(**{**clip.__dict__, "joint_names": ("X",) + clip.joint_names[1:2] + ("Y",) * 16})
     with pytest.raises(BvhError, match="no joint named"):
         retarget_bvh(clip, body)
 
 
 @needs_shared
 @pytest.mark.shared_data
-@pytest.mark.parametrize(
-    "name", ["dataset-2_wave-both-hands_normal_001", "dataset-1_bow_active_001"]
-)
+@pytest.mark.parametrize("name", ["dataset-2_wave-both-hands_normal_001", "dataset-1_bow_active_001"])
 def test_shared_takes_fit(body, name):
     out = retarget_bvh(read_bvh(SHARED_BVH / f"{name}.bvh"), body)
     assert out.keypoint_residual.mean() < 0.02

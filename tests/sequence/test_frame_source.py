@@ -144,9 +144,7 @@ def test_undecodable_frame_mid_stream(video_file):
         src._cap = FailsAfterSix()
         for i in range(6):
             src.read(i)
-        with pytest.raises(
-            SequenceError, match=r"cam\.mp4: cannot decode frame 6 of 12.*truncated"
-        ):
+        with pytest.raises(SequenceError, match=r"cam\.mp4: cannot decode frame 6 of 12.*truncated"):
             src.read(6)
         src._cap = real
 

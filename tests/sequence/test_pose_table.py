@@ -182,9 +182,7 @@ def test_cell_errors_name_line_and_column(tmp_path):
     cells = lines[2].split(",")
     cells[POSES_COLUMNS.index("root_x")] = "abc"
     (tmp_path / "bad.csv").write_text("\n".join([lines[0], lines[1], ",".join(cells)]) + "\n")
-    with pytest.raises(
-        SequenceError, match=r"bad\.csv, line 3, column 'root_x': 'abc' is not a valid number"
-    ):
+    with pytest.raises(SequenceError, match=r"bad\.csv, line 3, column 'root_x': 'abc' is not a valid number"):
         read_pose_table(tmp_path / "bad.csv")
     cells = lines[1].split(",")
     cells[-1] = "guess"

@@ -31,9 +31,7 @@ def test_video_sequence_streams_synchronised(video_sequence_dir):
 def test_random_access_read_frame(video_sequence_dir):
     with open_sequence(video_sequence_dir) as seq:
         for index in (11, 2, 7, 0, 0, 8):
-            assert [decode_frame(im) for im in seq.read_frame(index)] == [
-                (index, c) for c in range(3)
-            ]
+            assert [decode_frame(im) for im in seq.read_frame(index)] == [(index, c) for c in range(3)]
         assert seq.frame_time(5) == pytest.approx(0.2)
 
 
@@ -57,9 +55,7 @@ def test_image_sequence_and_sequence_toml(image_sequence_dir):
 
 
 def test_frame_rate_argument_is_last_resort(tmp_path, image_sequence_dir):
-    root = build_sequence(
-        tmp_path / "s", calib_names=("a",), media_names=("a",), n_frames=2, kind="images"
-    )
+    root = build_sequence(tmp_path / "s", calib_names=("a",), media_names=("a",), n_frames=2, kind="images")
     with pytest.raises(SequenceError, match=r"frame rate is unknown.*sequence\.toml"):
         open_sequence(root)
     with open_sequence(root, frame_rate=50) as seq:
@@ -133,9 +129,7 @@ def test_extra_media_warns(tmp_path, video_sequence_dir):
     root = tmp_path / "seq"
     shutil.copytree(video_sequence_dir, root)
     write_video(root / "videos" / "cam09.mp4", 12, 0)
-    (root / "background" / "cam77.png").write_bytes(
-        (root / "background" / "cam01.png").read_bytes()
-    )
+    (root / "background" / "cam77.png").write_bytes((root / "background" / "cam01.png").read_bytes())
     with pytest.warns(SequenceWarning) as record:
         open_sequence(root).close()
     messages = [str(w.message) for w in record]
@@ -146,9 +140,7 @@ def test_extra_media_warns(tmp_path, video_sequence_dir):
 
 def test_different_frame_counts(tmp_path):
     root = build_sequence(tmp_path / "seq", n_frames=[12, 9, 12])
-    with pytest.raises(
-        SequenceError, match=r"cam_01: 12, cam_02: 9, cam_03: 12.*truncate_to_shortest"
-    ):
+    with pytest.raises(SequenceError, match=r"cam_01: 12, cam_02: 9, cam_03: 12.*truncate_to_shortest"):
         open_sequence(root)
     with pytest.warns(SequenceWarning, match="first 9 frames"):
         seq = open_sequence(root, truncate_to_shortest=True)
@@ -195,9 +187,7 @@ def test_size_mismatch_with_principal_point_outside_fails(tmp_path):
         principal_points=[(79.5, 47.5)],
         n_frames=2,
     )
-    with pytest.raises(
-        SequenceError, match=r"c0 decodes as 64x48.*160x96.*principal point \(79\.5, 47\.5\)"
-    ):
+    with pytest.raises(SequenceError, match=r"c0 decodes as 64x48.*160x96.*principal point \(79\.5, 47\.5\)"):
         open_sequence(root)
 
 
@@ -205,9 +195,7 @@ def test_bad_sequence_toml_key(tmp_path, video_sequence_dir):
     root = tmp_path / "seq"
     shutil.copytree(video_sequence_dir, root)
     (root / "sequence.toml").write_text("frame_rate = 60\nfps = 60\n")
-    with pytest.raises(
-        SequenceError, match=r"sequence\.toml: unknown key\(s\) 'fps'.*frame_rate, up_axis"
-    ):
+    with pytest.raises(SequenceError, match=r"sequence\.toml: unknown key\(s\) 'fps'.*frame_rate, up_axis"):
         open_sequence(root)
 
 

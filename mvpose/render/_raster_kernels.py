@@ -1,0 +1,360 @@
+"""Numba kernels of the z-buffer triangle rasteriser (see :mod:`mvpose.render.rasterize`).
+
+Conventions (OpenCV): pixel (row i, column j) has its centre at image
+coordinates (x, y) = (j, i); a triangle covers a pixel when the pixel centre
+lies inside it.  Vertex positions are snapped to 1/256 px (``SUBPIXEL``)
+so that the edge functions are exact 64-bit integers and the top-left fill
+rule holds exactly: a pixel centre on an edge shared by two triangles is
+drawn by exactly one of them.  Only front-facing triangles are drawn (the
+body meshes are closed and outward-wound, so the silhouette is unchanged);
+a triangle is front-facing when its projected signed area
+``(x1-x0)(y2-y0) - (x2-x0)(y1-y0)`` is negative (y down).
+
+No kernel compiles at import time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from mvpose.cameras._projection_kernels import project_point
+
+SUBPIXEL_BITS = 8
+SUBPIXEL = 1 << SUBPIXEL_BITS
+#: Vertices projected farther than this from the origin (px) invalidate their
+#: triangles; keeps the fixed-point edge functions inside int64.
+GUARD_BAND_PX = float(1 << 20)
+#: Triangles narrower than this (px) are filled by testing every pixel of their box.
+SMALL_TRIANGLE_PX = 16
+
+
+@njit(cache=True, nogil=True)
+def _compose(part_transforms, R, t, M_out, m_out):
+    """Per part: camera-from-local rotation M = R @ T[:3,:3], offset m = R @ T[:3,3] + t."""
+    for p in range(part_transforms.shape[0]):
+        for i in range(3):
+            for j in range(3):
+                s = 0.0
+                for k in range(3):
+                    s += R[i, k] * part_transforms[p, k, j]
+                M_out[p, i, j] = s
+            s = t[i]
+            for k in range(3):
+                s += R[i, k] * part_transforms[p, k, 3]
+            m_out[p, i] = s
+
+
+@njit(cache=True, nogil=True)
+def project_vertices_perspective(
+    local, vertex_part, part_transforms, R, t, fx, fy, cx, cy, dist, near, xy_out, z_out, ok_out
+):
+    """Pinhole projection (with distortion) of mesh vertices; ``ok_out`` False behind ``near``."""
+    n_parts = part_transforms.shape[0]
+    M = np.empty((n_parts, 3, 3))
+    m = np.empty((n_parts, 3))
+    _compose(part_transforms, R, t, M, m)
+    for v in range(local.shape[0]):
+        p = vertex_part[v]
+        X = local[v]
+        z = M[p, 2, 0] * X[0] + M[p, 2, 1] * X[1] + M[p, 2, 2] * X[2] + m[p, 2]
+        z_out[v] = z
+        if not z > near:
+            ok_out[v] = False
+            continue
+        u, w = project_point(X, M[p], m[p], fx, fy, cx, cy, dist)
+        ok_out[v] = abs(u) < GUARD_BAND_PX and abs(w) < GUARD_BAND_PX
+        xy_out[v, 0] = u
+        xy_out[v, 1] = w
+
+
+@njit(cache=True, nogil=True)
+def project_vertices_orthographic(local, vertex_part, part_transforms, R, scale, cx, cy, xy_out, z_out, ok_out):
+    """Orthographic projection uv = scale (R X)[:2] + (cx, cy); depth z = (R X)[2]."""
+    n_parts = part_transforms.shape[0]
+    M = np.empty((n_parts, 3, 3))
+    m = np.empty((n_parts, 3))
+    _compose(part_transforms, R, np.zeros(3), M, m)
+    for v in range(local.shape[0]):
+        p = vertex_part[v]
+        X = local[v]
+        xc = M[p, 0, 0] * X[0] + M[p, 0, 1] * X[1] + M[p, 0, 2] * X[2] + m[p, 0]
+        yc = M[p, 1, 0] * X[0] + M[p, 1, 1] * X[1] + M[p, 1, 2] * X[2] + m[p, 1]
+        z_out[v] = M[p, 2, 0] * X[0] + M[p, 2, 1] * X[1] + M[p, 2, 2] * X[2] + m[p, 2]
+        u = scale * xc + cx
+        w = scale * yc + cy
+        xy_out[v, 0] = u
+        xy_out[v, 1] = w
+        ok_out[v] = abs(u) < GUARD_BAND_PX and abs(w) < GUARD_BAND_PX
+
+
+@njit(cache=True, nogil=True)
+def clear_region(mask, labels, depth, x0, y0, x1, y1):
+    """Reset the half-open box [x0, x1) x [y0, y1) to background."""
+    if x0 >= x1:
+        return
+    for i in range(y0, y1):
+        mask[i, x0:x1] = 0
+    for i in range(y0, y1):
+        labels[i, x0:x1] = -1
+    for i in range(y0, y1):
+        depth[i, x0:x1] = np.inf
+
+
+@njit(cache=True, nogil=True)
+def clear_boxes(mask, labels, depth, old, new):
+    """Clear the boxes ``old`` and ``new`` (x0, y0, x1, y1): their union box when they overlap."""
+    if old[0] >= old[2] or old[1] >= old[3]:
+        clear_region(mask, labels, depth, new[0], new[1], new[2], new[3])
+    elif new[0] >= new[2] or new[1] >= new[3]:
+        clear_region(mask, labels, depth, old[0], old[1], old[2], old[3])
+    elif old[0] < new[2] and new[0] < old[2] and old[1] < new[3] and new[1] < old[3]:
+        clear_region(
+            mask,
+            labels,
+            depth,
+            min(old[0], new[0]),
+            min(old[1], new[1]),
+            max(old[2], new[2]),
+            max(old[3], new[3]),
+        )
+    else:
+        clear_region(mask, labels, depth, old[0], old[1], old[2], old[3])
+        clear_region(mask, labels, depth, new[0], new[1], new[2], new[3])
+
+
+@njit(cache=True, nogil=True)
+def _ceil_div(a, b):
+    """ceil(a / b) for integers, b > 0."""
+    return -((-a) // b)
+
+
+@njit(cache=True, nogil=True)
+def vertex_bbox(xy, ok, width, height, bbox_out):
+    """Half-open pixel box (x0, y0, x1, y1) of all valid vertices, clipped to the image."""
+    xmin = np.inf
+    ymin = np.inf
+    xmax = -np.inf
+    ymax = -np.inf
+    for v in range(xy.shape[0]):
+        if ok[v]:
+            xmin = min(xmin, xy[v, 0])
+            xmax = max(xmax, xy[v, 0])
+            ymin = min(ymin, xy[v, 1])
+            ymax = max(ymax, xy[v, 1])
+    if xmin > xmax:
+        bbox_out[:] = 0
+        return
+    x0 = max(0, int(np.floor(xmin)))
+    y0 = max(0, int(np.floor(ymin)))
+    x1 = min(width, int(np.ceil(xmax)) + 1)
+    y1 = min(height, int(np.ceil(ymax)) + 1)
+    if x0 >= x1 or y0 >= y1:
+        bbox_out[:] = 0
+        return
+    bbox_out[0] = x0
+    bbox_out[1] = y0
+    bbox_out[2] = x1
+    bbox_out[3] = y1
+
+
+@njit(cache=True, nogil=True)
+def _span(e0, step, thr, kmin, kmax):
+    """Narrow [kmin, kmax] to the k with e0 + k * step >= thr (integers)."""
+    if step > 0:
+        kmin = max(kmin, _ceil_div(thr - e0, step))
+    elif step < 0:
+        kmax = min(kmax, (e0 - thr) // (-step))
+    elif e0 < thr:
+        kmax = kmin - 1
+    return kmin, kmax
+
+
+@njit(cache=True, nogil=True)
+def rasterize_triangles(xy, z, ok, triangles, triangle_part, perspective, bbox, mask, labels, depth):
+    """Z-buffer fill of front-facing triangles inside ``bbox`` (x0, y0, x1, y1).
+
+    ``depth`` holds camera z (perspective: 1/z is interpolated linearly in
+    the image, which is exact for an undistorted pinhole; orthographic: z is
+    interpolated linearly).  Nearer fragments overwrite ``labels`` with the
+    triangle's part and ``mask`` with 255.  Returns the number of triangles drawn.
+    """
+    bx0 = bbox[0]
+    by0 = bbox[1]
+    bx1 = bbox[2] - 1
+    by1 = bbox[3] - 1
+    if bx1 < bx0 or by1 < by0:
+        return 0
+    S = SUBPIXEL
+    drawn = 0
+    # per vertex: fixed-point position and the interpolated depth quantity q
+    # (perspective: 1/z, linear in the image; orthographic: z)
+    fxy = np.empty((xy.shape[0], 2), dtype=np.int64)
+    qv = np.empty(xy.shape[0])
+    for v in range(xy.shape[0]):
+        if ok[v]:
+            fxy[v, 0] = np.int64(np.rint(xy[v, 0] * S))
+            fxy[v, 1] = np.int64(np.rint(xy[v, 1] * S))
+            qv[v] = 1.0 / z[v] if perspective else z[v]
+    for tri in range(triangles.shape[0]):
+        a = triangles[tri, 0]
+        b = triangles[tri, 1]
+        c = triangles[tri, 2]
+        if not (ok[a] and ok[b] and ok[c]):
+            continue
+        ax = fxy[a, 0]
+        ay = fxy[a, 1]
+        bx = fxy[b, 0]
+        by = fxy[b, 1]
+        cx = fxy[c, 0]
+        cy = fxy[c, 1]
+        area = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
+        if area >= 0:  # back-facing or degenerate
+            continue
+        # swap b and c: positive orientation, interior where all edge functions >= 0
+        bx, cx = cx, bx
+        by, cy = cy, by
+        qa = qv[a]
+        qb = qv[c]
+        qc = qv[b]
+        area = -area
+        # pixel box of the triangle (pixel centres at integer coordinates)
+        x0 = max(bx0, _ceil_div(min(ax, bx, cx), S))
+        x1 = min(bx1, max(ax, bx, cx) // S)
+        y0 = max(by0, _ceil_div(min(ay, by, cy), S))
+        y1 = min(by1, max(ay, by, cy) // S)
+        if x0 > x1 or y0 > y1:
+            continue
+        drawn += 1
+        # edge e_k opposite vertex k: E(p) = (q1x-q0x)(py-q0y) - (q1y-q0y)(px-q0x)
+        # e0: b->c (weight of a), e1: c->a (weight of b), e2: a->b (weight of c)
+        d0x = cx - bx
+        d0y = cy - by
+        d1x = ax - cx
+        d1y = ay - cy
+        d2x = bx - ax
+        d2y = by - ay
+        # top-left rule: edge owns its pixels when dy < 0 or (dy == 0 and dx > 0)
+        t0 = 0 if (d0y < 0 or (d0y == 0 and d0x > 0)) else 1
+        t1 = 0 if (d1y < 0 or (d1y == 0 and d1x > 0)) else 1
+        t2 = 0 if (d2y < 0 or (d2y == 0 and d2x > 0)) else 1
+        px0 = x0 * S
+        step0 = -d0y * S
+        step1 = -d1y * S
+        step2 = -d2y * S
+        inv_area = 1.0 / area
+        dq = (step0 * qa + step1 * qb + step2 * qc) * inv_area
+        part = triangle_part[tri]
+        if x1 - x0 < SMALL_TRIANGLE_PX:
+            # small triangle: test every pixel centre of its box incrementally
+            py0 = y0 * S
+            r0 = d0x * (py0 - by) - d0y * (px0 - bx)
+            r1 = d1x * (py0 - cy) - d1y * (px0 - cx)
+            r2 = d2x * (py0 - ay) - d2y * (px0 - ax)
+            rq = (r0 * qa + r1 * qb + r2 * qc) * inv_area
+            dqy = (d0x * qa + d1x * qb + d2x * qc) * S * inv_area
+            for i in range(y0, y1 + 1):
+                e0 = r0
+                e1 = r1
+                e2 = r2
+                q = rq
+                j = x0
+                while j <= x1:  # (a while loop: LLVM leaves these short loops alone)
+                    if e0 >= t0 and e1 >= t1 and e2 >= t2:
+                        zz = 1.0 / q if perspective else q
+                        if zz < depth[i, j]:
+                            depth[i, j] = zz
+                            labels[i, j] = part
+                            mask[i, j] = 255
+                    e0 += step0
+                    e1 += step1
+                    e2 += step2
+                    q += dq
+                    j += 1
+                r0 += d0x * S
+                r1 += d1x * S
+                r2 += d2x * S
+                rq += dqy
+            continue
+        for i in range(y0, y1 + 1):
+            py = i * S
+            e0 = d0x * (py - by) - d0y * (px0 - bx)
+            e1 = d1x * (py - cy) - d1y * (px0 - cx)
+            e2 = d2x * (py - ay) - d2y * (px0 - ax)
+            kmin = 0
+            kmax = x1 - x0
+            kmin, kmax = _span(e0, step0, t0, kmin, kmax)
+            kmin, kmax = _span(e1, step1, t1, kmin, kmax)
+            kmin, kmax = _span(e2, step2, t2, kmin, kmax)
+            if kmin > kmax:
+                continue
+            q = (e0 * qa + e1 * qb + e2 * qc) * inv_area + kmin * dq
+            for k in range(kmin, kmax + 1):
+                j = x0 + k
+                zz = 1.0 / q if perspective else q
+                if zz < depth[i, j]:
+                    depth[i, j] = zz
+                    labels[i, j] = part
+                    mask[i, j] = 255
+                q += dq
+    return drawn
+
+
+@njit(cache=True, nogil=True)
+def render_perspective(
+    local,
+    vertex_part,
+    triangles,
+    triangle_part,
+    part_transforms,
+    R,
+    t,
+    fx,
+    fy,
+    cx,
+    cy,
+    dist,
+    near,
+    old_bbox,
+    mask,
+    labels,
+    depth,
+    bbox_out,
+):
+    """Project (pinhole) and rasterise; clears ``old_bbox`` and the new box first (bbox_out)."""
+    nv = local.shape[0]
+    xy = np.empty((nv, 2))
+    z = np.empty(nv)
+    ok = np.empty(nv, dtype=np.bool_)
+    project_vertices_perspective(local, vertex_part, part_transforms, R, t, fx, fy, cx, cy, dist, near, xy, z, ok)
+    vertex_bbox(xy, ok, mask.shape[1], mask.shape[0], bbox_out)
+    clear_boxes(mask, labels, depth, old_bbox, bbox_out)
+    return rasterize_triangles(xy, z, ok, triangles, triangle_part, True, bbox_out, mask, labels, depth)
+
+
+@njit(cache=True, nogil=True)
+def render_orthographic(
+    local,
+    vertex_part,
+    triangles,
+    triangle_part,
+    part_transforms,
+    R,
+    scale,
+    cx,
+    cy,
+    old_bbox,
+    mask,
+    labels,
+    depth,
+    bbox_out,
+):
+    """Project (orthographic) and rasterise; clears ``old_bbox`` and the new box first."""
+    nv = local.shape[0]
+    xy = np.empty((nv, 2))
+    z = np.empty(nv)
+    ok = np.empty(nv, dtype=np.bool_)
+    project_vertices_orthographic(local, vertex_part, part_transforms, R, scale, cx, cy, xy, z, ok)
+    vertex_bbox(xy, ok, mask.shape[1], mask.shape[0], bbox_out)
+    clear_boxes(mask, labels, depth, old_bbox, bbox_out)
+    return rasterize_triangles(xy, z, ok, triangles, triangle_part, False, bbox_out, mask, labels, depth)

@@ -1,0 +1,256 @@
+"""Numba kernels of rim (contour) vertex extraction, see :mod:`mvpose.render.rim_vertices`.
+
+No kernel compiles at import time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from mvpose.body._superquadric_kernels import inside_outside_scalar
+
+_INV_PHI = 0.6180339887498949
+
+
+@njit(cache=True, nogil=True)
+def _F(params, q, x, y, z):
+    return inside_outside_scalar(
+        params[q, 0],
+        params[q, 1],
+        params[q, 2],
+        params[q, 3],
+        params[q, 4],
+        params[q, 5],
+        params[q, 6],
+        x,
+        y,
+        z,
+    )
+
+
+@njit(cache=True, nogil=True)
+def _slab(o, d, lo, hi):
+    """Parameter interval [s0, s1] of the line o + s d inside the box [lo, hi] (s0 > s1: miss)."""
+    s0 = -np.inf
+    s1 = np.inf
+    for k in range(3):
+        if d[k] == 0.0:
+            if o[k] < lo[k] or o[k] > hi[k]:
+                return 1.0, 0.0
+        else:
+            a = (lo[k] - o[k]) / d[k]
+            b = (hi[k] - o[k]) / d[k]
+            if a > b:
+                a, b = b, a
+            s0 = max(s0, a)
+            s1 = min(s1, b)
+    return s0, s1
+
+
+@njit(cache=True, nogil=True)
+def line_enters_part(params, q, o, d, lo, hi, n_samples, n_refine):
+    """True when the line o + s d (part-local frame) passes where F_q < 1.
+
+    The line is clipped to the part's local bounding box; F is evaluated at
+    the point nearest the part centre and at ``n_samples`` evenly spaced
+    points, and the minimum of F is refined by ``n_refine`` golden-section
+    steps around the best one (F is quasi-convex along a line for the convex
+    superquadrics of the body, e <= 2).
+    """
+    s0, s1 = _slab(o, d, lo, hi)
+    if s0 > s1:
+        return False
+    # the point of the line nearest the part centre first (catches most hits at once)
+    dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+    sc = min(max(-(o[0] * d[0] + o[1] * d[1] + o[2] * d[2]) / dd, s0), s1)
+    best = _F(params, q, o[0] + sc * d[0], o[1] + sc * d[1], o[2] + sc * d[2])
+    if best < 1.0:
+        return True
+    best_s = sc
+    step = (s1 - s0) / n_samples
+    for k in range(n_samples):
+        s = s0 + (k + 0.5) * step
+        f = _F(params, q, o[0] + s * d[0], o[1] + s * d[1], o[2] + s * d[2])
+        if f < 1.0:
+            return True
+        if f < best:
+            best = f
+            best_s = s
+    a = max(s0, best_s - step)
+    b = min(s1, best_s + step)
+    c = b - _INV_PHI * (b - a)
+    e = a + _INV_PHI * (b - a)
+    fc = _F(params, q, o[0] + c * d[0], o[1] + c * d[1], o[2] + c * d[2])
+    fe = _F(params, q, o[0] + e * d[0], o[1] + e * d[1], o[2] + e * d[2])
+    for _ in range(n_refine):
+        if fc < 1.0 or fe < 1.0:
+            return True
+        if fc < fe:
+            b = e
+            e = c
+            fe = fc
+            c = b - _INV_PHI * (b - a)
+            fc = _F(params, q, o[0] + c * d[0], o[1] + c * d[1], o[2] + c * d[2])
+        else:
+            a = c
+            c = e
+            fc = fe
+            e = a + _INV_PHI * (b - a)
+            fe = _F(params, q, o[0] + e * d[0], o[1] + e * d[1], o[2] + e * d[2])
+    return fc < 1.0 or fe < 1.0
+
+
+@njit(cache=True, nogil=True)
+def rim_vertices_kernel(
+    points,
+    normals,
+    normal_dot_point,
+    offsets,
+    shapes,
+    poles,
+    params,
+    box_lo,
+    box_hi,
+    part_transforms,
+    centre,
+    view_dir,
+    perspective,
+    silhouette_only,
+    n_samples,
+    n_refine,
+    world_out,
+    keep_out,
+    kept_out,
+):
+    """Mark visible rim vertices of the per-part surface grids (§3.6.3).
+
+    points, normals : (N, 3) local grid points / unit normals, part p occupying
+        rows offsets[p]:offsets[p+1] as a (shapes[p,0], shapes[p,1]) grid in
+        row-major (u, v) order, v periodic; ``poles[p]`` True when the first and
+        last rows are the poles (all their points coincide: one copy is used).
+    part_transforms : (P, 4, 4) local -> world.  ``centre`` the camera centre
+        (perspective) or ``view_dir`` the unit world viewing direction.
+    normal_dot_point : (N,) n . p of each grid point (local).
+    Fills world_out (N, 3) (only the rows of rim candidates), keep_out (N,)
+    bool and kept_out[:count] (the indices of the kept vertices, ascending);
+    returns count.
+    """
+    n = points.shape[0]
+    n_parts = shapes.shape[0]
+    s = np.empty(n)
+    # s = n_w . (p_w - c) = n . p + n . R^T (t - c) in the part frame (ortho: n . R^T d)
+    for p in range(n_parts):
+        if perspective:
+            ex = part_transforms[p, 0, 3] - centre[0]
+            ey = part_transforms[p, 1, 3] - centre[1]
+            ez = part_transforms[p, 2, 3] - centre[2]
+        else:
+            ex = view_dir[0]
+            ey = view_dir[1]
+            ez = view_dir[2]
+        lx = part_transforms[p, 0, 0] * ex + part_transforms[p, 1, 0] * ey + part_transforms[p, 2, 0] * ez
+        ly = part_transforms[p, 0, 1] * ex + part_transforms[p, 1, 1] * ey + part_transforms[p, 2, 1] * ez
+        lz = part_transforms[p, 0, 2] * ex + part_transforms[p, 1, 2] * ey + part_transforms[p, 2, 2] * ez
+        if perspective:
+            for k in range(offsets[p], offsets[p + 1]):
+                s[k] = normal_dot_point[k] + normals[k, 0] * lx + normals[k, 1] * ly + normals[k, 2] * lz
+        else:
+            for k in range(offsets[p], offsets[p + 1]):
+                s[k] = normals[k, 0] * lx + normals[k, 1] * ly + normals[k, 2] * lz
+    # rims: front-facing vertex (s < 0) with a neighbour that is not front-facing
+    for p in range(n_parts):
+        nu = shapes[p, 0]
+        nv = shapes[p, 1]
+        off = offsets[p]
+        for i in range(nu):
+            pole = poles[p] and (i == 0 or i == nu - 1)
+            row = off + i * nv
+            for j in range(nv):
+                k = row + j
+                keep = False
+                if pole:
+                    # the nv copies of a pole: keep one, neighbours = the whole next ring
+                    if j == 0 and s[k] < 0.0:
+                        ring = off + (nv if i == 0 else (nu - 2) * nv)
+                        for jj in range(nv):
+                            if s[ring + jj] >= 0.0:
+                                keep = True
+                                break
+                elif s[k] < 0.0:
+                    jn = j + 1 if j + 1 < nv else 0
+                    jp = j - 1 if j > 0 else nv - 1
+                    if i > 0 and s[k - nv] >= 0.0:
+                        keep = True
+                    elif i < nu - 1 and s[k + nv] >= 0.0:
+                        keep = True
+                    elif s[row + jn] >= 0.0:
+                        keep = True
+                    elif s[row + jp] >= 0.0:
+                        keep = True
+                keep_out[k] = keep
+                if keep:
+                    for r in range(3):
+                        world_out[k, r] = (
+                            part_transforms[p, r, 0] * points[k, 0]
+                            + part_transforms[p, r, 1] * points[k, 1]
+                            + part_transforms[p, r, 2] * points[k, 2]
+                            + part_transforms[p, r, 3]
+                        )
+    # occlusion by the other parts
+    o = np.empty(3)
+    d = np.empty(3)
+    w = np.empty(3)
+    count = 0
+    for p in range(n_parts):
+        for k in range(offsets[p], offsets[p + 1]):
+            if not keep_out[k]:
+                continue
+            if perspective:
+                for j in range(3):
+                    w[j] = world_out[k, j] - centre[j]
+                norm = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+                for j in range(3):
+                    w[j] /= norm
+            else:
+                for j in range(3):
+                    w[j] = view_dir[j]
+            hidden = False
+            for q in range(n_parts):
+                if q == p:
+                    continue
+                # bounding sphere of q (radius of its box corner) against the point and the line
+                gx = world_out[k, 0] - part_transforms[q, 0, 3]
+                gy = world_out[k, 1] - part_transforms[q, 1, 3]
+                gz = world_out[k, 2] - part_transforms[q, 2, 3]
+                g2 = gx * gx + gy * gy + gz * gz
+                gw = gx * w[0] + gy * w[1] + gz * w[2]
+                rad2 = box_hi[q, 0] * box_hi[q, 0] + box_hi[q, 1] * box_hi[q, 1] + box_hi[q, 2] * box_hi[q, 2]
+                if g2 - gw * gw > rad2 or (not silhouette_only and g2 > rad2):
+                    continue
+                # point and ray direction in q's local frame: R^T (x - t), R^T w
+                for r in range(3):
+                    acc_o = 0.0
+                    acc_d = 0.0
+                    for j in range(3):
+                        acc_o += part_transforms[q, j, r] * (world_out[k, j] - part_transforms[q, j, 3])
+                        acc_d += part_transforms[q, j, r] * w[j]
+                    o[r] = acc_o
+                    d[r] = acc_d
+                if (
+                    box_lo[q, 0] <= o[0] <= box_hi[q, 0]
+                    and box_lo[q, 1] <= o[1] <= box_hi[q, 1]
+                    and box_lo[q, 2] <= o[2] <= box_hi[q, 2]
+                    and _F(params, q, o[0], o[1], o[2]) < 1.0
+                ):
+                    hidden = True
+                    break
+                if silhouette_only and line_enters_part(params, q, o, d, box_lo[q], box_hi[q], n_samples, n_refine):
+                    hidden = True
+                    break
+            if hidden:
+                keep_out[k] = False
+            else:
+                kept_out[count] = k
+                count += 1
+    return count

@@ -1,0 +1,1 @@
+"""Synthetic multi-view sequences with exact ground truth (`mvpose simulate`)."""

@@ -1,0 +1,109 @@
+"""Configuration of ``mvpose simulate``: cameras, scene effects and the sequences to write.
+
+Loaded from TOML (``configs/sim/*.toml``) into frozen dataclasses and
+validated once; every unknown key, wrong type or value out of range is a
+:class:`~mvpose.errors.ConfigError` naming the file and the key.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from mvpose.config.schema import from_table, meta, read_toml, to_table
+from mvpose.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class CameraRigConfig:
+    """Calibrated cameras around the platform (§4: three cameras at 2–3 m height, 3–6 m away)."""
+
+    count: int = field(default=3, metadata=meta(min=1, max=16))
+    width: int = field(default=640, metadata=meta(unit="px", min=64, max=4096))
+    height: int = field(default=480, metadata=meta(unit="px", min=48, max=4096))
+    horizontal_fov_deg: float = field(default=62.0, metadata=meta(unit="deg", min=20.0, max=120.0))
+    #: Azimuth of each camera around the platform centre; empty = spread evenly from azimuth_start_deg.
+    azimuths_deg: tuple[float, ...] = field(default=(), metadata=meta(unit="deg", min=-360.0, max=360.0))
+    azimuth_start_deg: float = field(default=-35.0, metadata=meta(unit="deg", min=-360.0, max=360.0))
+    azimuth_span_deg: float = field(default=250.0, metadata=meta(unit="deg", min=0.0, max=360.0))
+    distance_m: tuple[float, float] = field(default=(4.0, 5.5), metadata=meta(unit="m", min=0.5, max=30.0))
+    height_m: tuple[float, float] = field(default=(2.2, 2.9), metadata=meta(unit="m", min=0.2, max=10.0))
+    look_at_height_m: float = field(default=1.0, metadata=meta(unit="m", min=0.0, max=3.0))
+    radial_distortion: tuple[float, float] = field(default=(-0.06, 0.01), metadata=meta(min=-1.0, max=1.0))
+
+
+@dataclass(frozen=True)
+class EffectsConfig:
+    """Scene effects of the complex environment; each can be switched off."""
+
+    textures: bool = True
+    props: bool = True
+    distractor_people: int = field(default=3, metadata=meta(min=0, max=20))
+    train: bool = True
+    lighting_drift: bool = True
+    lighting_steps: int = field(default=2, metadata=meta(min=0, max=10))
+    shadows: bool = True
+    noise_sigma: float = field(default=0.008, metadata=meta(doc="std of sensor noise, [0,1] scale", min=0.0, max=0.2))
+
+
+@dataclass(frozen=True)
+class SequenceSpec:
+    """One sequence to write."""
+
+    name: str
+    actor: int = field(default=0, metadata=meta(min=0, max=99))
+    outfit: int = field(default=0, metadata=meta(min=0, max=99))
+    duration_s: float = field(default=10.0, metadata=meta(unit="s", min=0.05, max=600.0))
+    #: Activities of the procedural motion generator, in order (empty = a random mix).
+    activities: tuple[str, ...] = ()
+    #: Additional foreground persons (multi-person scenes), each with its own ground truth.
+    extra_persons: int = field(default=0, metadata=meta(min=0, max=2))
+    seed_offset: int = field(default=0, metadata=meta(min=0, max=1_000_000))
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Everything ``mvpose simulate`` needs besides the output folder."""
+
+    seed: int = field(default=0, metadata=meta(min=0, max=2**31 - 1))
+    frame_rate: float = field(default=20.0, metadata=meta(unit="Hz", min=1.0, max=240.0))
+    #: Target mean vertex distance of the actors' bodies to the generic model (paper: 2.5–4 cm).
+    actor_deviation_cm: tuple[float, float] = field(default=(2.5, 4.0), metadata=meta(unit="cm", min=0.0, max=20.0))
+    cameras: CameraRigConfig = field(default_factory=CameraRigConfig)
+    effects: EffectsConfig = field(default_factory=EffectsConfig)
+    sequences: tuple[SequenceSpec, ...] = ()
+
+    def to_dict(self) -> dict:
+        return to_table(self)
+
+    def with_overrides(self, **kwargs) -> SimulationConfig:
+        return replace(self, **kwargs)
+
+
+def _sequences(items, where: str) -> tuple[SequenceSpec, ...]:
+    if not isinstance(items, list) or not items:
+        raise ConfigError(f"{where}: expected at least one [[sequences]] table")
+    specs = tuple(from_table(SequenceSpec, t, f"{where}[{i}]") for i, t in enumerate(items))
+    names = [s.name for s in specs]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ConfigError(f"{where}: sequence names must be unique; repeated: {', '.join(dup)}")
+    for s in specs:
+        if not s.name or any(c in s.name for c in "/\\:") or s.name.startswith("."):
+            raise ConfigError(f"{where}: sequence name {s.name!r} is not a valid folder name")
+    return specs
+
+
+def simulation_config_from_dict(table: dict, source: str) -> SimulationConfig:
+    """Validate a parsed TOML table (``source`` names the file in errors)."""
+    table = dict(table)
+    seqs = table.pop("sequences", None)
+    if seqs is None:
+        raise ConfigError(f"{source}: no [[sequences]] given; add at least one [[sequences]] table with a name")
+    config = from_table(SimulationConfig, table, source)
+    return replace(config, sequences=_sequences(seqs, f"{source} sequences"))
+
+
+def load_simulation_config(path: str | Path) -> SimulationConfig:
+    """Load and validate a simulation preset (``configs/sim/*.toml``)."""
+    return simulation_config_from_dict(read_toml(path), str(path))

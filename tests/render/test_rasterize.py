@@ -1,0 +1,168 @@
+import cv2
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from mvpose.cameras.orthographic import OrthographicCamera
+from mvpose.render.body_mesh import BodyMesh
+from mvpose.render.edges import silhouette_edges
+from mvpose.render.rasterize import Rendering, render_silhouette
+from tests.render.conftest import pinhole_at
+from tests.render.naive_render import painter_mask, ray_cast
+
+
+def _pose_transform(rng, centre) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.random(random_state=int(rng.integers(1 << 31))).as_matrix()
+    T[:3, 3] = centre
+    return T[None]
+
+
+def _iou(a, b) -> float:
+    a, b = a > 0, b > 0
+    return (a & b).sum() / (a | b).sum()
+
+
+def test_orthographic_ellipsoid_matches_analytic_ellipse():
+    rng = np.random.default_rng(1)
+    axes = np.array([0.12, 0.07, 0.2])
+    mesh = BodyMesh.from_params([[*axes, 1.0, 1.0, 0.0, 0.0]], 48, 64)
+    T = _pose_transform(rng, [0.3, -0.2, 1.1])
+    cam = OrthographicCamera.for_azimuth(0.4, 0.2, 1.0, (160, 140))
+    scale = 300.0
+    cc = cam.R @ T[0, :3, 3]
+    cam = OrthographicCamera(cam.R, scale, (77.3 - scale * cc[0], 71.6 - scale * cc[1]), (160, 140))
+    r = render_silhouette(mesh, T, cam)
+    # analytic projected ellipse: B = top-left 2x2 of (R Q) diag(a^2) (R Q)^T
+    RQ = cam.R @ T[0, :3, :3]
+    B = (RQ @ np.diag(axes**2) @ RQ.T)[:2, :2]
+    centre = scale * (cam.R @ T[0, :3, 3])[:2] + np.array(cam.centre)
+    yy, xx = np.mgrid[0:140, 0:160]
+    q = (np.stack([xx, yy], -1) - centre) / scale
+    inside = np.einsum("...i,ij,...j->...", q, np.linalg.inv(B), q) <= 1.0
+    assert inside.sum() > 2000
+    assert _iou(r.mask, inside) > 0.98
+    assert r.mask.dtype == np.uint8 and set(np.unique(r.mask)) <= {0, 255}
+    assert np.array_equal(r.labels >= 0, r.mask > 0)
+
+
+def test_perspective_sphere_matches_analytic_disc():
+    radius = 0.15
+    mesh = BodyMesh.from_params([[radius, radius, radius, 1.0, 1.0, 0.0, 0.0]], 48, 64)
+    T = np.eye(4)
+    T[:3, 3] = [0.2, 0.1, 1.3]
+    cam = pinhole_at([3.0, -2.5, 1.8], target=[0.0, 0.0, 1.2])
+    r = render_silhouette(mesh, T[None], cam)
+    c = cam.R @ T[:3, 3] + cam.t  # sphere centre, camera frame
+    w, h = cam.size
+    yy, xx = np.mgrid[0:h, 0:w]
+    d = np.stack([xx, yy, np.ones_like(xx)], -1) @ np.linalg.inv(cam.K).T
+    cos = (d @ c) / (np.linalg.norm(d, axis=-1) * np.linalg.norm(c))
+    inside = cos >= np.cos(np.arcsin(radius / np.linalg.norm(c)))
+    assert inside.sum() > 1000
+    assert _iou(r.mask, inside) > 0.98
+
+
+@pytest.mark.parametrize("camera_name", ["pinhole", "pinhole_distorted", "ortho"])
+@pytest.mark.parametrize("pose", [0, 1, 2])
+def test_mask_matches_painter_reference(request, mesh, fk, camera_name, pose):
+    cam = request.getfixturevalue(camera_name)
+    T = fk.part_transforms[pose]
+    r = render_silhouette(mesh, T, cam)
+    ref_mask, _ = painter_mask(mesh, T, cam)
+    n_body = (ref_mask > 0).sum()
+    assert n_body > 1500
+    x0, y0, x1, y1 = r.bbox
+    assert not r.mask[:, :x0].any() and not r.mask[:, x1:].any()
+    assert not r.mask[:y0].any() and not r.mask[y1:].any()
+    disagree = (r.mask > 0) != (ref_mask > 0)
+    # cv2 fills every pixel its outline touches, so edge pixels may differ; elsewhere
+    # (> 99.5 % of the pixels required) the masks agree
+    ring = cv2.dilate(silhouette_edges(ref_mask), np.ones((3, 3), np.uint8)) > 0
+    assert disagree[~ring].mean() < 0.005
+    assert disagree[y0:y1, x0:x1].mean() < 0.05
+    assert _iou(r.mask, ref_mask) > 0.9
+
+
+@pytest.mark.parametrize("camera_name", ["pinhole", "ortho"])
+def test_depth_and_labels_match_ray_cast(request, mesh, fk, camera_name):
+    cam = request.getfixturevalue(camera_name)
+    T = fk.part_transforms[2]
+    r = render_silhouette(mesh, T, cam)
+    rng = np.random.default_rng(3)
+    rows, cols = np.nonzero(r.mask)
+    pick = rng.choice(len(rows), size=150, replace=False)
+    pixels = np.c_[cols[pick], rows[pick]].astype(np.float64)
+    ref_depth, ref_part = ray_cast(mesh, T, cam, pixels)
+    got_depth = r.depth[rows[pick], cols[pick]].astype(np.float64)
+    got_part = r.labels[rows[pick], cols[pick]]
+    hit = np.isfinite(ref_depth)
+    assert hit.mean() > 0.97  # misses only at the rim (vertex snapping to 1/256 px)
+    # vertices are snapped to 1/256 px: on steep surfaces that moves the depth by < 0.2 mm
+    np.testing.assert_allclose(got_depth[hit], ref_depth[hit], rtol=1e-5, atol=2e-4)
+    assert np.median(np.abs(got_depth[hit] - ref_depth[hit])) < 2e-5
+    # labels: the nearest part, except where two parts' surfaces are within 1 mm
+    agree = got_part[hit] == ref_part[hit]
+    assert agree.mean() > 0.97
+    # background
+    assert np.isinf(r.depth[r.mask == 0]).all() and (r.labels[r.mask == 0] == -1).all()
+
+
+def test_out_buffers_reused_and_only_bbox_cleared(mesh, fk, pinhole):
+    first = render_silhouette(mesh, fk.part_transforms[1], pinhole)
+    again = render_silhouette(mesh, fk.part_transforms[2], pinhole, out=first)
+    fresh = render_silhouette(mesh, fk.part_transforms[2], pinhole)
+    assert again.mask is first.mask and again.depth is first.depth
+    np.testing.assert_array_equal(again.mask, fresh.mask)
+    np.testing.assert_array_equal(again.labels, fresh.labels)
+    np.testing.assert_array_equal(again.depth, fresh.depth)
+    assert again.bbox == fresh.bbox
+    # a pose out of view clears the previous body completely
+    T = fk.part_transforms[2].copy()
+    T[:, :3, 3] += [0.0, 0.0, 50.0]
+    gone = render_silhouette(mesh, T, pinhole, out=again)
+    assert not gone.mask.any() and gone.bbox == (0, 0, 0, 0) and gone.n_triangles == 0
+    assert (gone.labels == -1).all() and np.isinf(gone.depth).all()
+
+
+def _flat_mesh(vertices, triangles) -> BodyMesh:
+    vertices = np.asarray(vertices, float)
+    triangles = np.asarray(triangles)
+    return BodyMesh(vertices, np.zeros(len(vertices)), triangles, np.zeros(len(triangles)), 1)
+
+
+def test_top_left_fill_rule_and_no_gaps():
+    # square with corners on pixel centres (0,0)-(4,4), split along its diagonal; with
+    # an identity orthographic camera image = world x, y.  Front-facing = negative area.
+    cam = OrthographicCamera(np.eye(3), 1.0, (0.0, 0.0), (8, 8))
+    quad = _flat_mesh([[0, 0, 1], [0, 4, 1], [4, 4, 1], [4, 0, 1]], [[0, 1, 2], [0, 2, 3]])
+    r = render_silhouette(quad, np.eye(4)[None], cam)
+    expected = np.zeros((8, 8), bool)
+    expected[0:4, 0:4] = True  # top and left edges drawn, right and bottom not
+    np.testing.assert_array_equal(r.mask > 0, expected)
+    # reversed winding is back-facing: culled
+    back = _flat_mesh([[0, 0, 1], [4, 4, 1], [0, 4, 1]], [[0, 1, 2]])
+    assert not render_silhouette(back, np.eye(4)[None], cam).mask.any()
+
+
+def test_triangles_behind_near_plane_are_rejected(mesh, fk):
+    # camera inside the torso looking out: triangles crossing z <= near are dropped, no crash
+    cam = pinhole_at(fk.part_transforms[0, 0, :3, 3] + [0.0, 0.0, 0.01], target=[5.0, 0.0, 1.2])
+    r = render_silhouette(mesh, fk.part_transforms[0], cam, near=0.05)
+    assert r.mask.shape == (480, 640)
+    zs = r.depth[r.mask > 0]
+    assert (zs > 0.05).all()
+
+
+def test_input_errors(mesh, fk, pinhole, ortho):
+    with pytest.raises(ValueError, match="part_transforms"):
+        render_silhouette(mesh, fk.part_transforms, pinhole)
+    r = render_silhouette(mesh, fk.part_transforms[0], ortho)
+    with pytest.raises(ValueError, match="image size"):
+        render_silhouette(mesh, fk.part_transforms[0], pinhole, out=r)
+    with pytest.raises(TypeError, match="camera"):
+        render_silhouette(mesh, fk.part_transforms[0], object())
+    with pytest.raises(ValueError, match="near"):
+        render_silhouette(mesh, fk.part_transforms[0], pinhole, near=0.0)
+    assert isinstance(r, Rendering) and r.size == (128, 128)
+    assert r.mask[r.crop()].any()

@@ -1,0 +1,142 @@
+import numpy as np
+import pytest
+
+from mvpose.body.superquadric import inside_outside
+from mvpose.cameras.orthographic import OrthographicCamera
+from mvpose.render.body_mesh import BodyMesh
+from mvpose.render.chamfer import chamfer_lookup
+from mvpose.render.edges import distance_transform, silhouette_edges
+from mvpose.render.rasterize import render_silhouette
+from mvpose.render.rim_vertices import ContourSampler, RimVertices, rim_vertices
+from tests.render.conftest import pinhole_at
+
+
+def _sphere(r):
+    return [r, r, r, 1.0, 1.0, 0.0, 0.0]
+
+
+def _translation(*centres) -> np.ndarray:
+    T = np.tile(np.eye(4), (len(centres), 1, 1))
+    T[:, :3, 3] = centres
+    return T
+
+
+def test_sphere_rim_is_the_orthographic_circle():
+    r, spacing = 0.1, 0.005
+    sampler = ContourSampler.from_params([_sphere(r)], spacing)
+    c = np.array([0.2, -0.1, 1.0])
+    cam = OrthographicCamera.for_azimuth(0.3, 0.4, 500.0, (200, 200))
+    rim = sampler.rim(_translation(c), cam)
+    assert len(rim) > 100
+    # on the sphere, on the limb (normal perpendicular to the view) within one grid step
+    np.testing.assert_allclose(np.linalg.norm(rim.world - c, axis=1), r, rtol=1e-9)
+    step = 1.5 * spacing / r
+    cos_view = np.abs((rim.world - c) @ cam.view_direction) / r
+    assert cos_view.max() < np.sin(step)
+    # front-facing side of the sign change
+    assert ((rim.world - c) @ cam.view_direction <= 0).all()
+    # projected: a circle of radius r * scale around the projected centre, no gaps
+    uv = cam.project(rim.world) - cam.project(c)
+    radius = np.linalg.norm(uv, axis=1)
+    assert np.all(radius <= r * cam.scale + 1e-9)
+    assert np.all(radius >= r * cam.scale * np.cos(step))
+    angles = np.sort(np.arctan2(uv[:, 1], uv[:, 0]))
+    gaps = np.diff(np.r_[angles, angles[0] + 2 * np.pi])
+    assert gaps.max() < 3 * step
+    # no duplicated points (one copy of each pole)
+    assert len(np.unique(np.round(rim.world, 12), axis=0)) == len(rim)
+
+
+def test_sphere_rim_is_the_perspective_outline():
+    r, spacing = 0.12, 0.005
+    sampler = ContourSampler.from_params([_sphere(r)], spacing)
+    c = np.array([0.3, 0.2, 1.3])
+    cam = pinhole_at([2.0, -1.5, 1.6], target=[0.0, 0.0, 1.2])
+    rim = sampler.rim(_translation(c), cam)
+    ray = rim.world - cam.centre
+    to_c = c - cam.centre
+    angle = np.arccos((ray @ to_c) / (np.linalg.norm(ray, axis=1) * np.linalg.norm(to_c)))
+    limb = np.arcsin(r / np.linalg.norm(to_c))
+    # the limb cone: angle from the centre direction = asin(r / |c - C|), up to one grid step
+    assert np.all(angle <= limb + 1e-12)
+    assert np.all(angle > limb - 2e-3)
+    assert len(rim) > 100
+
+
+def test_occluded_rim_vertices_are_removed():
+    r = 0.1
+    sampler = ContourSampler.from_params([_sphere(r), _sphere(r)], 0.005)
+    cam = OrthographicCamera.looking_at([1.0, 0.0, 0.0], scale=400.0, size=(300, 300))
+    # sphere 1 behind sphere 0, shifted sideways by 1.2 r: their outlines overlap
+    T = _translation([0.0, 0.0, 0.0], [0.5, 1.2 * r, 0.0])
+    full = sampler.rim(T, cam, silhouette_only=True)
+    partial = sampler.rim(T, cam, silhouette_only=False)
+
+    def inside_disc(rim, q):
+        uv_q = cam.project(T[q, :3, 3])
+        return np.linalg.norm(cam.project(rim.world) - uv_q, axis=1) < r * cam.scale - 1e-6
+
+    # silhouette_only: no kept vertex projects inside the other sphere's disc (in front or
+    # behind it), i.e. all lie on the outline of the union
+    for p in (0, 1):
+        assert not inside_disc(full, 1 - p)[full.part == p].any()
+    # without it, only occlusion by the volume counts: hidden parts of sphere 1 stay
+    assert inside_disc(partial, 0)[partial.part == 1].sum() > 10
+    assert len(full) < len(partial)
+    # sphere 0 (in front) keeps its whole outline without silhouette_only
+    alone = ContourSampler.from_params([_sphere(r)], 0.005).rim(T[:1], cam)
+    assert (partial.part == 0).sum() == len(alone)
+    # intersecting spheres: no kept vertex lies inside the other one
+    T2 = _translation([0.0, 0.0, 0.0], [0.05, 0.12, 0.03])
+    for silhouette_only in (False, True):
+        rim = sampler.rim(T2, cam, silhouette_only=silhouette_only)
+        for p in (0, 1):
+            other = rim.world[rim.part == p] - T2[1 - p, :3, 3]
+            assert (inside_outside(_sphere(r), other) >= 1.0 - 1e-9).all()
+
+
+@pytest.mark.parametrize("camera_name", ["pinhole", "pinhole_distorted", "ortho"])
+@pytest.mark.parametrize("pose", [0, 1, 2])
+def test_body_rim_lies_on_the_rendered_silhouette_edge(request, model, fk, camera_name, pose):
+    cam = request.getfixturevalue(camera_name)
+    sampler = request.getfixturevalue("sampler")
+    T = fk.part_transforms[pose]
+    fine = _fine_mesh(model)
+    rendering = render_silhouette(fine, T, cam)
+    edges = silhouette_edges(rendering.mask)
+    dt = distance_transform(edges)
+    rim = rim_vertices(sampler, T, cam)
+    assert isinstance(rim, RimVertices) and len(rim) > 100
+    uv = cam.project(rim.world)
+    w, h = cam.size
+    seen = (uv[:, 0] > 2) & (uv[:, 0] < w - 3) & (uv[:, 1] > 2) & (uv[:, 1] < h - 3)
+    assert seen.mean() > 0.8  # (a hand may leave the small exemplar image)
+    d = chamfer_lookup(dt, uv[seen])
+    assert d.mean() < 1.0
+    assert np.percentile(d, 95) < 2.0
+    # and the rim covers the silhouette: almost every edge pixel is near a rim vertex
+    rim_img = np.zeros_like(edges)
+    ij = np.clip(np.rint(uv[:, ::-1]).astype(int), 0, np.array(edges.shape) - 1)
+    rim_img[ij[:, 0], ij[:, 1]] = 255
+    near = distance_transform(rim_img)[edges > 0]
+    assert (near < 2.5).mean() > 0.9
+    # vertices stay on their parts (local F = 1) and world = T @ local
+    np.testing.assert_allclose(rim.moved(T).world, rim.world, atol=1e-12)
+
+
+_FINE = {}
+
+
+def _fine_mesh(model):
+    if "mesh" not in _FINE:
+        _FINE["mesh"] = BodyMesh.from_model(model, 32, 48)
+    return _FINE["mesh"]
+
+
+def test_rim_input_errors(sampler, fk):
+    with pytest.raises(ValueError, match="part_transforms"):
+        sampler.rim(fk.part_transforms, object())
+    with pytest.raises(TypeError, match="camera"):
+        sampler.rim(fk.part_transforms[0], object())
+    with pytest.raises(ValueError, match="spacing"):
+        ContourSampler.from_params([_sphere(0.1)], 0.0)
