@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 SHARED ?= ../shared
 OUT ?= out
 
-.PHONY: help install test test-fast coverage lint format bench demo clean
+.PHONY: help install test test-fast coverage lint format bench demo platform12 clean
 
 help:  ## list targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -36,6 +36,12 @@ format:  ## apply ruff formatting and fixes
 
 bench:  ## benchmarks: print time per call / per frame for each stage
 	$(BIN)/python benchmarks/run_all.py
+
+MOCAP := $(wildcard $(SHARED)/data/mocap-bandai-namco/bvh)
+
+platform12:  ## the 12-sequence simulated benchmark (mocap-driven when ../shared's takes exist)
+	$(BIN)/mvpose simulate --config configs/sim/platform12.toml --out $(OUT)/platform12 --preview -j 2 \
+		$(if $(MOCAP),--motion-bvh $(MOCAP))
 
 demo:  ## the README's main job on the embedded default data
 	bash scripts/demo.sh $(OUT)

@@ -139,3 +139,27 @@ def test_bad_presets_name_the_key(tmp_path, change, message):
     with pytest.raises(ConfigError, match=message):
         cfg = simulation_config_from_dict(TINY | change, "bad.toml")
         simulate(cfg, tmp_path, images=True)
+
+
+SHARED_BVH = (
+    __import__("pathlib").Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "mocap-bandai-namco" / "bvh"
+)
+
+
+@pytest.mark.slow
+@pytest.mark.shared_data
+@pytest.mark.skipif(not SHARED_BVH.is_dir(), reason=f"shared BVH takes not found at {SHARED_BVH}")
+def test_motion_capture_drives_the_subject_from_the_benchmark_split(tiny_config, tmp_path):
+    from mvpose.motion.takes import split_takes
+
+    benchmark, training = split_takes(SHARED_BVH)
+    cfg = dataclasses.replace(tiny_config, sequences=(dataclasses.replace(tiny_config.sequences[0], duration_s=0.3),))
+    (summary,) = simulate(cfg, tmp_path, images=True, motion_bvh=SHARED_BVH)
+    sources = summary.motion_sources[0].split("+")
+    names = {p.name for p in benchmark}
+    assert sources and all(s in names for s in sources)
+    assert not names & {p.name for p in training}
+    gt = read_pose_table(summary.path / "groundtruth.csv")
+    assert len(gt) == 6 and np.isfinite(gt.keypoints).all()
+    # Mocap motion is continuous at 20 Hz: no keypoint jumps more than 25 cm between frames.
+    assert np.abs(np.diff(gt.keypoints, axis=0)).max() < 0.25
