@@ -27,8 +27,8 @@ coverage:  ## coverage with NUMBA_DISABLE_JIT=1 so kernel bodies are measured to
 	NUMBA_DISABLE_JIT=1 $(BIN)/pytest -q -m "not slow" --cov --cov-report=term-missing:skip-covered
 
 lint:  ## ruff lint and format check
-	$(BIN)/ruff check mvpose cli tests benchmarks
-	$(BIN)/ruff format --check mvpose cli tests benchmarks
+	$(BIN)/ruff check mvpose cli tests benchmarks scripts
+	$(BIN)/ruff format --check mvpose cli tests benchmarks scripts
 
 format:  ## apply ruff formatting and fixes
 	$(BIN)/ruff check --fix mvpose cli tests benchmarks

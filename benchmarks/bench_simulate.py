@@ -23,8 +23,10 @@ def main() -> None:
             start = time.perf_counter()
             (s,) = simulate(one, Path(tmp) / "run")
             dt = time.perf_counter() - start
-            print(f"simulate {spec.name} ({s.n_persons} person(s)): {1000 * dt / s.n_frames:.1f} ms per "
-                  f"3-camera frame ({s.n_frames} frames, one process)")
+            print(
+                f"simulate {spec.name} ({s.n_persons} person(s)): {1000 * dt / s.n_frames:.1f} ms per "
+                f"3-camera frame ({s.n_frames} frames, one process)"
+            )
 
 
 if __name__ == "__main__":

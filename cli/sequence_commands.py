@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import warnings
 from pathlib import Path
 
@@ -61,7 +62,7 @@ def check_sequence(seq: Path, frame_rate: float | None, decode: bool) -> None:
                 length=len(sequence.frames),
                 label="decoding",
                 show_pos=True,
-                file=click.get_text_stream("stderr"),
+                file=sys.stderr,
             ) as bar:
                 for _ in bar:
                     pass

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 from pathlib import Path
 
@@ -102,7 +103,7 @@ def simulate_command(
         label=f"simulating {len(config.sequences)} sequence(s)",
         show_eta=True,
         show_pos=True,
-        file=click.get_text_stream("stderr"),
+        file=sys.stderr,
     ) as bar:
 
         def progress(name: str, frames: int, n: int) -> None:

@@ -350,7 +350,8 @@ def simulate(
     if motion_bvh is not None:
         from mvpose.motion.takes import split_takes
 
-        takes, _ = split_takes(motion_bvh)
+        takes, training = split_takes(motion_bvh)
+        write_motion_split(out / "motion_split.toml", motion_bvh, takes, training)
     todo, summaries = [], {}
     for i, spec in enumerate(config.sequences):
         done = out / spec.name
@@ -373,6 +374,23 @@ def simulate(
             if progress is not None:
                 progress(summary.name, summary.n_frames, summary.n_frames)
     return [summaries[i] for i in range(len(config.sequences))]
+
+
+def write_motion_split(path: Path, bvh_dir, benchmark: list[Path], training: list[Path]) -> None:
+    """Record which takes animate the benchmark and which are kept for training the motion model."""
+    from mvpose.config.toml_writer import toml_text
+    from mvpose.motion.takes import BENCHMARK_STYLES
+
+    path.write_text(
+        toml_text(
+            {
+                "bvh_dir": str(bvh_dir),
+                "rule": f"benchmark = takes whose style is one of {sorted(BENCHMARK_STYLES)}; training = the rest",
+                "benchmark": [p.name for p in benchmark],
+                "training": [p.name for p in training],
+            }
+        )
+    )
 
 
 def _indexed(config, i, out, kwargs):

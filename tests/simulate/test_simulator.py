@@ -163,3 +163,20 @@ def test_motion_capture_drives_the_subject_from_the_benchmark_split(tiny_config,
     assert len(gt) == 6 and np.isfinite(gt.keypoints).all()
     # Mocap motion is continuous at 20 Hz: no keypoint jumps more than 25 cm between frames.
     assert np.abs(np.diff(gt.keypoints, axis=0)).max() < 0.25
+
+
+def test_malformed_bvh_is_a_clear_error_from_the_command_line(tmp_path):
+    from click.testing import CliRunner
+    from mvpose_cli.main import cli
+
+    bvh_dir = tmp_path / "bvh"
+    bvh_dir.mkdir()
+    (bvh_dir / "dataset-1_wave_normal_001.bvh").write_text("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0\n")
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[[sequences]]\nname = "a"\nduration_s = 0.1\n')
+    result = CliRunner().invoke(
+        cli, ["simulate", "--config", str(cfg), "--out", str(tmp_path / "o"), "--motion-bvh", str(bvh_dir)]
+    )
+    assert result.exit_code == 1
+    assert "dataset-1_wave_normal_001.bvh" in result.output
+    assert "Traceback" not in result.output
