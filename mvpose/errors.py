@@ -22,3 +22,7 @@ class CalibrationError(MvposeError, ValueError):
 
 class SequenceError(MvposeError, ValueError):
     """A sequence folder is malformed: missing camera, unreadable video, ..."""
+
+
+class LibraryError(MvposeError, ValueError):
+    """A library file is missing, corrupt, truncated, or built for another body model or grid."""

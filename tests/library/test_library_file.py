@@ -1,0 +1,77 @@
+import h5py
+import numpy as np
+import pytest
+
+from mvpose.errors import LibraryError
+from mvpose.library.library_file import LibraryFile, fingerprint, write_library
+
+
+@pytest.fixture
+def lib_path(tmp_path):
+    rng = np.random.default_rng(0)
+    sections = {
+        "grid": {"codes": rng.integers(0, 60000, size=(1000, 3)).astype(np.uint16)},
+        "tree": {"points": rng.normal(size=(500, 2)).astype(np.float32), "empty": np.zeros((0, 2), np.int16)},
+    }
+    path = write_library(
+        tmp_path / "lib.h5",
+        sections,
+        config={"a": 1},
+        body={"name": "b"},
+        body_fingerprint="f" * 64,
+        identity_fingerprint=fingerprint({"a": 1}),
+    )
+    return path, sections
+
+
+def test_memory_mapped_read_returns_what_was_written(lib_path):
+    path, sections = lib_path
+    lib = LibraryFile.open(path, body_fingerprint="f" * 64, identity_fingerprint=fingerprint({"a": 1}), verify=True)
+    codes = lib.array("grid", "codes")
+    assert isinstance(codes, np.memmap)
+    np.testing.assert_array_equal(codes, sections["grid"]["codes"])
+    np.testing.assert_array_equal(lib.array("tree", "points"), sections["tree"]["points"])
+    assert lib.array("tree", "empty").shape == (0, 2)
+    assert lib.config == {"a": 1} and lib.sections() == {"grid": ["codes"], "tree": ["empty", "points"]}
+    with pytest.raises(LibraryError, match="no array tree/nope"):
+        lib.array("tree", "nope")
+
+
+def test_another_body_or_configuration_is_refused(lib_path):
+    path, _ = lib_path
+    with pytest.raises(LibraryError, match="built for another body model"):
+        LibraryFile.open(path, body_fingerprint="0" * 64)
+    with pytest.raises(LibraryError, match="another pose grid"):
+        LibraryFile.open(path, identity_fingerprint=fingerprint({"a": 2}))
+
+
+def test_truncated_file_is_refused(lib_path, tmp_path):
+    path, _ = lib_path
+    cut = tmp_path / "cut.h5"
+    data = path.read_bytes()
+    cut.write_bytes(data[: len(data) - 2000])
+    with pytest.raises(LibraryError, match="truncated"):
+        LibraryFile.open(cut)
+
+
+def test_corrupt_arrays_are_found_by_verification(lib_path):
+    path, _ = lib_path
+    with h5py.File(path, "r+") as f:
+        f["grid"]["codes"][0, 0] += 1
+    LibraryFile.open(path)  # structure intact: opens
+    with pytest.raises(LibraryError, match="corrupt"):
+        LibraryFile.open(path, verify=True)
+
+
+def test_not_a_library(tmp_path):
+    other = tmp_path / "x.h5"
+    with h5py.File(other, "w") as f:
+        f["a"] = np.zeros(3)
+    with pytest.raises(LibraryError, match="not an mvpose library"):
+        LibraryFile.open(other)
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"not hdf5 at all")
+    with pytest.raises(LibraryError, match="not a readable library file"):
+        LibraryFile.open(junk)
+    with pytest.raises(LibraryError, match="not found"):
+        LibraryFile.open(tmp_path / "missing.h5")
