@@ -50,6 +50,13 @@ class PoseGridConfig:
     collision_margin: float = field(default=0.05, metadata=meta(min=0.0, max=0.9))
     #: Surface sampling of the collision test (m).
     collision_spacing_m: float = field(default=0.015, metadata=meta(unit="m", min=0.002, max=0.1))
+    #: How Table 5 is crossed (docs/pose_grid.md): "crossed" takes every row as printed;
+    #: "neutral_torso_head" keeps, of the torso lean (φt, θt) and head (φh, ψh) rows, only the
+    #: value nearest the neutral pose (90°, 90°, 0°, 0°) and crosses ψt with both arms.
+    reading: str = field(default="crossed", metadata=meta(choices=("crossed", "neutral_torso_head")))
+    #: Drop duplicate straight arms: at θe = 0 the twist ψs moves no keypoint (it only turns
+    #: the hand about the arm axis), so keep one ψs (the allowed value nearest 0°) per (φs, θs).
+    dedup_straight_twist: bool = False
 
 
 @dataclass(frozen=True)
@@ -65,6 +72,10 @@ class ExemplarConfig:
     mesh_v: int = field(default=12, metadata=meta(min=4, max=64))
     #: At most this many contour points are kept per exemplar (evenly along the contour).
     max_contour_points: int = field(default=128, metadata=meta(min=8, max=4096))
+    #: Storage of the exemplar distance transforms: "uint8" (steps of 1/dt_steps_per_px px,
+    #: clipped at 255 steps) or "float32" (exact px).
+    dt_dtype: str = field(default="uint8", metadata=meta(choices=("uint8", "float32")))
+    dt_steps_per_px: int = field(default=4, metadata=meta(min=1, max=64))
 
 
 @dataclass(frozen=True)

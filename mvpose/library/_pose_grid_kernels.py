@@ -1,0 +1,112 @@
+"""Numba kernels of the pose grid (§3.4.1): left-right arm collisions, nearest allowable pose.
+
+Private: the validating wrappers are in :mod:`mvpose.library.pose_grid`.
+Kernels take contiguous arrays and scalars only; none compiles at import.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from mvpose.body._collision_kernels import _pair_collides
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def arm_pairs_collide_kernel(
+    sq,
+    radius,
+    box,
+    pts,
+    patch_centre,
+    patch_radius,
+    patch_start,
+    part_patch,
+    left_tr,
+    right_tr,
+    cand_l,
+    cand_r,
+    pairs,
+    limit,
+    out,
+):
+    """out[i, j] = left arm combo cand_l[i] collides with right arm combo cand_r[j].
+
+    left_tr, right_tr (A, 3, 4, 4): part transforms (upper arm, lower arm,
+    hand) of every arm combo in the torso frame; pairs (K, 2): part indices
+    (3..5, 6..8) of the left-right pairs tested.  Each row i writes only
+    out[i] (prange over rows).
+    """
+    for i in prange(cand_l.shape[0]):
+        tr = np.zeros((9, 4, 4))
+        a = cand_l[i]
+        for q in range(3):
+            tr[3 + q] = left_tr[a, q]
+        for j in range(cand_r.shape[0]):
+            b = cand_r[j]
+            for q in range(3):
+                tr[6 + q] = right_tr[b, q]
+            hit = False
+            for k in range(pairs.shape[0]):
+                if _pair_collides(
+                    sq, radius, box, pts, patch_centre, patch_radius, patch_start, part_patch, tr,
+                    pairs[k, 0], pairs[k, 1], limit,
+                ):  # fmt: skip
+                    hit = True
+                    break
+            out[i, j] = hit
+
+
+@njit(cache=True, nogil=True)
+def _arm_cost(arm_vals, q, out):
+    """out[a] = squared angle distance (rad^2) of arm combo a to the query arm q (4,)."""
+    for a in range(arm_vals.shape[0]):
+        s = 0.0
+        for k in range(4):
+            d = arm_vals[a, k] - q[k]
+            s += d * d
+        out[a] = s
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def nearest_pair_kernel(arm_vals, head_vals, q_head, q_left, q_right, pair_key, head_offset, row_ptr, out):
+    """Nearest allowable (head, left, right) triple per query, by squared angle distance.
+
+    arm_vals (A, 4), head_vals (H, 2) rad; q_head (M, 2), q_left/q_right (M, 4)
+    rad; pair_key (P,) = l * A + r sorted within each head segment
+    head_offset[h]:head_offset[h+1]; row_ptr (H, A + 1) start of left combo l
+    inside head h's segment.  out (M,) int64: the pair index p (global over
+    all heads), -1 when the grid is empty.  Branch and bound over left combos
+    in increasing cost: cost >= d_head + d_left + min_r d_right.
+    """
+    n_arm = arm_vals.shape[0]
+    n_head = head_vals.shape[0]
+    for m in prange(q_head.shape[0]):
+        dl = np.empty(n_arm)
+        dr = np.empty(n_arm)
+        _arm_cost(arm_vals, q_left[m], dl)
+        _arm_cost(arm_vals, q_right[m], dr)
+        order = np.argsort(dl)
+        dr_min = np.inf
+        for a in range(n_arm):
+            if dr[a] < dr_min:
+                dr_min = dr[a]
+        best = np.inf
+        best_p = -1
+        for h in range(n_head):
+            d0 = head_vals[h, 0] - q_head[m, 0]
+            d1 = head_vals[h, 1] - q_head[m, 1]
+            dh = d0 * d0 + d1 * d1
+            if dh + dl[order[0]] + dr_min >= best:
+                continue
+            for oi in range(n_arm):
+                ll = order[oi]
+                base = dh + dl[ll]
+                if base + dr_min >= best:
+                    break
+                for p in range(row_ptr[h, ll], row_ptr[h, ll + 1]):
+                    c = base + dr[pair_key[p] - ll * n_arm]
+                    if c < best:
+                        best = c
+                        best_p = p
+        out[m] = best_p
