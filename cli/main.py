@@ -14,6 +14,11 @@ from mvpose import __version__
 
 # name -> (module, attribute, one-line help shown by `mvpose --help`)
 COMMANDS: dict[str, tuple[str, str, str]] = {
+    "build-library": (
+        "mvpose_cli.library_commands",
+        "build_library_command",
+        "Build the 2D pose exemplar library (pose grid, exemplar tree) into one HDF5 file.",
+    ),
     "simulate": (
         "mvpose_cli.simulate_command",
         "simulate_command",

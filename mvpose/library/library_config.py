@@ -84,7 +84,8 @@ class TreeConfig:
 
     #: Construction: "hybrid" (appearance-based, Fig. 4) or "kmeans" (joint-angle k-means, §4.1).
     method: str = field(default="hybrid", metadata=meta(choices=("hybrid", "kmeans")))
-    #: N*: exemplars of the coarser grid grouped by appearance into the top L* levels.
+    #: N*: the most exemplars of the coarser grid grouped by appearance into the top L* levels
+    #: (a larger coarse grid is thinned evenly to N*).
     n_star: int = field(default=20000, metadata=meta(min=2, max=10_000_000))
     #: B: branching ratio of the non-leaf levels.
     branching: int = field(default=10, metadata=meta(min=2, max=1000))

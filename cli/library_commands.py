@@ -1,0 +1,108 @@
+"""``mvpose build-library``: the offline pose grid, exemplars and exemplar tree, into one HDF5 file."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import click
+from mvpose_cli.errors import user_errors
+
+
+class _StepProgress:
+    """One click progress bar per build step, with an ETA."""
+
+    def __init__(self) -> None:
+        self.bar = None
+        self.step = None
+        self.done = 0
+
+    def __call__(self, step: str, done: int, total: int) -> None:
+        if step != self.step:
+            self.close()
+            self.step = step
+            self.done = 0
+            self.bar = click.progressbar(
+                length=max(total, 1), label=f"{step:<24}", show_eta=True, show_pos=True, file=sys.stderr
+            )
+            self.bar.__enter__()
+        self.bar.update(done - self.done)
+        self.done = done
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.__exit__(None, None, None)
+            self.bar = None
+
+
+@click.command("build-library")
+@click.option(
+    "--config",
+    "config_path",
+    required=True,
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="Library preset: configs/library/tiny.toml (tests, seconds), standard.toml (real use) or "
+    "paper.toml (Table 5 with the paper's tree sizes).",
+)
+@click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path), help="The HDF5 file to write.")
+@click.option(
+    "--tree",
+    "tree_method",
+    type=click.Choice(["hybrid", "kmeans"]),
+    default=None,
+    help="Override the tree construction: the appearance-based hybrid tree (Fig. 4) or the joint-angle "
+    "k-means tree of §4.1.",
+)
+@click.option("-j", "--jobs", type=click.IntRange(min=1), default=None, help="Worker threads (default: the preset's).")
+@click.option(
+    "--body",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    help="Body model TOML (default: the generic model shipped with mvpose).",
+)
+@user_errors
+def build_library_command(
+    config_path: Path, out: Path, tree_method: str | None, jobs: int | None, body: Path | None
+) -> None:
+    """Build the 2D pose exemplar library (§3.4.1–3.4.2) into one HDF5 file.
+
+    The allowable poses of the grid (Table 5, eq. 21, collision filtering) are
+    rendered as orthographic silhouette exemplars and organised in the hybrid
+    exemplar tree; the file holds the grid, the tree, the leaf look-up table and
+    the provenance. The file appears only when the build is complete.
+
+    \b
+    Example:
+      mvpose build-library --config configs/library/tiny.toml --out out/tiny.h5
+    """
+    import dataclasses
+
+    from mvpose.body.body_model import load_body_model
+    from mvpose.library.build import build_library
+    from mvpose.library.library_config import load_library_config
+
+    config = load_library_config(config_path)
+    if tree_method is not None:
+        config = dataclasses.replace(config, tree=dataclasses.replace(config.tree, method=tree_method))
+    model = load_body_model(body)
+    progress = _StepProgress()
+    start = time.perf_counter()
+    try:
+        report = build_library(config, out, model=model, n_jobs=jobs, progress=progress)
+    finally:
+        progress.close()
+    elapsed = time.perf_counter() - start
+    s = report.grid_stats
+    click.echo(f"library {report.path} ({report.file_bytes / 1e6:.1f} MB) built in {elapsed:.1f} s")
+    click.echo(
+        f"  poses: Table 5 crossed {s.get('table5_raw', '?')}, after reading {s.get('raw', '?')}, "
+        f"after eq. 21 {s.get('after_21', '?')}, after de-dup {s.get('after_dedup', '?')}, "
+        f"after collisions {report.n_poses}"
+    )
+    click.echo(f"  tree ({config.tree.method}): N* = {report.n_coarse}, level sizes {report.level_sizes}")
+    click.echo(
+        f"  pose-to-leaf chamfer distance: mean {report.mean_leaf_distance_px:.2f} px, "
+        f"max {report.max_leaf_distance_px:.2f} px at {config.exemplars.scale_px_per_m:g} px/m"
+    )
+    click.echo("  time: " + ", ".join(f"{k} {v:.1f} s" for k, v in report.seconds.items()))

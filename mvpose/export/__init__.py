@@ -1,0 +1,1 @@
+"""Results out: TRC (Pose2Sim/OpenSim), JSON and BVH exports of estimated poses."""

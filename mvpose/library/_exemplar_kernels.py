@@ -1,0 +1,293 @@
+"""Numba kernels of the 2D pose exemplars (see :mod:`mvpose.library.exemplars`).
+
+* :func:`render_exemplars` - per pose: orthographic z-buffer silhouette, its
+  4-neighbour edge pixels, the exact Euclidean distance transform of the edges
+  (Felzenszwalb & Huttenlocher 2012, two 1-D passes on squared distances) and
+  the evenly subsampled contour points.
+* chamfer kernels - mean distance-transform value under a contour (the
+  uni-directional chamfer distance D(a -> b) of §3.4.2/§3.4.3) for blocks and
+  lists of exemplar pairs, and the bi-directional mean of both directions.
+
+Contour points are (x, y) = (column, row) int16 pixel coordinates; a
+distance transform is indexed [row, column].  No kernel compiles at import.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from mvpose.render._raster_kernels import render_orthographic
+
+_INF = 1e20
+
+
+@njit(cache=True, nogil=True)
+def _edt_1d(f, n, d, v, z):
+    """d[q] = min_p (q - p)^2 + f[p] over the finite f[p] (lower envelope of parabolas,
+    Felzenszwalb & Huttenlocher); d = _INF where every f is _INF."""
+    k = -1
+    for q in range(n):
+        if f[q] >= _INF:
+            continue
+        if k < 0:
+            k = 0
+            v[0] = q
+            z[0] = -_INF
+            z[1] = _INF
+            continue
+        p = v[k]
+        s = ((f[q] + q * q) - (f[p] + p * p)) / (2.0 * (q - p))
+        while s <= z[k]:
+            k -= 1
+            p = v[k]
+            s = ((f[q] + q * q) - (f[p] + p * p)) / (2.0 * (q - p))
+        k += 1
+        v[k] = q
+        z[k] = s
+        z[k + 1] = _INF
+    if k < 0:
+        for q in range(n):
+            d[q] = _INF
+        return
+    k = 0
+    for q in range(n):
+        while z[k + 1] < q:
+            k += 1
+        p = v[k]
+        d[q] = (q - p) * (q - p) + f[p]
+
+
+@njit(cache=True, nogil=True)
+def edge_distance_transform(edges, sq, out, q_per_px, empty_value):
+    """Exact Euclidean distance (px) of every pixel to the nearest nonzero of ``edges`` (H, W).
+
+    ``sq`` is an (H, W) float64 scratch.  ``q_per_px > 0`` stores
+    ``min(255, round(d * q_per_px))`` (a uint8 ``out``), otherwise d itself.
+    Without any edge pixel ``out`` is ``empty_value`` (quantised likewise).
+    """
+    h, w = edges.shape
+    n = max(h, w)
+    f = np.empty(n)
+    d = np.empty(n)
+    v = np.empty(n, dtype=np.int64)
+    z = np.empty(n + 1)
+    any_edge = False
+    c_lo = w
+    c_hi = -1
+    for c in range(w):  # columns without any edge pixel stay at _INF after the column pass
+        for r in range(h):
+            if edges[r, c] != 0:
+                c_lo = min(c_lo, c)
+                c_hi = max(c_hi, c)
+                break
+    for c in range(w):
+        if c < c_lo or c > c_hi:
+            for r in range(h):
+                sq[r, c] = _INF
+            continue
+        for r in range(h):
+            if edges[r, c] != 0:
+                f[r] = 0.0
+                any_edge = True
+            else:
+                f[r] = _INF
+        _edt_1d(f, h, d, v, z)
+        for r in range(h):
+            sq[r, c] = d[r]
+    for r in range(h):
+        for c in range(w):
+            f[c] = sq[r, c]
+        _edt_1d(f, w, d, v, z)
+        for c in range(w):
+            dist = np.sqrt(d[c]) if any_edge else empty_value
+            if q_per_px > 0.0:
+                out[r, c] = min(255.0, np.floor(dist * q_per_px + 0.5))
+            else:
+                out[r, c] = dist
+
+
+@njit(cache=True, nogil=True)
+def silhouette_edge_pixels(mask, bbox, edges, xs, ys):
+    """Mark mask pixels with a 4-neighbour outside the mask (image border counts as inside).
+
+    Fills ``edges`` (H, W) with 255/0 and the raster-order edge pixels into
+    ``xs``, ``ys``; returns their number.  Only ``bbox`` (x0, y0, x1, y1) can
+    hold foreground; ``edges`` must be zero outside it on entry.
+    """
+    h, w = mask.shape
+    n = 0
+    for r in range(bbox[1], bbox[3]):
+        for c in range(bbox[0], bbox[2]):
+            if mask[r, c] == 0:
+                continue
+            out = (
+                (r > 0 and mask[r - 1, c] == 0)
+                or (r < h - 1 and mask[r + 1, c] == 0)
+                or (c > 0 and mask[r, c - 1] == 0)
+                or (c < w - 1 and mask[r, c + 1] == 0)
+            )
+            if out:
+                edges[r, c] = 255
+                xs[n] = c
+                ys[n] = r
+                n += 1
+    return n
+
+
+@njit(cache=True, nogil=True)
+def subsample_contour(xs, ys, n, max_points, stamp, pts_out):
+    """Keep at most ``max_points`` of the n edge pixels, spread evenly over the contour.
+
+    All pixels when n <= max_points; otherwise, for cell sizes s = 2, 3, ...,
+    the first edge pixel (raster order) of every occupied s x s cell, with
+    the smallest s that keeps at most ``max_points`` (a contour crossing a
+    cell covers about s pixels, so the spacing is about s px everywhere).
+    ``stamp`` is an int64 scratch of at least ceil(H/2)*ceil(W/2) cells.
+    Returns the number of points written to ``pts_out`` (max_points, 2).
+    """
+    if n <= max_points:
+        for i in range(n):
+            pts_out[i, 0] = xs[i]
+            pts_out[i, 1] = ys[i]
+        return n
+    xmax = 0
+    for i in range(n):
+        xmax = max(xmax, xs[i])
+    s = 2
+    while True:
+        ncx = xmax // s + 1
+        stamp[:] = 0
+        k = 0
+        for i in range(n):
+            cell = (ys[i] // s) * ncx + xs[i] // s
+            if stamp[cell] == 0:
+                stamp[cell] = 1
+                k += 1
+        if k <= max_points:
+            stamp[:] = 0
+            k = 0
+            for i in range(n):
+                cell = (ys[i] // s) * ncx + xs[i] // s
+                if stamp[cell] == 0:
+                    stamp[cell] = 1
+                    pts_out[k, 0] = xs[i]
+                    pts_out[k, 1] = ys[i]
+                    k += 1
+            return k
+        s += 1
+
+
+@njit(cache=True, nogil=True)
+def render_exemplars(
+    local,
+    vertex_part,
+    triangles,
+    triangle_part,
+    transforms,
+    R,
+    scale,
+    cx,
+    cy,
+    max_points,
+    q_per_px,
+    empty_value,
+    want_masks,
+    want_dts,
+    masks_out,
+    dts_out,
+    pts_out,
+    counts_out,
+):
+    """Render N exemplars (transforms (N, P, 4, 4)) into masks/DTs (N, H, W) and contours.
+
+    ``pts_out`` (N, max_points, 2) int16 and ``counts_out`` (N,) receive the
+    subsampled contour of each pose.  ``masks_out``/``dts_out`` are written
+    only when ``want_masks``/``want_dts`` (pass (1, H, W) dummies otherwise).
+    """
+    h = masks_out.shape[1]
+    w = masks_out.shape[2]
+    mask = np.zeros((h, w), dtype=np.uint8)
+    labels = np.full((h, w), -1, dtype=np.int8)
+    depth = np.full((h, w), np.inf, dtype=np.float32)
+    edges = np.zeros((h, w), dtype=np.uint8)
+    sq = np.empty((h, w))
+    old = np.zeros(4, dtype=np.int64)
+    bbox = np.zeros(4, dtype=np.int64)
+    xs = np.empty(h * w, dtype=np.int64)
+    ys = np.empty(h * w, dtype=np.int64)
+    stamp = np.zeros(((h + 1) // 2) * ((w + 1) // 2), dtype=np.int64)
+    for i in range(transforms.shape[0]):
+        render_orthographic(
+            local,
+            vertex_part,
+            triangles,
+            triangle_part,
+            transforms[i],
+            R,
+            scale,
+            cx,
+            cy,
+            old,
+            mask,
+            labels,
+            depth,
+            bbox,
+        )
+        for r in range(old[1], old[3]):  # clear last edges
+            for c in range(old[0], old[2]):
+                edges[r, c] = 0
+        n = silhouette_edge_pixels(mask, bbox, edges, xs, ys)
+        counts_out[i] = subsample_contour(xs, ys, n, max_points, stamp, pts_out[i])
+        if want_masks:
+            masks_out[i] = mask
+        if want_dts:
+            edge_distance_transform(edges, sq, dts_out[i], q_per_px, empty_value)
+        old[:] = bbox
+
+
+@njit(cache=True, nogil=True)
+def _mean_under(offsets, points, a, dt, scale, empty_value):
+    """Mean of dt[y, x] * scale over the contour points of exemplar a (empty contour: empty_value)."""
+    s = 0.0
+    lo = offsets[a]
+    hi = offsets[a + 1]
+    if hi <= lo:
+        return empty_value
+    h, w = dt.shape
+    for k in range(lo, hi):
+        x = min(max(np.int64(points[k, 0]), 0), w - 1)
+        y = min(max(np.int64(points[k, 1]), 0), h - 1)
+        s += dt[y, x]
+    return s * scale / (hi - lo)
+
+
+@njit(cache=True, nogil=True)
+def directed_block(offsets_a, points_a, ia, dts_b, ib, scale_b, empty_value, out):
+    """out[r, c] = D(ia[r] -> ib[c]): mean of DT_b under the contour of a (uni-directional chamfer)."""
+    for r in range(ia.shape[0]):
+        for c in range(ib.shape[0]):
+            out[r, c] = _mean_under(offsets_a, points_a, ia[r], dts_b[ib[c]], scale_b, empty_value)
+
+
+@njit(cache=True, nogil=True)
+def symmetric_block(offsets_a, points_a, dts_a, scale_a, ia, offsets_b, points_b, dts_b, scale_b, ib, empty, out):
+    """out[r, c] = (D(a -> b) + D(b -> a)) / 2 for a = ia[r] of set A, b = ib[c] of set B."""
+    for r in range(ia.shape[0]):
+        a = ia[r]
+        for c in range(ib.shape[0]):
+            b = ib[c]
+            d1 = _mean_under(offsets_a, points_a, a, dts_b[b], scale_b, empty)
+            d2 = _mean_under(offsets_b, points_b, b, dts_a[a], scale_a, empty)
+            out[r, c] = 0.5 * (d1 + d2)
+
+
+@njit(cache=True, nogil=True)
+def symmetric_pairs(offsets_a, points_a, dts_a, scale_a, ia, offsets_b, points_b, dts_b, scale_b, ib, empty, out):
+    """out[k] = (D(ia[k] -> ib[k]) + D(ib[k] -> ia[k])) / 2 (a of set A, b of set B)."""
+    for k in range(ia.shape[0]):
+        a = ia[k]
+        b = ib[k]
+        d1 = _mean_under(offsets_a, points_a, a, dts_b[b], scale_b, empty)
+        d2 = _mean_under(offsets_b, points_b, b, dts_a[a], scale_a, empty)
+        out[k] = 0.5 * (d1 + d2)
