@@ -1,0 +1,109 @@
+"""Configuration of ``mvpose estimate`` (Appendix A.2, A.4–A.6): every parameter of the paper is a named field.
+
+``configs/estimate/paper.toml`` holds the paper's values; ``fast.toml`` a
+faster trade-off.  Lengths in cm as the paper gives them, pixels at the
+library (exemplar) scale.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mvpose.config.schema import from_table, meta, read_toml, to_table
+from mvpose.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class PreprocessConfig:
+    """§3.3, Appendix A.2."""
+
+    h_torso_cm: float = field(default=70.0, metadata=meta(unit="cm", min=0.0, max=200.0))
+    voxel_size_m: float = field(default=0.04, metadata=meta(unit="m", min=0.005, max=0.5))
+    processing_long_side_px: int = field(default=640, metadata=meta(unit="px", min=64, max=8192))
+
+
+@dataclass(frozen=True)
+class MatchingConfig:
+    """Hierarchical Bayesian exemplar matching (§3.4.3, Appendix A.4)."""
+
+    #: γ_l: grid of interest locations at tree level l (px at the library scale).
+    grid_px: tuple[int, ...] = field(default=(6, 3, 1, 1), metadata=meta(unit="px", min=1, max=64))
+    #: τ_l: threshold on the posterior (eq. 5) below which search stops at level l.
+    tau: tuple[float, ...] = field(default=(0.01, 0.016, 0.02, 0.024), metadata=meta(min=0.0, max=1.0))
+    #: u_PosHyp: non-maximum suppression of matches of the same leaf (px).
+    u_pos_hyp_px: float = field(default=2.0, metadata=meta(unit="px", min=0.0, max=100.0))
+
+
+@dataclass(frozen=True)
+class CascadeConfig:
+    """Pose selection and verification (§3.5–3.6.3, Appendix A.4)."""
+
+    u_pos_sel_cm: float = field(default=1.25, metadata=meta(unit="cm", min=0.0, max=100.0))
+    k_pos_sel: int = field(default=30000, metadata=meta(min=1, max=10_000_000))
+    u_pos_ver_ex_cm: float = field(default=1.75, metadata=meta(unit="cm", min=0.0, max=100.0))
+    k_pos_ver_ex: int = field(default=2000, metadata=meta(min=1, max=1_000_000))
+    u_pos_ver_rdr_cm: float = field(default=0.0, metadata=meta(unit="cm", min=0.0, max=100.0))
+    k_pos_ver_rdr: int = field(default=800, metadata=meta(min=1, max=100_000))
+    k_pos_ver_rdr_opt: int = field(default=50, metadata=meta(min=0, max=100_000))
+    #: Local optimisation (§3.6.3, eqs. 13–15): at most this many iterations, or ‖g‖ < epsilon.
+    opt_max_iterations: int = field(default=80, metadata=meta(min=1, max=10_000))
+    opt_epsilon: float = field(default=1e-4, metadata=meta(min=0.0, max=1.0))
+    #: μ_g, λ_g of the step-size adaptation (eqs. 14–15).
+    opt_mu: float = field(default=0.01, metadata=meta(min=0.0, max=10.0))
+    opt_lambda: float = field(default=0.9, metadata=meta(min=0.0, max=1.0))
+
+
+@dataclass(frozen=True)
+class TemporalConfig:
+    """Temporal integration (§3.7, Appendix A.5)."""
+
+    window_frames: int = field(default=50, metadata=meta(doc="T", min=1, max=10_000))
+    k_traj: int = field(default=500, metadata=meta(doc="K_traj", min=1, max=100_000))
+
+
+@dataclass(frozen=True)
+class TextureConfig:
+    """Texture model adaptation (§3.8, Appendix A.6)."""
+
+    alpha: float = field(default=0.1, metadata=meta(doc="learning rate, eqs. 18-19", min=0.0, max=1.0))
+    start_frame: int = field(default=15, metadata=meta(min=0, max=100_000))
+    r_torso_px: int = field(default=32, metadata=meta(unit="px", min=1, max=512))
+    r_head_px: int = field(default=16, metadata=meta(unit="px", min=1, max=512))
+    r_upper_arm_px: int = field(default=16, metadata=meta(unit="px", min=1, max=512))
+    r_lower_arm_px: int = field(default=16, metadata=meta(unit="px", min=1, max=512))
+    r_neck_px: int = field(default=8, metadata=meta(unit="px", min=1, max=512))
+    r_hand_px: int = field(default=8, metadata=meta(unit="px", min=1, max=512))
+
+
+@dataclass(frozen=True)
+class EstimateConfig:
+    """Everything ``mvpose estimate`` reads from its configuration file."""
+
+    mode: str = field(default="full", metadata=meta(choices=("shape-detections", "shape-predictions", "full")))
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
+    matching: MatchingConfig = field(default_factory=MatchingConfig)
+    cascade: CascadeConfig = field(default_factory=CascadeConfig)
+    temporal: TemporalConfig = field(default_factory=TemporalConfig)
+    texture: TextureConfig = field(default_factory=TextureConfig)
+
+    def to_dict(self) -> dict:
+        return to_table(self)
+
+
+def estimate_config_from_dict(table: dict, source: str) -> EstimateConfig:
+    config = from_table(EstimateConfig, table, source)
+    m = config.matching
+    if len(m.grid_px) != len(m.tau):
+        raise ConfigError(
+            f"{source}: matching.grid_px ({len(m.grid_px)} levels) and matching.tau ({len(m.tau)} levels) must "
+            "give one value per tree level"
+        )
+    return config
+
+
+def load_estimate_config(path: str | Path | None) -> EstimateConfig:
+    """Load an estimate configuration; None gives the paper's values."""
+    if path is None:
+        return EstimateConfig()
+    return estimate_config_from_dict(read_toml(path), str(path))
