@@ -1,0 +1,84 @@
+"""Numba kernels of volume carving (Laurentini 1994) and voxel re-projection (§3.3).
+
+Masks of all cameras are passed as one flat ``uint8`` array (camera images
+concatenated row-major); a look-up table ``(C, N) int64`` holds, per camera
+and voxel, the flat index of the pixel the voxel centre projects to, or -1
+when it does not land in that camera's image.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def pixel_lookup(uv, in_front, width, height, offset, out):
+    """Fill ``out`` (N,) with ``offset + row * width + col`` of the pixel containing ``uv[i]``, else -1.
+
+    ``uv`` (N, 2) pixel coordinates (centre of the top-left pixel at (0, 0));
+    ``in_front`` (N,) uint8, 0 for points behind the camera.
+    """
+    for i in range(uv.shape[0]):
+        u = uv[i, 0]
+        v = uv[i, 1]
+        if in_front[i] == 0 or not (u >= -0.5 and u < width - 0.5 and v >= -0.5 and v < height - 0.5):
+            out[i] = -1
+            continue
+        col = int(np.floor(u + 0.5))
+        row = int(np.floor(v + 0.5))
+        out[i] = offset + row * width + col
+
+
+@njit(cache=True, nogil=True)
+def carve(lookup, active, masks, min_hits, max_misses, occupancy):
+    """Set ``occupancy[v] = 1`` for active voxels that are foreground in enough cameras.
+
+    A voxel seen by ``s`` cameras (its look-up is not -1) with ``h`` foreground
+    hits is occupied when ``h >= min_hits`` and ``s - h <= max_misses``.
+    ``active`` (M,) lists the voxels to test; the others are left untouched.
+    """
+    n_cams = lookup.shape[0]
+    for k in range(active.shape[0]):
+        v = active[k]
+        misses = 0
+        hits = 0
+        for c in range(n_cams):
+            idx = lookup[c, v]
+            if idx < 0:
+                continue
+            if masks[idx] != 0:
+                hits += 1
+            else:
+                misses += 1
+                if misses > max_misses:
+                    break
+        occupancy[v] = 1 if (misses <= max_misses and hits >= min_hits) else 0
+
+
+@njit(cache=True, nogil=True)
+def splat_discs(uv, radius, x0, y0, mask):
+    """Draw a filled disc of ``radius[i]`` px at ``uv[i]`` into ``mask`` (value 255).
+
+    ``mask`` covers pixels ``x0 .. x0 + W - 1`` and ``y0 .. y0 + H - 1`` of the
+    image; pixels whose centre lies within the radius are set.
+    """
+    h = mask.shape[0]
+    w = mask.shape[1]
+    for i in range(uv.shape[0]):
+        r = radius[i]
+        if not r > 0.0:
+            continue
+        u = uv[i, 0] - x0
+        v = uv[i, 1] - y0
+        r2 = r * r
+        c0 = max(0, int(np.ceil(u - r)))
+        c1 = min(w - 1, int(np.floor(u + r)))
+        r0 = max(0, int(np.ceil(v - r)))
+        r1 = min(h - 1, int(np.floor(v + r)))
+        for row in range(r0, r1 + 1):
+            dv = row - v
+            for col in range(c0, c1 + 1):
+                du = col - u
+                if du * du + dv * dv <= r2:
+                    mask[row, col] = 255

@@ -1,0 +1,213 @@
+"""Per-camera foreground segmentation by background modelling (§3.3, Zivkovic 2004).
+
+Each camera gets a :class:`BackgroundModel`: OpenCV's adaptive Gaussian
+mixture (``cv2.createBackgroundSubtractorMOG2``, Zivkovic's method) with
+shadow detection on (shadow pixels are *not* foreground), initialised by
+feeding it an empty-scene plate and adapting online.  The plate is either the
+sequence's ``background/<camera>.png`` or, when there is none (the subject is
+in view in every frame), a plate learned from the clip by the two-pass model
+of :mod:`mvpose.preprocess.clip_background`.
+
+Work happens at a processing resolution (longest side about ``max_side``
+pixels): frames are reduced with ``cv2.resize`` (``INTER_AREA``) and the
+matching camera is ``PinholeCamera.scaled(factor)`` (same pixel-centre rule),
+so everything stays addressable in full-resolution pixels through the factor.
+Before the mixture sees a frame its global brightness is matched to the plate
+(median intensity ratio over a fixed pixel sample), so a lighting step does not
+turn the whole image into foreground.  Morphology: opening removes speckle,
+closing fills small holes, a final dilation grows the mask slightly; kernel
+sizes scale with the image (given in pixels at a 640-pixel longest side).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from mvpose.cameras.pinhole import PinholeCamera
+from mvpose.errors import ConfigError, SequenceError
+
+
+@dataclass(frozen=True)
+class SegmentationConfig:
+    """Settings of the per-camera foreground segmentation (pixel sizes are at a 640-px longest side)."""
+
+    max_side: int = 640
+    history: int = 500
+    var_threshold: float = 16.0
+    shadow_threshold: float = 0.5
+    learning_rate: float = 0.002
+    plate_feeds: int = 30
+    plate_noise: float = 2.0
+    gain_compensation: bool = True
+    open_px: int = 1
+    close_px: int = 3
+    dilate_px: int = 1
+    seed: int = 0
+
+
+def processing_factor(size: tuple[int, int], max_side: int = 640) -> float:
+    """Scale factor (<= 1) that brings an image of ``size`` (w, h) to a longest side of about ``max_side`` px."""
+    if max_side < 16:
+        raise ConfigError(f"segmentation max_side must be >= 16 pixels, got {max_side}")
+    return min(1.0, float(max_side) / float(max(size)))
+
+
+def processing_camera(camera: PinholeCamera, factor: float) -> PinholeCamera:
+    """The camera of the image reduced by ``factor`` (the camera itself for factor 1)."""
+    return camera if factor == 1.0 else camera.scaled(factor)
+
+
+def reduce_image(image: np.ndarray, camera: PinholeCamera) -> np.ndarray:
+    """``image`` resized to ``camera.size`` (INTER_AREA), unchanged when it already has that size."""
+    w, h = camera.size
+    if image.shape[:2] == (h, w):
+        return image
+    return cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
+
+
+def _disc(radius_px: float) -> np.ndarray | None:
+    r = round(radius_px)
+    if r < 1:
+        return None
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+
+
+class BackgroundModel:
+    """Foreground segmentation of one camera at its processing resolution.
+
+    ``plate`` : BGR uint8 empty-scene image at the processing size (``camera.size``).
+    :meth:`foreground` takes a full-resolution (or already reduced) BGR frame
+    and returns the uint8 mask (255 = foreground) at the processing size.
+    """
+
+    def __init__(self, camera: PinholeCamera, plate: np.ndarray, config: SegmentationConfig | None = None):
+        cfg = config or SegmentationConfig()
+        self.config = cfg
+        self.camera = camera
+        w, h = camera.size
+        if plate.shape != (h, w, 3) or plate.dtype != np.uint8:
+            raise SequenceError(
+                f"camera {camera.name}: the background plate must be a {w}x{h} BGR uint8 image, "
+                f"got {plate.shape} {plate.dtype}"
+            )
+        self.plate = np.ascontiguousarray(plate)
+        self._mog = cv2.createBackgroundSubtractorMOG2(
+            history=cfg.history, varThreshold=cfg.var_threshold, detectShadows=True
+        )
+        self._mog.setShadowThreshold(cfg.shadow_threshold)
+        rng = np.random.default_rng(cfg.seed)
+        base = self.plate.astype(np.float32)
+        for _ in range(cfg.plate_feeds):
+            noisy = base + rng.normal(0.0, cfg.plate_noise, base.shape).astype(np.float32)
+            self._mog.apply(np.clip(noisy, 0, 255).astype(np.uint8), learningRate=-1)
+        k = max(w, h) / 640.0
+        self._open = _disc(cfg.open_px * k)
+        self._close = _disc(cfg.close_px * k)
+        self._dilate = _disc(cfg.dilate_px * k)
+        grey = cv2.cvtColor(self.plate, cv2.COLOR_BGR2GRAY).ravel()
+        idx = rng.choice(grey.size, size=min(grey.size, 4000), replace=False)
+        self._sample = idx[(grey[idx] > 20) & (grey[idx] < 235)]
+        self._plate_grey = grey[self._sample].astype(np.float32)
+
+    def _compensate(self, frame: np.ndarray) -> np.ndarray:
+        if not self.config.gain_compensation or len(self._sample) < 50:
+            return frame
+        grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY).ravel()[self._sample].astype(np.float32)
+        gain = float(np.median(grey / self._plate_grey))
+        if not 0.2 < gain < 5.0 or abs(gain - 1.0) < 0.02:
+            return frame
+        return cv2.convertScaleAbs(frame, alpha=1.0 / gain)
+
+    def raw_foreground(self, frame: np.ndarray, learn: bool = True) -> np.ndarray:
+        """MOG2 label image (0 background, 127 shadow, 255 foreground) at the processing size."""
+        small = self._compensate(reduce_image(frame, self.camera))
+        rate = self.config.learning_rate if learn else 0.0
+        return self._mog.apply(small, learningRate=rate)
+
+    def foreground(self, frame: np.ndarray, learn: bool = True) -> np.ndarray:
+        """uint8 mask (255 = foreground, shadows excluded) after opening, closing and dilation."""
+        fg = self.raw_foreground(frame, learn)
+        mask = np.where(fg == 255, np.uint8(255), np.uint8(0))
+        if self._open is not None:
+            mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._open)
+        if self._close is not None:
+            mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._close)
+        if self._dilate is not None:
+            mask = cv2.dilate(mask, self._dilate)
+        return mask
+
+
+class SequenceBackground:
+    """One :class:`BackgroundModel` per camera of a sequence; use :meth:`from_sequence`.
+
+    ``cameras`` are the processing-resolution cameras, ``factors`` the scale
+    factors from full resolution, ``mode`` ``"plates"`` or ``"two-pass"``,
+    ``build_seconds`` the time spent building the model.
+    """
+
+    def __init__(self, models: list[BackgroundModel], factors: list[float], mode: str, build_seconds: float = 0.0):
+        self.models = list(models)
+        self.cameras = [m.camera for m in models]
+        self.factors = list(factors)
+        self.mode = mode
+        self.build_seconds = build_seconds
+
+    @classmethod
+    def from_plates(
+        cls, cameras: list[PinholeCamera], plates: list[np.ndarray], config: SegmentationConfig | None = None
+    ) -> SequenceBackground:
+        """Models from full-resolution cameras and their full-resolution plates."""
+        cfg = config or SegmentationConfig()
+        start = time.perf_counter()
+        factors = [processing_factor(c.size, cfg.max_side) for c in cameras]
+        small = [processing_camera(c, f) for c, f in zip(cameras, factors, strict=True)]
+        models = [BackgroundModel(c, reduce_image(p, c), cfg) for c, p in zip(small, plates, strict=True)]
+        return cls(models, factors, "plates", time.perf_counter() - start)
+
+    @classmethod
+    def from_sequence(
+        cls,
+        seq,
+        config: SegmentationConfig | None = None,
+        use_plates: bool | None = None,
+        n_samples: int = 40,
+        grid=None,
+    ) -> SequenceBackground:
+        """Background models for an opened :class:`~mvpose.sequence.Sequence`.
+
+        ``use_plates``: ``None`` uses the plates when every camera has one and
+        otherwise learns them from the clip (two-pass model over ``n_samples``
+        frames, see :mod:`mvpose.preprocess.clip_background`); ``True``
+        requires plates; ``False`` ignores them.  ``grid`` (a
+        :class:`~mvpose.preprocess.volume_carving.VoxelGrid`) is used by the
+        two-pass model; default from the cameras.
+        """
+        cfg = config or SegmentationConfig()
+        plates = [seq.background_plates[name] for name in seq.camera_names]
+        have = all(p is not None for p in plates)
+        if use_plates and not have:
+            missing = [n for n, p in zip(seq.camera_names, plates, strict=True) if p is None]
+            raise SequenceError(
+                f"{seq.path}: no background plate for camera(s) {', '.join(missing)}; add "
+                f"background/<camera>.png or let the plates be learned from the clip (use_plates=None)"
+            )
+        if have and use_plates is not False:
+            return cls.from_plates(seq.cameras, plates, cfg)
+        from mvpose.preprocess.clip_background import learn_plates
+
+        start = time.perf_counter()
+        factors = [processing_factor(c.size, cfg.max_side) for c in seq.cameras]
+        small = [processing_camera(c, f) for c, f in zip(seq.cameras, factors, strict=True)]
+        learned = learn_plates(seq, small, cfg, n_samples=n_samples, grid=grid)
+        models = [BackgroundModel(c, p, cfg) for c, p in zip(small, learned, strict=True)]
+        return cls(models, factors, "two-pass", time.perf_counter() - start)
+
+    def foreground(self, images: list[np.ndarray], learn: bool = True) -> list[np.ndarray]:
+        """One processing-size mask per camera for one frame set (full-resolution BGR images)."""
+        if len(images) != len(self.models):
+            raise ValueError(f"expected one image per camera ({len(self.models)}), got {len(images)}")
+        return [m.foreground(im, learn) for m, im in zip(self.models, images, strict=True)]

@@ -1,0 +1,263 @@
+"""Cleaned foreground masks, regions of interest, image scales, edge and distance images (§3.3, Fig. 3).
+
+The subject blob's voxels above ``h_torso`` are re-projected into every
+camera (each voxel a disc of radius ``0.6 * voxel_size * f / depth`` px,
+which covers the projected cube) and intersected with that camera's
+segmentation mask: the improved foreground mask of Fig. 3, third row, free of
+shadows, distractors and other blobs.  The voxel data also give, per camera,
+the region of interest (the blob's projected bounding box plus a margin) and
+the image scale, pixels per metre at the blob's depth (``f / depth``, full
+resolution).  The 2D pose exemplars are generated at a fixed library scale
+(px/m), so each camera's features are produced at ``factor = library_scale /
+image_scale`` times the full resolution: the cleaned mask, its silhouette
+edges (:func:`mvpose.render.edges.silhouette_edges`) and their distance
+transform (:func:`mvpose.render.edges.distance_transform`), all inside the ROI
+only.  ``CameraFeatures.camera`` is the full camera scaled by ``factor``;
+ROI pixel (r, c) is that camera's pixel (x0 + c, y0 + r).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from mvpose.cameras.pinhole import PinholeCamera
+from mvpose.preprocess import _carving_kernels as _k
+from mvpose.preprocess.background_model import SequenceBackground, reduce_image
+from mvpose.preprocess.blobs import Blob, BlobCriteria, find_blobs, select_subject
+from mvpose.preprocess.volume_carving import VolumeCarver, VoxelGrid
+from mvpose.render.edges import distance_transform, silhouette_edges
+
+#: Disc radius of a re-projected voxel, in voxel sizes (a cube's half-diagonal is 0.87; its mean half-width ~0.6).
+VOXEL_DISC = 0.6
+
+
+def reproject_voxels(
+    points: np.ndarray, voxel_size: float, camera: PinholeCamera, roi: tuple[int, int, int, int] | None = None
+) -> np.ndarray:
+    """uint8 mask (255 = covered) of voxel centres ``points`` (M, 3, world m) splatted into ``camera``.
+
+    ``roi`` (x0, y0, x1, y1) restricts the output to that pixel box (default: the whole image).
+    """
+    x0, y0, x1, y1 = roi if roi is not None else (0, 0, camera.width, camera.height)
+    mask = np.zeros((y1 - y0, x1 - x0), dtype=np.uint8)
+    p = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(p) == 0:
+        return mask
+    depth = camera.depth(p)
+    uv = np.ascontiguousarray(camera.project(p))
+    radius = np.where(depth > 1e-3, VOXEL_DISC * voxel_size * camera.fx / np.maximum(depth, 1e-3), 0.0)
+    _k.splat_discs(uv, np.ascontiguousarray(radius), float(x0), float(y0), mask)
+    return mask
+
+
+@dataclass(frozen=True, eq=False)
+class CameraFeatures:
+    """Matching features of one camera at the library scale (arrays cover ``roi`` only).
+
+    mask : uint8 cleaned foreground (255 = subject); edges : uint8 silhouette
+    edges (255); dt : float32 distance (px) to the nearest edge pixel;
+    image : BGR uint8 input image; roi : (x0, y0, x1, y1) half-open box in
+    ``camera``'s pixels; roi_full : the same box in full-resolution pixels
+    (rounded outwards); image_scale : px/m at the blob's depth at full
+    resolution; factor : ``library_scale / image_scale``, the size of these
+    images relative to full resolution; camera : the full-resolution camera
+    scaled by ``factor``; depth : camera z (m) of the blob's upper-body centroid.
+    """
+
+    name: str
+    mask: np.ndarray
+    edges: np.ndarray
+    dt: np.ndarray
+    image: np.ndarray
+    roi: tuple[int, int, int, int]
+    roi_full: tuple[int, int, int, int]
+    image_scale: float
+    factor: float
+    camera: PinholeCamera
+    depth: float
+
+    def to_full(self, pixels: np.ndarray) -> np.ndarray:
+        """ROI pixel coordinates (..., 2) (x = column, y = row) -> full-resolution pixels."""
+        p = np.asarray(pixels, dtype=np.float64) + np.array(self.roi[:2], dtype=np.float64)
+        return (p + 0.5) / self.factor - 0.5
+
+
+@dataclass(frozen=True, eq=False)
+class FrameFeatures:
+    """Pre-processing result of one frame set.
+
+    ``cameras`` holds one :class:`CameraFeatures` per camera that sees the
+    subject (``None`` for the others, and all ``None`` when no subject blob
+    was found); ``segmentation`` the processing-size masks of every camera;
+    ``blobs`` all accepted blobs; ``subject`` the selected one or ``None``;
+    ``timings`` seconds per stage.
+    """
+
+    frame: int
+    cameras: list[CameraFeatures | None]
+    segmentation: list[np.ndarray]
+    occupancy: np.ndarray
+    blobs: list[Blob]
+    subject: Blob | None
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def found(self) -> bool:
+        return self.subject is not None
+
+
+def camera_features(
+    name: str,
+    image: np.ndarray,
+    segmentation: np.ndarray,
+    seg_camera: PinholeCamera,
+    camera: PinholeCamera,
+    points: np.ndarray,
+    voxel_size: float,
+    library_scale: float,
+    margin_m: float = 0.15,
+) -> CameraFeatures | None:
+    """Features of one camera from the subject's upper voxels ``points`` (M, 3); ``None`` when out of view."""
+    centre = points.mean(axis=0)
+    depth = float(camera.depth(centre[None])[0])
+    if depth <= 0.1:
+        return None
+    image_scale = camera.fx / depth
+    factor = library_scale / image_scale
+    cam_s = camera.scaled(factor)
+    uv = cam_s.project(points[camera.depth(points) > 0.05])
+    if len(uv) == 0:
+        return None
+    pad = margin_m * library_scale
+    x0 = max(0, int(np.floor(uv[:, 0].min() - pad)))
+    y0 = max(0, int(np.floor(uv[:, 1].min() - pad)))
+    x1 = min(cam_s.width, int(np.ceil(uv[:, 0].max() + pad)) + 1)
+    y1 = min(cam_s.height, int(np.ceil(uv[:, 1].max() + pad)) + 1)
+    if x1 - x0 < 2 or y1 - y0 < 2:
+        return None
+    roi = (x0, y0, x1, y1)
+    cover = reproject_voxels(points, voxel_size, cam_s, roi)
+    # Segmentation (processing size) resampled into the ROI at the matching scale: map each ROI
+    # pixel centre to the processing image (pixel-centre rule) and sample the nearest pixel.
+    g = seg_camera.width / camera.width  # processing factor of this camera
+    sx = g / factor
+    cols = np.clip(np.floor((np.arange(x0, x1) + 0.5) * sx), 0, seg_camera.width - 1).astype(np.intp)
+    rows = np.clip(np.floor((np.arange(y0, y1) + 0.5) * sx), 0, seg_camera.height - 1).astype(np.intp)
+    seg = segmentation[np.ix_(rows, cols)]
+    mask = np.where((cover != 0) & (seg != 0), np.uint8(255), np.uint8(0))
+    edges = silhouette_edges(mask)
+    dt = distance_transform(edges)
+    full = (
+        int(np.floor((x0 + 0.5) / factor - 0.5)),
+        int(np.floor((y0 + 0.5) / factor - 0.5)),
+        int(np.ceil((x1 - 0.5) / factor - 0.5)) + 1,
+        int(np.ceil((y1 - 0.5) / factor - 0.5)) + 1,
+    )
+    full = (max(0, full[0]), max(0, full[1]), min(camera.width, full[2]), min(camera.height, full[3]))
+    crop = image[full[1] : full[3], full[0] : full[2]]
+    # The crop, resized so that its pixels line up with the ROI of the scaled camera.
+    M = np.array([[factor, 0.0, 0.5 * factor - 0.5 + factor * full[0] - x0], [0.0, factor, 0.0]])
+    M[1, 2] = 0.5 * factor - 0.5 + factor * full[1] - y0
+    scaled = cv2.warpAffine(crop, M, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return CameraFeatures(name, mask, edges, dt, scaled, roi, full, image_scale, factor, cam_s, depth)
+
+
+class Preprocessor:
+    """Stateful §3.3 pre-processing of a sequence: segmentation, carving, blobs, subject, features.
+
+    Keeps the subject's previous ground position as the tracking prior of
+    :func:`mvpose.preprocess.blobs.select_subject`; ``gate_m`` defaults to
+    ``max_speed`` (m/s) over one frame plus 0.3 m.
+    """
+
+    def __init__(
+        self,
+        background: SequenceBackground,
+        cameras: list[PinholeCamera],
+        library_scale: float,
+        grid: VoxelGrid | None = None,
+        voxel_size: float = 0.04,
+        criteria: BlobCriteria | None = None,
+        min_views: int = 2,
+        max_misses: int | None = None,
+        frame_rate: float = 25.0,
+        max_speed: float = 3.0,
+    ):
+        if not library_scale > 0:
+            raise ValueError(f"library_scale must be > 0 px/m, got {library_scale}")
+        self.background = background
+        self.cameras = list(cameras)
+        self.library_scale = float(library_scale)
+        self.grid = grid or VoxelGrid.from_cameras(background.cameras, voxel_size=voxel_size)
+        self.carver = VolumeCarver(self.grid, background.cameras, min_views=min_views, max_misses=max_misses)
+        self.criteria = criteria or BlobCriteria()
+        self.gate_m = max_speed / frame_rate + 0.3
+        self.prior_xy: np.ndarray | None = None
+
+    @classmethod
+    def from_sequence(cls, seq, library_scale: float, use_plates: bool | None = None, **kwargs) -> Preprocessor:
+        """A pre-processor for an opened sequence (plates when it has them, else the two-pass model)."""
+        background = SequenceBackground.from_sequence(seq, use_plates=use_plates)
+        kwargs.setdefault("frame_rate", seq.frame_rate)
+        return cls(background, seq.cameras, library_scale, **kwargs)
+
+    def process(self, frame: int, images: list[np.ndarray]) -> FrameFeatures:
+        """Pre-process one frame set and update the tracking prior."""
+        result = preprocess_frame(
+            frame,
+            images,
+            self.background,
+            self.carver,
+            self.cameras,
+            self.library_scale,
+            self.criteria,
+            self.prior_xy,
+            self.gate_m,
+        )
+        if result.subject is not None:
+            self.prior_xy = result.subject.ground_xy.copy()
+        return result
+
+
+def preprocess_frame(
+    frame: int,
+    images: list[np.ndarray],
+    background: SequenceBackground,
+    carver: VolumeCarver,
+    cameras: list[PinholeCamera],
+    library_scale: float,
+    criteria: BlobCriteria | None = None,
+    prior_xy: np.ndarray | None = None,
+    gate_m: float = 0.5,
+) -> FrameFeatures:
+    """§3.3 for one frame set: foreground, carving, blobs, subject selection, per-camera features.
+
+    ``images`` full-resolution BGR frames, one per camera in ``cameras``
+    order; ``library_scale`` px/m of the exemplar library.
+    """
+    crit = criteria or BlobCriteria()
+    t0 = time.perf_counter()
+    seg = background.foreground(images)
+    t1 = time.perf_counter()
+    occ = carver.carve(seg)
+    t2 = time.perf_counter()
+    blobs = find_blobs(occ, carver.grid, crit)
+    subject = select_subject(blobs, prior_xy, gate_m)
+    t3 = time.perf_counter()
+    feats: list[CameraFeatures | None] = [None] * len(cameras)
+    if subject is not None and len(subject.upper):
+        points = carver.grid.index_to_world(subject.upper)
+        for c, cam in enumerate(cameras):
+            feats[c] = camera_features(
+                cam.name, images[c], seg[c], background.cameras[c], cam, points, carver.grid.voxel_size, library_scale
+            )
+    t4 = time.perf_counter()
+    timings = {"segmentation": t1 - t0, "carving": t2 - t1, "blobs": t3 - t2, "features": t4 - t3, "total": t4 - t0}
+    return FrameFeatures(frame, feats, seg, occ, blobs, subject, timings)
+
+
+__all__ = ["CameraFeatures", "FrameFeatures", "Preprocessor", "preprocess_frame", "reduce_image", "reproject_voxels"]

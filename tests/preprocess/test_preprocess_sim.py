@@ -1,0 +1,116 @@
+"""§3.3 pre-processing on simulated sequences with ground truth (distractors, train, shadows, lighting step)."""
+
+import dataclasses
+
+import cv2
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from mvpose.preprocess.foreground_features import Preprocessor
+from mvpose.sequence import open_sequence
+from tests.preprocess.conftest import subject_silhouettes
+
+LIBRARY_SCALE = 60.0  # px/m
+
+
+def _to_full(cf, shape):
+    """Cleaned ROI mask of CameraFeatures ``cf`` resampled to the full-resolution image (nearest)."""
+    ys, xs = np.mgrid[0 : shape[0], 0 : shape[1]]
+    us = np.floor((xs + 0.5) * cf.factor).astype(int) - cf.roi[0]
+    vs = np.floor((ys + 0.5) * cf.factor).astype(int) - cf.roi[1]
+    ok = (us >= 0) & (vs >= 0) & (us < cf.mask.shape[1]) & (vs < cf.mask.shape[0])
+    out = np.zeros(shape, bool)
+    out[ok] = cf.mask[vs[ok], us[ok]] > 0
+    return out
+
+
+def _run(config, path, use_plates):
+    seq = open_sequence(path)
+    sil, gt = subject_silhouettes(config, path, seq.cameras)
+    pre = Preprocessor.from_sequence(seq, LIBRARY_SCALE, use_plates=use_plates)
+    results = [pre.process(f, images) for f, images in seq.iter_frames()]
+    seq.close()
+    return seq, pre, results, sil, gt
+
+
+def _iou(a, b):
+    return (a & b).sum() / max(1, (a | b).sum())
+
+
+@pytest.fixture(scope="module")
+def with_plates(sim_config, sim_sequence):
+    return _run(sim_config, sim_sequence, None)
+
+
+def test_cleaned_mask_matches_the_subject_above_h_torso(with_plates):
+    _, pre, results, sil, _ = with_plates
+    assert pre.background.mode == "plates"
+    for r in results:
+        assert r.found
+        for c, cf in enumerate(r.cameras):
+            full, above = sil[r.frame][c]
+            assert _iou(_to_full(cf, full.shape), above) > 0.6, (r.frame, c)
+
+
+def test_distractors_and_shadows_in_the_raw_mask_are_removed(with_plates):
+    _, _, results, sil, _ = with_plates
+    raw_total = clean_total = 0
+    for r in results:
+        for c, cf in enumerate(r.cameras):
+            full, _ = sil[r.frame][c]
+            far = ndimage.binary_dilation(full, iterations=4) == 0  # not the subject (nor its rim)
+            raw = cv2.resize(r.segmentation[c], full.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0
+            raw_total += (raw & far).sum()
+            clean_total += (_to_full(cf, full.shape) & far).sum()
+    assert raw_total > 2000  # the scene's clutter shows up in the per-camera segmentation ...
+    assert clean_total < 0.05 * raw_total  # ... and carving + blob selection removes it
+
+
+def test_subject_ground_position_is_the_root(with_plates):
+    _, _, results, _, gt = with_plates
+    err = [np.linalg.norm(r.subject.ground_xy - gt.root[r.frame][:2]) for r in results]
+    assert max(err) < 0.15
+
+
+def test_features_scale_roi_and_distance_transform(with_plates):
+    seq, _, results, _, _ = with_plates
+    r = results[-1]
+    for c, cf in enumerate(r.cameras):
+        cam = seq.cameras[c]
+        assert cf.image_scale == pytest.approx(cam.fx / cf.depth)
+        assert cf.factor * cf.image_scale == pytest.approx(LIBRARY_SCALE)
+        assert cf.camera.fx == pytest.approx(cam.fx * cf.factor)
+        x0, y0, x1, y1 = cf.roi
+        assert cf.mask.shape == cf.edges.shape == cf.dt.shape == cf.image.shape[:2] == (y1 - y0, x1 - x0)
+        # ROI pixels map back inside the full-resolution ROI
+        corners = cf.to_full(np.array([[0.0, 0.0], [x1 - x0 - 1.0, y1 - y0 - 1.0]]))
+        fx0, fy0, fx1, fy1 = cf.roi_full
+        assert np.all(corners[0] >= [fx0 - 1, fy0 - 1]) and np.all(corners[1] <= [fx1, fy1])
+        exact = ndimage.distance_transform_edt(cf.edges == 0)
+        np.testing.assert_allclose(cf.dt, exact, atol=1e-3)
+        assert set(np.unique(cf.edges)) <= {0, 255} and (cf.edges > 0).sum() > 20
+    assert set(r.timings) == {"segmentation", "carving", "blobs", "features", "total"}
+
+
+@pytest.fixture(scope="module")
+def walking(sim_config, tmp_path_factory):
+    from mvpose.simulate.simulator import simulate
+
+    spec = dataclasses.replace(sim_config.sequences[0], duration_s=2.0, activities=("walk", "wave_right"))
+    config = dataclasses.replace(sim_config, frame_rate=8.0, sequences=(spec,))
+    (summary,) = simulate(config, tmp_path_factory.mktemp("walk"), images=True)
+    return _run(config, summary.path, False)
+
+
+def test_no_plate_mode_learns_the_background_from_the_clip(walking):
+    _, pre, results, sil, gt = walking
+    assert pre.background.mode == "two-pass"
+    ious = []
+    for r in results:
+        assert r.found
+        assert np.linalg.norm(r.subject.ground_xy - gt.root[r.frame][:2]) < 0.15
+        ious.append(
+            [_iou(_to_full(cf, sil[r.frame][c][1].shape), sil[r.frame][c][1]) for c, cf in enumerate(r.cameras)]
+        )
+    assert np.all(np.median(ious, axis=0) > 0.5), np.round(ious, 2)
