@@ -1,0 +1,135 @@
+"""Numba kernels of the hierarchical exemplar matching (see :mod:`mvpose.estimate.hierarchical_matching`).
+
+All kernels run over flat candidate lists: candidate k is exemplar-tree node
+``nodes[k]`` with its anchor pixel at (xs[k], ys[k]) of the distance
+transform.  Contour offsets (dx, dy) are int32 pixels relative to the
+anchor.  No kernel compiles at import.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def chamfer_candidates(dt, offsets, points, nodes, xs, ys, penalty, out):
+    """out[k] = mean over node k's contour offsets of dt[ys[k] + dy, xs[k] + dx] (px).
+
+    A point off the image adds ``penalty``; a node without contour points gets ``penalty``.
+    """
+    h, w = dt.shape
+    for k in range(nodes.size):
+        n = nodes[k]
+        a = offsets[n]
+        b = offsets[n + 1]
+        if b <= a:
+            out[k] = penalty
+            continue
+        x0 = xs[k]
+        y0 = ys[k]
+        s = 0.0
+        for p in range(a, b):
+            x = x0 + points[p, 0]
+            y = y0 + points[p, 1]
+            if 0 <= x < w and 0 <= y < h:
+                s += dt[y, x]
+            else:
+                s += penalty
+        out[k] = s / (b - a)
+
+
+@njit(cache=True, nogil=True)
+def count_children(parents, n_children, n_shifts):
+    """Number of (child, location) candidates of the parent nodes."""
+    total = 0
+    for k in range(parents.size):
+        total += n_children[parents[k]] * n_shifts
+    return total
+
+
+@njit(cache=True, nogil=True)
+def expand_children(parents, px, py, first_child, n_children, shift, out_node, out_x, out_y, out_parent):
+    """Children of each parent candidate at the parent location plus every (sx, sy) of ``shift``.
+
+    Writes child node, x, y and the index of the parent candidate; the
+    outputs hold :func:`count_children` entries.
+    """
+    m = 0
+    ns = shift.size
+    for k in range(parents.size):
+        n = parents[k]
+        c0 = first_child[n]
+        for c in range(c0, c0 + n_children[n]):
+            for i in range(ns):
+                for j in range(ns):
+                    out_node[m] = c
+                    out_x[m] = px[k] + shift[j]
+                    out_y[m] = py[k] + shift[i]
+                    out_parent[m] = k
+                    m += 1
+
+
+@njit(cache=True, nogil=True)
+def _bin(o, width, n_bins):
+    b = int(o / width) if o > 0.0 else 0
+    return min(b, n_bins - 1)
+
+
+@njit(cache=True, nogil=True)
+def posterior_level1(obs, prior, pos, neg, width, out):
+    """Eq. 5 at level 1: 1 / (1 + p(s-)/p(s+) p(O|s-)/p(O|s+)), densities ``pos``/``neg`` binned by ``width``."""
+    ratio = (1.0 - prior) / prior
+    nb = pos.size
+    for k in range(obs.size):
+        b = _bin(obs[k], width, nb)
+        out[k] = 1.0 / (1.0 + ratio * neg[b] / pos[b])
+
+
+@njit(cache=True, nogil=True)
+def posterior_level(obs, parent_obs, parent_post, q_pp, pp, mp, mm, width, out):
+    """Eq. 5 at level l > 1 with conditional densities p(O_l | O_{l-1}, transition).
+
+    ``pp``, ``mp``, ``mm`` (B, B) [bin of O_{l-1}, bin of O_l] for the
+    transitions s+s+, s-s+ and s-s-; ``q_pp`` = p(s_l+ | s_{l-1}+).
+    """
+    nb = pp.shape[1]
+    for k in range(obs.size):
+        i = _bin(parent_obs[k], width, nb)
+        j = _bin(obs[k], width, nb)
+        p = parent_post[k]
+        num = p * pp[i, j] * q_pp
+        den = num + p * mp[i, j] * (1.0 - q_pp) + (1.0 - p) * mm[i, j]
+        out[k] = num / den if den > 0.0 else 0.0
+
+
+@njit(cache=True, nogil=True)
+def suppress_per_node(order, nodes, xs, ys, radius, keep):
+    """Greedy non-maximum suppression within each node.
+
+    ``order`` lists candidates sorted by node, then by decreasing score;
+    candidate k is dropped when an already kept candidate of the same node
+    lies within ``radius`` px in both x and y.  ``keep`` (bool) is written.
+    """
+    n = order.size
+    kept = np.empty(n, dtype=np.int64)
+    start = 0
+    while start < n:
+        node = nodes[order[start]]
+        stop = start
+        while stop < n and nodes[order[stop]] == node:
+            stop += 1
+        n_kept = 0
+        for a in range(start, stop):
+            k = order[a]
+            ok = True
+            for b in range(n_kept):
+                q = kept[b]
+                if abs(xs[k] - xs[q]) <= radius and abs(ys[k] - ys[q]) <= radius:
+                    ok = False
+                    break
+            keep[k] = ok
+            if ok:
+                kept[n_kept] = k
+                n_kept += 1
+        start = stop

@@ -1,0 +1,179 @@
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mvpose.body.body_model import load_body_model
+from mvpose.estimate import _matching_kernels as K
+from mvpose.estimate.estimate_config import MatchingConfig
+from mvpose.estimate.hierarchical_matching import (
+    HierarchicalMatcher,
+    grid_locations,
+    level_shifts,
+    matcher_from_library,
+    non_maximum_suppression,
+)
+from mvpose.library.build import build_library, open_library
+from mvpose.library.exemplar_tree import ExemplarTree
+from mvpose.library.exemplars import ExemplarRenderer, chamfer_matrix
+from mvpose.library.library_config import load_library_config
+from mvpose.render.edges import distance_transform, silhouette_edges
+from mvpose.train.matching_likelihoods import MatchingLikelihoods
+
+TINY = Path(__file__).resolve().parents[2] / "configs" / "library" / "tiny.toml"
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    config = load_library_config(TINY)
+    path = tmp_path_factory.mktemp("lib") / "tiny.h5"
+    build_library(config, path)
+    lib = open_library(path)
+    return config, lib, matcher_from_library(lib, MatchingConfig())
+
+
+def _hand_tree() -> ExemplarTree:
+    """1 root, 2 children, 4 leaves; node k's contour is the single point (k, 0) of a 5x5 exemplar."""
+    level = [1, 2, 2, 3, 3, 3, 3]
+    parent = [-1, 0, 0, 1, 1, 2, 2]
+    first_child = [1, 3, 5, 0, 0, 0, 0]
+    n_children = [2, 2, 2, 0, 0, 0, 0]
+    pts = np.array([[k % 5, 0] for k in range(7)], dtype=np.int16)
+    return ExemplarTree(
+        level, parent, first_child, n_children, [0, 0, 2, 0, 1, 2, 3], np.arange(8), pts, [0, 1, 3, 7],
+        np.arange(5), np.arange(4), np.arange(3, 7), np.zeros(4, np.float32),
+    )  # fmt: skip
+
+
+def _hand_model(rng, n_bins=8, width=0.5) -> MatchingLikelihoods:
+    def dens(*shape):
+        a = rng.uniform(0.1, 1.0, shape)
+        return a / (a.sum(axis=-1, keepdims=True) * width)
+
+    return MatchingLikelihoods(
+        width, dens(n_bins), dens(n_bins), dens(2, n_bins, n_bins), dens(2, n_bins, n_bins), dens(2, n_bins, n_bins),
+        0.05, np.array([0.05, 0.3, 0.4]), np.zeros(3), np.ones((3, 3)),
+    )  # fmt: skip
+
+
+def test_chamfer_kernel_against_brute_force():
+    rng = np.random.default_rng(0)
+    dt = rng.uniform(0, 10, (40, 50)).astype(np.float32)
+    counts = rng.integers(0, 12, 6)
+    offsets = np.r_[0, np.cumsum(counts)].astype(np.int64)
+    points = rng.integers(-15, 15, (offsets[-1], 2)).astype(np.int32)
+    nodes = rng.integers(0, 6, 300).astype(np.int64)
+    xs = rng.integers(-5, 55, 300).astype(np.int32)
+    ys = rng.integers(-5, 45, 300).astype(np.int32)
+    out = np.empty(300)
+    K.chamfer_candidates(dt, offsets, points, nodes, xs, ys, 7.5, out)
+    for k in range(300):
+        p = np.add(points[offsets[nodes[k]] : offsets[nodes[k] + 1]], [xs[k], ys[k]])
+        if len(p) == 0:
+            assert out[k] == 7.5
+            continue
+        inside = (p[:, 0] >= 0) & (p[:, 0] < 50) & (p[:, 1] >= 0) & (p[:, 1] < 40)
+        vals = np.where(inside, dt[np.clip(p[:, 1], 0, 39), np.clip(p[:, 0], 0, 49)], 7.5)
+        assert out[k] == pytest.approx(vals.mean(), rel=1e-6)
+
+
+def test_grids_shifts_and_child_expansion():
+    np.testing.assert_array_equal(level_shifts(6, 3), [-3, 0, 3])
+    np.testing.assert_array_equal(level_shifts(3, 1), [-1, 0, 1])
+    np.testing.assert_array_equal(level_shifts(1, 1), [0])
+    gx, gy = grid_locations((2, 3, 14, 9), 6)
+    assert sorted(set(gx)) == [2, 8, 14] and sorted(set(gy)) == [3, 9] and gx.size == 6
+    m = HierarchicalMatcher(_hand_tree(), (5, 5), (6, 3, 1), (0.0, 0.0, 0.0))
+    cn, cx, cy, cp = m.children_of(1, [0, 0], [10, 20], [5, 7])
+    expect = {(c, x + dx, y + dy, k) for k, (x, y) in enumerate([(10, 5), (20, 7)]) for c in (1, 2)
+              for dx in (-3, 0, 3) for dy in (-3, 0, 3)}  # fmt: skip
+    assert set(zip(cn.tolist(), cx.tolist(), cy.tolist(), cp.tolist(), strict=True)) == expect
+    assert cn.size == len(expect)
+    with pytest.raises(ValueError, match="one value per tree level"):
+        HierarchicalMatcher(_hand_tree(), (5, 5), (6, 3), (0.0, 0.0))
+
+
+def test_posterior_recursion_matches_eq5():
+    rng = np.random.default_rng(1)
+    lk = _hand_model(rng)
+    m = HierarchicalMatcher(_hand_tree(), (5, 5), (6, 3, 1), (0.0, 0.0, 0.0), likelihoods=lk)
+    o = rng.uniform(0, 5, (20, 3))
+    p1 = m.posterior(1, o[:, 0])
+    p2 = m.posterior(2, o[:, 1], o[:, 0], p1)
+    p3 = m.posterior(3, o[:, 2], o[:, 1], p2)
+
+    def b(v):
+        return min(int(v / 0.5), 7)
+
+    for k in range(20):
+        prior = lk.prior_level1
+        alpha = (1 - prior) / prior * lk.level1_neg[b(o[k, 0])] / lk.level1_pos[b(o[k, 0])]
+        post = 1 / (1 + alpha)
+        assert p1[k] == pytest.approx(post, rel=1e-12)
+        for lev, got in ((2, p2), (3, p3)):
+            i, j = b(o[k, lev - 2]), b(o[k, lev - 1])
+            q = lk.p_plus_given_plus[lev - 1]
+            den = post * lk.trans_pp[lev - 2, i, j] * q
+            alpha = (post * lk.trans_mp[lev - 2, i, j] * (1 - q) + (1 - post) * lk.trans_mm[lev - 2, i, j]) / den
+            post = 1 / (1 + alpha)
+            assert got[k] == pytest.approx(post, rel=1e-12)
+
+
+def test_nms_against_brute_force():
+    rng = np.random.default_rng(2)
+    nodes = rng.integers(0, 3, 200)
+    xs, ys = rng.integers(0, 15, 200), rng.integers(0, 15, 200)
+    score = rng.uniform(size=200)
+    keep = set(non_maximum_suppression(nodes, xs, ys, score, 2.0).tolist())
+    expect = set()
+    for k in np.argsort(-score):
+        if all(not (nodes[q] == nodes[k] and abs(xs[q] - xs[k]) <= 2 and abs(ys[q] - ys[k]) <= 2) for q in expect):
+            expect.add(int(k))
+    assert keep == expect
+
+
+def _planted(tiny, leaf, offset, size=160):
+    config, _, m = tiny
+    renderer = ExemplarRenderer(load_body_model(), config.exemplars)
+    from mvpose.library.pose_grid import PoseGrid
+
+    grid = PoseGrid.build(config.grid, load_body_model())
+    mask = renderer.masks(grid.poses([m.tree.prototype[leaf]]))[0]
+    img = np.zeros((size, size), np.uint8)
+    ox, oy = offset
+    img[oy : oy + mask.shape[0], ox : ox + mask.shape[1]] = mask
+    dt = distance_transform(silhouette_edges(img))
+    w, h = config.exemplars.width_px, config.exemplars.height_px
+    anchor = np.array([ox + (w - 1) // 2, oy + (h - 1) // 2])
+    return dt, anchor, renderer, grid
+
+
+def test_traversal_finds_planted_exemplar(tiny):
+    _, _, m = tiny
+    rng = np.random.default_rng(4)
+    leaves = m.tree.leaf_nodes
+    for leaf in rng.choice(leaves, 4, replace=False):
+        offset = rng.integers(20, 40, 2)
+        dt, anchor, renderer, grid = _planted(tiny, int(leaf), offset)
+        roi = (anchor[0] - 12, anchor[1] - 12, anchor[0] + 12, anchor[1] + 12)
+        r = m.match(dt, roi)
+        assert len(r) > 0 and r.n_survivors[-1] >= len(r)
+        top = int(r.node[0])
+        assert abs(int(r.x[0]) - anchor[0]) <= 1 and abs(int(r.y[0]) - anchor[1]) <= 1
+        protos = renderer.exemplars(grid.poses(m.tree.prototype[[top, int(leaf)]]))
+        assert top == leaf or chamfer_matrix(protos)[0, 1] < 1.0
+        assert float(r.chamfer[0]) <= 0.5
+        # the planted leaf itself is detected at its location
+        hit = (r.node == leaf) & (np.abs(r.x - anchor[0]) <= 1) & (np.abs(r.y - anchor[1]) <= 1)
+        assert hit.any()
+        np.testing.assert_allclose(r.root_xy()[0] - [r.x[0], r.y[0]], [0.5, 0.5])
+
+
+def test_match_validates_inputs(tiny):
+    _, _, m = tiny
+    with pytest.raises(ValueError, match="roi"):
+        m.match(np.zeros((50, 50), np.float32), (10, 10, 5, 20))
+    with pytest.raises(ValueError, match="2-D"):
+        m.match(np.zeros(50, np.float32), (0, 0, 5, 5))
+    r = m.match(np.full((50, 50), 30.0, np.float32), (10, 10, 30, 30))  # nothing matches
+    assert len(r) == 0 and r.n_candidates[0] > 0
