@@ -1,0 +1,100 @@
+"""Numba kernels of 3D candidate pose selection (§3.5): image→exemplar chamfer, and eq. 7 non-maximum suppression."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, types
+from numba.typed import Dict
+
+
+@njit(cache=True, nogil=True)
+def image_to_exemplar_chamfer(edge_xy, dts, dt_scale, slot, xs, ys, ax, ay, penalty, out):
+    """out[k] = mean over image edge points inside exemplar k's window of its DT (px).
+
+    edge_xy (E, 2) int32 image edge pixels (x, y); dts (U, h, w) uint8/float32
+    exemplar distance transforms in units of ``dt_scale`` px; slot (K,) the DT of
+    match k; (xs[k], ys[k]) the image position of exemplar pixel (ax, ay).
+    Matches whose window holds no edge point get ``penalty``.
+    """
+    h, w = dts.shape[1], dts.shape[2]
+    for k in range(xs.size):
+        s = 0.0
+        n = 0
+        dt = dts[slot[k]]
+        ox = xs[k] - ax
+        oy = ys[k] - ay
+        for e in range(edge_xy.shape[0]):
+            u = edge_xy[e, 0] - ox
+            v = edge_xy[e, 1] - oy
+            if 0 <= u < w and 0 <= v < h:
+                s += dt[v, u] * dt_scale
+                n += 1
+        out[k] = s / n if n > 0 else penalty
+
+
+@njit(cache=True, nogil=True)
+def _cell_key(c0, c1, c2):
+    return (c0 * 1000003 + c1) * 1000003 + c2
+
+
+@njit(cache=True, nogil=True)
+def nms_pose_distance(keypoints, threshold_m, max_keep, keep_out):
+    """Greedy non-maximum suppression with the pose distance of eq. 7.
+
+    keypoints (N, 8, 3) in rank order (best first, metres, root-aligned);
+    a candidate is kept when its mean keypoint distance to every kept pose is
+    >= threshold_m.  Kept poses are hashed by their mean keypoint s (3,) on a
+    grid of cell ``threshold_m``: since |s1 - s2| <= d_x(π1, π2), only kept
+    poses in the 27 neighbouring cells can be closer than the threshold.
+    Returns the number kept; keep_out[:n] holds their indices.
+    """
+    n = keypoints.shape[0]
+    nk = keypoints.shape[1]
+    cell = max(threshold_m, 1e-9)
+    heads = Dict.empty(key_type=types.int64, value_type=types.int64)
+    nxt = np.full(n, -1, np.int64)
+    s = np.empty((n, 3))
+    kept = 0
+    for i in range(n):
+        if kept >= max_keep:
+            break
+        for a in range(3):
+            acc = 0.0
+            for j in range(nk):
+                acc += keypoints[i, j, a]
+            s[i, a] = acc / nk
+        c0 = int(np.floor(s[i, 0] / cell))
+        c1 = int(np.floor(s[i, 1] / cell))
+        c2 = int(np.floor(s[i, 2] / cell))
+        ok = True
+        if threshold_m > 0.0:
+            for d0 in range(-1, 2):
+                for d1 in range(-1, 2):
+                    for d2 in range(-1, 2):
+                        key = _cell_key(c0 + d0, c1 + d1, c2 + d2)
+                        if key not in heads:
+                            continue
+                        m = heads[key]
+                        while m >= 0 and ok:
+                            dist = 0.0
+                            for j in range(nk):
+                                dx = keypoints[i, j, 0] - keypoints[m, j, 0]
+                                dy = keypoints[i, j, 1] - keypoints[m, j, 1]
+                                dz = keypoints[i, j, 2] - keypoints[m, j, 2]
+                                dist += np.sqrt(dx * dx + dy * dy + dz * dz)
+                            if dist / nk < threshold_m:
+                                ok = False
+                            m = nxt[m]
+                        if not ok:
+                            break
+                    if not ok:
+                        break
+                if not ok:
+                    break
+        if ok:
+            key = _cell_key(c0, c1, c2)
+            nxt[i] = heads[key] if key in heads else -1
+            heads[key] = i
+            keep_out[kept] = i
+            kept += 1
+    return kept

@@ -1,0 +1,203 @@
+"""3D candidate pose selection (§3.5): matched leaf exemplars → ranked, de-duplicated 3D poses.
+
+For every leaf exemplar matched in any camera (§3.4.3) the observation O is
+the bi-directional chamfer distance between the exemplar at its location and
+the image's foreground edges (the mean of both directions); the posterior of
+eq. 6 is shared by all poses Π_s of the exemplar, so matches are ranked by
+it and expanded into their poses in that order, over all cameras.  The poses
+are camera-relative (ψt relative to the camera); they are turned into world
+poses with the camera's azimuth seen from an approximate root (the 3D blob).
+Non-maximum suppression with the pose distance of eq. 7 (root-aligned, so
+only the articulation and the torso heading count) at u_PosSel keeps the
+K_PosSel best.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+from mvpose.body.kinematics import keypoints as body_keypoints
+from mvpose.estimate import _selection_kernels as _k
+from mvpose.estimate.camera_relative import world_pose_from_relative
+
+#: Distance (px) given to an exemplar whose window holds no image edge point.
+EMPTY_WINDOW_PENALTY_PX = 20.0
+
+
+@dataclass(frozen=True)
+class PoseCandidates:
+    """Candidate 3D poses of one frame, best first.
+
+    pose : (N, 13) world joint angles (rad; ψt in the world frame).
+    pose_id : (N,) grid pose id (camera-relative, as in the library).
+    camera : (N,) index of the camera whose match proposed the pose.
+    root_px : (N, 2) root location in that camera, full-resolution pixels.
+    leaf : (N,) leaf node of the matched exemplar.
+    chamfer : (N,) bi-directional chamfer distance O (px at library scale).
+    score : (N,) log p(π | O) of eq. 6 (or −O when no PDFs are trained).
+    """
+
+    pose: np.ndarray
+    pose_id: np.ndarray
+    camera: np.ndarray
+    root_px: np.ndarray
+    leaf: np.ndarray
+    chamfer: np.ndarray
+    score: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.pose_id.size)
+
+
+class LeafDistanceTransforms:
+    """Distance transforms of leaf exemplars, rendered on demand and kept in an LRU cache across frames."""
+
+    def __init__(self, renderer, grid, tree, capacity: int = 4096):
+        self.renderer = renderer
+        self.grid = grid
+        self.tree = tree
+        self.capacity = int(capacity)
+        self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
+        self.dt_scale = 1.0
+
+    def stack(self, leaves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(DTs (U, h, w), slot (K,)) for the leaf nodes ``leaves`` (K,)."""
+        uniq, slot = np.unique(leaves, return_inverse=True)
+        missing = [int(u) for u in uniq if int(u) not in self._cache]
+        if missing:
+            ex = self.renderer.exemplars(self.grid.poses(self.tree.prototype[np.asarray(missing)]))
+            self.dt_scale = float(ex.dt_scale)
+            for leaf, dt in zip(missing, ex.dts, strict=True):
+                self._cache[leaf] = np.ascontiguousarray(dt)
+        for u in uniq:
+            self._cache.move_to_end(int(u))
+        while len(self._cache) > self.capacity:
+            self._cache.popitem(last=False)
+        return np.ascontiguousarray(np.stack([self._cache[int(u)] for u in uniq])), slot.astype(np.int64)
+
+
+def first_level_ancestor(tree) -> np.ndarray:
+    """(n_nodes,) the level-1 node above every node (itself for level-1 nodes), as an index 0 … |S_1|-1."""
+    node = np.arange(tree.n_nodes)
+    anc = node.copy()
+    parent = np.asarray(tree.parent)
+    for _ in range(int(tree.n_levels)):
+        up = parent[anc]
+        anc = np.where(up >= 0, up, anc)
+    return anc - int(tree.level_offsets[0])
+
+
+def bidirectional_chamfer(match, features, leaf_dts: LeafDistanceTransforms, exemplar_size) -> np.ndarray:
+    """(K,) O of §3.5 for the matches of one camera: mean of exemplar→image (O_L) and image→exemplar chamfer."""
+    if len(match) == 0:
+        return np.zeros(0)
+    dts, slot = leaf_dts.stack(match.node)
+    ys, xs = np.nonzero(features.edges)
+    edge_xy = np.ascontiguousarray(np.stack([xs, ys], axis=1).astype(np.int32))
+    w, h = (int(s) for s in exemplar_size)
+    ax, ay = int(np.floor((w - 1) / 2.0)), int(np.floor((h - 1) / 2.0))
+    back = np.empty(len(match))
+    _k.image_to_exemplar_chamfer(
+        edge_xy,
+        dts,
+        float(leaf_dts.dt_scale),
+        slot,
+        match.x.astype(np.int64),
+        match.y.astype(np.int64),
+        ax,
+        ay,
+        EMPTY_WINDOW_PENALTY_PX,
+        back,
+    )
+    return 0.5 * (np.asarray(match.chamfer, np.float64) + back)
+
+
+def nms_pose_distance(keypoints: np.ndarray, threshold_cm: float, max_keep: int) -> np.ndarray:
+    """Indices kept by greedy eq. 7 non-maximum suppression (keypoints (N, 8, 3) m, best first)."""
+    kp = np.ascontiguousarray(keypoints, dtype=np.float64)
+    keep = np.empty(min(kp.shape[0], int(max_keep)), np.int64)
+    n = _k.nms_pose_distance(kp, float(threshold_cm) / 100.0, int(max_keep), keep)
+    return keep[:n]
+
+
+def select_poses(
+    matches,
+    features,
+    *,
+    tree,
+    grid,
+    model,
+    leaf_dts: LeafDistanceTransforms,
+    exemplar_size,
+    approx_root: np.ndarray,
+    pdfs=None,
+    k_pos_sel: int = 30000,
+    u_pos_sel_cm: float = 1.25,
+    max_candidates: int | None = None,
+) -> PoseCandidates:
+    """Rank the poses of all cameras' matches by eq. 6 and keep the K_PosSel best after eq. 7 NMS.
+
+    ``matches`` / ``features`` : per camera MatchResult and CameraFeatures;
+    ``approx_root`` (3,) m: the blob's upper-body centre (sets each camera's
+    azimuth for the camera-relative → world conversion); ``pdfs`` : trained
+    SelectionPdfs, or None to rank by −O.
+    """
+    ancestor = first_level_ancestor(tree)
+    leaf0 = int(tree.level_offsets[-2])  # leaves are the last level's nodes
+    leaf_offsets = np.asarray(tree.leaf_offsets)
+    rows = []
+    for c, (m, f) in enumerate(zip(matches, features, strict=True)):
+        if len(m) == 0:
+            continue
+        obs = bidirectional_chamfer(m, f, leaf_dts, exemplar_size)
+        k = m.node - leaf0
+        n_s = leaf_offsets[k + 1] - leaf_offsets[k]
+        if pdfs is None:
+            score = -obs
+        else:
+            score = pdfs.log_posterior(obs, ancestor[m.node], n_s, grid.n_poses)
+        root_px = f.to_full(m.root_xy())
+        rows.append((np.full(len(m), c), m.node, k, n_s, obs, score, root_px))
+    if not rows:
+        empty = np.zeros(0)
+        return PoseCandidates(
+            np.zeros((0, 13)),
+            empty.astype(np.int64),
+            empty.astype(np.int64),
+            np.zeros((0, 2)),
+            empty.astype(np.int64),
+            empty,
+            empty,
+        )
+    cam, node, k, n_s, obs, score, root_px = (np.concatenate(col) for col in zip(*rows, strict=True))
+    order = np.argsort(-score, kind="stable")
+    # Expand matches into their poses in rank order, until enough candidates for K_PosSel after NMS.
+    limit = int(max_candidates or 4 * k_pos_sel)
+    counts = n_s[order]
+    upto = int(np.searchsorted(np.cumsum(counts), limit)) + 1
+    order = order[:upto]
+    rep = np.repeat(order, n_s[order])
+    starts = leaf_offsets[k[order]]
+    within = np.arange(rep.size) - np.repeat(np.cumsum(n_s[order]) - n_s[order], n_s[order])
+    pose_id = np.asarray(tree.leaf_pose_ids)[np.repeat(starts, n_s[order]) + within]
+    rel = grid.poses(pose_id)
+    world = np.empty_like(rel)
+    root = np.broadcast_to(np.asarray(approx_root, np.float64), (rel.shape[0], 3))
+    for c in np.unique(cam[rep]):
+        sel = cam[rep] == c
+        world[sel] = world_pose_from_relative(rel[sel], root[sel], features[int(c)].camera)
+    kp = body_keypoints(model, world, np.zeros((world.shape[0], 3)))
+    keep = nms_pose_distance(kp, u_pos_sel_cm, k_pos_sel)
+    idx = rep[keep]
+    return PoseCandidates(
+        pose=world[keep],
+        pose_id=pose_id[keep],
+        camera=cam[idx].astype(np.int64),
+        root_px=root_px[idx],
+        leaf=node[idx].astype(np.int64),
+        chamfer=obs[idx],
+        score=score[idx],
+    )

@@ -1,0 +1,146 @@
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mvpose.body.body_model import load_body_model
+from mvpose.body.kinematics import keypoints
+from mvpose.estimate import _selection_kernels as sk
+from mvpose.estimate.camera_relative import camera_relative_pose
+from mvpose.estimate.estimate_config import MatchingConfig
+from mvpose.estimate.hierarchical_matching import matcher_from_library
+from mvpose.estimate.pose_selection import (
+    LeafDistanceTransforms,
+    first_level_ancestor,
+    nms_pose_distance,
+    select_poses,
+)
+from mvpose.library.build import build_library, open_library
+from mvpose.library.exemplar_tree import ExemplarTree
+from mvpose.library.exemplars import ExemplarRenderer
+from mvpose.library.library_config import load_library_config
+from mvpose.library.pose_grid import PoseGrid
+from mvpose.render.body_mesh import BodyMesh
+from mvpose.render.edges import silhouette_edges
+from mvpose.train.matching_likelihoods import library_scale_view, look_at_camera
+
+TINY = Path(__file__).resolve().parents[2] / "configs" / "library" / "tiny.toml"
+
+
+def _greedy_nms(kp, thr, max_keep):
+    kept = []
+    for i in range(len(kp)):
+        if len(kept) >= max_keep:
+            break
+        if all(np.linalg.norm(kp[i] - kp[j], axis=1).mean() >= thr for j in kept):
+            kept.append(i)
+    return np.array(kept)
+
+
+def test_eq7_nms_equals_brute_force_greedy():
+    rng = np.random.default_rng(0)
+    base = rng.normal(scale=0.2, size=(40, 8, 3))
+    kp = np.concatenate([base, base + rng.normal(scale=0.004, size=base.shape), base + 0.03])
+    kp = kp[rng.permutation(len(kp))]
+    for thr_cm, k in ((1.25, 1000), (5.0, 1000), (1.25, 17), (0.0, 50)):
+        np.testing.assert_array_equal(nms_pose_distance(kp, thr_cm, k), _greedy_nms(kp, thr_cm / 100, k))
+
+
+def test_image_to_exemplar_chamfer_matches_numpy():
+    rng = np.random.default_rng(1)
+    dts = rng.integers(0, 255, size=(3, 20, 24)).astype(np.uint8)
+    edges = rng.integers(0, 60, size=(50, 2)).astype(np.int32)
+    xs, ys, slot = np.array([10, 30, 200]), np.array([15, 5, 200]), np.array([0, 2, 1])
+    out = np.empty(3)
+    sk.image_to_exemplar_chamfer(edges, dts, 0.25, slot, xs, ys, 11, 9, 20.0, out)
+    for k in range(3):
+        u, v = edges[:, 0] - (xs[k] - 11), edges[:, 1] - (ys[k] - 9)
+        inside = (u >= 0) & (u < 24) & (v >= 0) & (v < 20)
+        want = dts[slot[k]][v[inside], u[inside]].mean() * 0.25 if inside.any() else 20.0
+        assert out[k] == pytest.approx(want)
+
+
+class _Features:
+    """The parts of CameraFeatures that pose selection reads."""
+
+    def __init__(self, edges, camera, offset, factor):
+        self.edges, self.camera, self._offset, self._factor = edges, camera, offset, factor
+
+    def to_full(self, px):
+        return (np.asarray(px) + self._offset + 0.5) / self._factor - 0.5
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    path = tmp_path_factory.mktemp("lib") / "tiny.h5"
+    config = load_library_config(TINY)
+    build_library(config, path)
+    lib = open_library(path)
+    model = load_body_model()
+    grid = PoseGrid.from_arrays(
+        {k: np.asarray(v) for k, v in lib.arrays("grid").items()}, __import__("json").loads(lib.attrs["grid_meta"])
+    )
+    tree = ExemplarTree.from_arrays({k: np.asarray(v) for k, v in lib.arrays("tree").items()})
+    return config, lib, model, grid, tree
+
+
+def test_true_pose_is_among_the_selected_candidates(tiny):
+    config, lib, model, grid, tree = tiny
+    matcher = matcher_from_library(lib, MatchingConfig())
+    renderer = ExemplarRenderer(model, config.exemplars)
+    leaf_dts = LeafDistanceTransforms(renderer, grid, tree)
+    mesh = BodyMesh.from_model(model, 12, 16)
+    root = np.array([0.2, -0.1, 1.1])
+    rng = np.random.default_rng(3)
+    truth_world = grid.poses(np.array([1234]))[0]
+    cams, feats, matches = [], [], []
+    # Camera azimuths on the tiny grid's 90° ψt steps, so the camera-relative truth is a grid pose.
+    for az in (0.0, 0.5 * np.pi, np.pi):
+        cam = look_at_camera(f"c{az}", root + [5 * np.cos(az), 5 * np.sin(az), 1.2], root)
+        rel = camera_relative_pose(truth_world[None], root[None], cam)[0]
+        assert np.isfinite(rel).all()
+        dt, root_xy, mask = library_scale_view(
+            mesh, model, truth_world, root, cam, config.exemplars.scale_px_per_m, 60, clutter=5, rng=rng
+        )
+        m = matcher.match(dt, (0, 0, dt.shape[1], dt.shape[0]))
+        factor = config.exemplars.scale_px_per_m / (cam.K[0, 0] / cam.depth(root[None])[0])
+        offset = (cam.project(root[None])[0] + 0.5) * factor - 0.5 - root_xy
+        cams.append(cam)
+        feats.append(_Features(silhouette_edges(mask), cam, offset, factor))
+        matches.append(m)
+    cands = select_poses(
+        matches,
+        feats,
+        tree=tree,
+        grid=grid,
+        model=model,
+        leaf_dts=leaf_dts,
+        exemplar_size=(config.exemplars.width_px, config.exemplars.height_px),
+        approx_root=root,
+        k_pos_sel=300,
+        u_pos_sel_cm=1.25,
+    )
+    assert 0 < len(cands) <= 300
+    assert np.all(np.diff(cands.score) <= 1e-12)  # ranked
+    kp_true = keypoints(model, truth_world, np.zeros(3))[0]
+    d = np.linalg.norm(keypoints(model, cands.pose, np.zeros((len(cands), 3))) - kp_true, axis=2).mean(axis=1) * 100
+    assert d.min() < 3.0, f"best candidate is {d.min():.1f} cm from the truth"
+    # The candidates' root pixels point back at the true root in their camera.
+    for c, cam in enumerate(cams):
+        sel = cands.camera == c
+        if sel.any():
+            err = np.linalg.norm(cands.root_px[sel][:5] - cam.project(root[None])[0], axis=1)
+            assert np.median(err) < 15.0
+
+
+def test_first_level_ancestors(tiny):
+    *_, tree = tiny
+    anc = first_level_ancestor(tree)
+    n1 = int(tree.level_sizes[0])
+    assert anc.min() == 0 and anc.max() == n1 - 1
+    leaf0 = int(tree.level_offsets[-2])
+    node = leaf0 + 5
+    up = node
+    while tree.parent[up] >= 0:
+        up = tree.parent[up]
+    assert anc[node] == up - int(tree.level_offsets[0])
