@@ -96,7 +96,7 @@ def test_true_pose_is_among_the_selected_candidates(tiny):
     cams, feats, matches = [], [], []
     # Camera azimuths on the tiny grid's 90° ψt steps, so the camera-relative truth is a grid pose.
     for az in (0.0, 0.5 * np.pi, np.pi):
-        cam = look_at_camera(f"c{az}", root + [5 * np.cos(az), 5 * np.sin(az), 1.2], root)
+        cam = look_at_camera(f"c{az}", root + np.array([5 * np.cos(az), 5 * np.sin(az), 1.2]), root)
         rel = camera_relative_pose(truth_world[None], root[None], cam)[0]
         assert np.isfinite(rel).all()
         dt, root_xy, mask = library_scale_view(
