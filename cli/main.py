@@ -19,6 +19,11 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
         "build_library_command",
         "Build the 2D pose exemplar library (pose grid, exemplar tree) into one HDF5 file.",
     ),
+    "fetch-demo": (
+        "mvpose_cli.fetch_command",
+        "fetch_demo_command",
+        "Fetch real demo footage (the Pose2Sim trial from PyPI) as a sequence folder.",
+    ),
     "simulate": (
         "mvpose_cli.simulate_command",
         "simulate_command",
