@@ -29,6 +29,11 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
         "simulate_command",
         "Write synthetic multi-view sequences with exact ground truth.",
     ),
+    "train": (
+        "mvpose_cli.train_command",
+        "train_command",
+        "Learn the matching likelihoods, pose-selection PDFs and transition model from labelled sequences.",
+    ),
     "check-sequence": (
         "mvpose_cli.sequence_commands",
         "check_sequence",

@@ -31,6 +31,10 @@ class MatchingConfig:
     grid_px: tuple[int, ...] = field(default=(6, 3, 1, 1), metadata=meta(unit="px", min=1, max=64))
     #: τ_l: threshold on the posterior (eq. 5) below which search stops at level l.
     tau: tuple[float, ...] = field(default=(0.01, 0.016, 0.02, 0.024), metadata=meta(min=0.0, max=1.0))
+    #: Use the level thresholds learned by `mvpose train` (kept ≥ 99 % of training paths) instead of
+    #: ``tau`` when the library holds trained likelihoods; the paper's τ_l prune everything with our
+    #: priors (docs/matching.md).
+    use_trained_tau: bool = True
     #: u_PosHyp: non-maximum suppression of matches of the same leaf (px).
     u_pos_hyp_px: float = field(default=2.0, metadata=meta(unit="px", min=0.0, max=100.0))
 

@@ -370,11 +370,20 @@ def matcher_from_library(lib, config, *, likelihoods=None, **options) -> Hierarc
 
     tree = ExemplarTree.from_arrays({k: np.asarray(v) for k, v in lib.arrays("tree").items()})
     ex = lib.config["exemplars"]
-    if likelihoods is None and lib.has("matching"):
+    if likelihoods is None:
         from mvpose.train.matching_likelihoods import MatchingLikelihoods
 
-        likelihoods = MatchingLikelihoods.from_arrays(lib.arrays("matching"))
+        if lib.has("matching"):
+            likelihoods = MatchingLikelihoods.from_arrays(lib.arrays("matching"))
+        elif lib.has("models"):  # written by `mvpose train`: flat names "matching.<key>"
+            models = lib.arrays("models")
+            sub = {k.split(".", 1)[1]: np.asarray(v) for k, v in models.items() if k.startswith("matching.")}
+            if sub:
+                likelihoods = MatchingLikelihoods.from_arrays(sub)
+    tau = config.tau
+    if likelihoods is not None and config.use_trained_tau:
+        tau = tuple(float(t) for t in likelihoods.tau_trained)
     return HierarchicalMatcher(
-        tree, (int(ex["width_px"]), int(ex["height_px"])), config.grid_px, config.tau, config.u_pos_hyp_px,
+        tree, (int(ex["width_px"]), int(ex["height_px"])), config.grid_px, tau, config.u_pos_hyp_px,
         likelihoods, **options,
     )  # fmt: skip
