@@ -59,12 +59,26 @@ def _edt_1d(f, n, d, v, z):
 
 
 @njit(cache=True, nogil=True)
-def edge_distance_transform(edges, sq, out, q_per_px, empty_value):
+def quantised_sqrt_table(n, q_per_px):
+    """(n,) uint8 ``min(255, round(sqrt(k) * q_per_px))`` for k < n: the quantised DT of a squared distance k."""
+    lut = np.empty(n, dtype=np.uint8)
+    for k in range(n):
+        lut[k] = min(255.0, np.floor(np.sqrt(k) * q_per_px + 0.5))
+    return lut
+
+
+@njit(cache=True, nogil=True)
+def edge_distance_transform(edges, sq, out, q_per_px, empty_value, lut):
     """Exact Euclidean distance (px) of every pixel to the nearest nonzero of ``edges`` (H, W).
 
     ``sq`` is an (H, W) float64 scratch.  ``q_per_px > 0`` stores
     ``min(255, round(d * q_per_px))`` (a uint8 ``out``), otherwise d itself.
     Without any edge pixel ``out`` is ``empty_value`` (quantised likewise).
+    The column pass of a binary image is two linear scans (squared distance to
+    the nearest edge pixel of the column); the row pass is the lower envelope
+    of parabolas.  Squared distances are integers, so with ``q_per_px > 0`` the
+    quantised value is looked up in ``lut`` (:func:`quantised_sqrt_table`, at
+    least (H-1)^2 + (W-1)^2 + 1 entries; identical to rounding sqrt).
     """
     h, w = edges.shape
     n = max(h, w)
@@ -72,7 +86,6 @@ def edge_distance_transform(edges, sq, out, q_per_px, empty_value):
     d = np.empty(n)
     v = np.empty(n, dtype=np.int64)
     z = np.empty(n + 1)
-    any_edge = False
     c_lo = w
     c_hi = -1
     for c in range(w):  # columns without any edge pixel stay at _INF after the column pass
@@ -81,30 +94,44 @@ def edge_distance_transform(edges, sq, out, q_per_px, empty_value):
                 c_lo = min(c_lo, c)
                 c_hi = max(c_hi, c)
                 break
+    if c_hi < 0:
+        e = min(255.0, np.floor(empty_value * q_per_px + 0.5)) if q_per_px > 0.0 else empty_value
+        for r in range(h):
+            for c in range(w):
+                out[r, c] = e
+        return
     for c in range(w):
         if c < c_lo or c > c_hi:
             for r in range(h):
                 sq[r, c] = _INF
             continue
+        last = -1
         for r in range(h):
             if edges[r, c] != 0:
-                f[r] = 0.0
-                any_edge = True
+                last = r
+                sq[r, c] = 0.0
+            elif last >= 0:
+                sq[r, c] = (r - last) * (r - last)
             else:
-                f[r] = _INF
-        _edt_1d(f, h, d, v, z)
-        for r in range(h):
-            sq[r, c] = d[r]
+                sq[r, c] = _INF
+        last = -1
+        for r in range(h - 1, -1, -1):
+            if edges[r, c] != 0:
+                last = r
+            elif last >= 0:
+                t = (last - r) * (last - r)
+                if t < sq[r, c]:
+                    sq[r, c] = t
     for r in range(h):
         for c in range(w):
             f[c] = sq[r, c]
         _edt_1d(f, w, d, v, z)
-        for c in range(w):
-            dist = np.sqrt(d[c]) if any_edge else empty_value
-            if q_per_px > 0.0:
-                out[r, c] = min(255.0, np.floor(dist * q_per_px + 0.5))
-            else:
-                out[r, c] = dist
+        if q_per_px > 0.0:
+            for c in range(w):
+                out[r, c] = lut[np.int64(d[c])]
+        else:
+            for c in range(w):
+                out[r, c] = np.sqrt(d[c])
 
 
 @njit(cache=True, nogil=True)
@@ -217,6 +244,7 @@ def render_exemplars(
     xs = np.empty(h * w, dtype=np.int64)
     ys = np.empty(h * w, dtype=np.int64)
     stamp = np.zeros(((h + 1) // 2) * ((w + 1) // 2), dtype=np.int64)
+    lut = quantised_sqrt_table((h - 1) * (h - 1) + (w - 1) * (w - 1) + 1 if q_per_px > 0.0 else 0, q_per_px)
     for i in range(transforms.shape[0]):
         render_orthographic(
             local,
@@ -242,7 +270,7 @@ def render_exemplars(
         if want_masks:
             masks_out[i] = mask
         if want_dts:
-            edge_distance_transform(edges, sq, dts_out[i], q_per_px, empty_value)
+            edge_distance_transform(edges, sq, dts_out[i], q_per_px, empty_value, lut)
         old[:] = bbox
 
 

@@ -159,6 +159,7 @@ def beam_assign(
     cand = np.empty(cap, dtype=np.int64)
     dist = np.empty(cap)
     keep = np.empty(beam, dtype=np.int64)
+    best_k = np.empty(beam)
     for q in range(nq):
         nc = n_first
         for k in range(n_first):
@@ -177,11 +178,27 @@ def beam_assign(
                     if not dup:
                         cand[nc] = node
                         nc += 1
+            # the k-th smallest distance so far bounds what can still enter the beam (k = 1 at
+            # the last level): a candidate whose first half already exceeds it is not finished
+            # (dist = inf), which keeps exactly the same beam and nearest node.
+            k_need = 1 if level == n_levels - 1 else beam
+            nb = 0
             for j in range(nc):
                 b = node_proto[cand[j]]
-                d1 = _mean_under(q_off, q_pts, q, p_dts[b], p_scale, empty)
-                d2 = _mean_under(p_off, p_pts, b, q_dts[q], q_scale, empty)
-                dist[j] = 0.5 * (d1 + d2)
+                d1 = 0.5 * _mean_under(q_off, q_pts, q, p_dts[b], p_scale, empty)
+                if nb == k_need and d1 > best_k[nb - 1]:
+                    dist[j] = np.inf
+                    continue
+                dj = d1 + 0.5 * _mean_under(p_off, p_pts, b, q_dts[q], q_scale, empty)
+                dist[j] = dj
+                if nb < k_need or dj < best_k[nb - 1]:  # insert into the sorted k best
+                    t = nb if nb < k_need else nb - 1
+                    while t > 0 and best_k[t - 1] > dj:
+                        best_k[t] = best_k[t - 1]
+                        t -= 1
+                    best_k[t] = dj
+                    if nb < k_need:
+                        nb += 1
             if level == n_levels - 1:
                 best = 0
                 for j in range(1, nc):

@@ -90,11 +90,13 @@ def cluster_exemplars(
     n_candidates: int = 24,
     prototype: str = "minimax",
     medoid_sample: int = 256,
+    progress=None,
 ) -> Clustering:
     """Partition the exemplars ``members`` (indices into ``ex``; default all) into ``n_clusters``.
 
     Distances are bi-directional chamfer distances in pixels.  With
     ``n_clusters >= len(members)`` every member is its own cluster.
+    ``progress(rounds_done)`` is called after the seeding (0) and each round.
     """
     if prototype not in ("minimax", "mean"):
         raise ValueError(f"prototype must be 'minimax' (Gavrila 2007) or 'mean', got {prototype!r}")
@@ -116,6 +118,8 @@ def cluster_exemplars(
     labels = np.empty(n, dtype=np.int64)
     dist = np.empty(n, dtype=np.float64)
     _k.kpp_init(*args, k, rng.random(k), medoids, labels, dist)
+    if progress is not None:
+        progress(0)
     radius = np.empty(k)
     new_labels = np.empty_like(labels)
     n_iter = 0
@@ -126,13 +130,15 @@ def cluster_exemplars(
         cand = _candidates(ex, m[medoids], n_candidates)
         moved = _k.reassign(*args, medoids, labels, cand, new_labels, dist)
         labels, new_labels = new_labels, labels
+        if progress is not None:
+            progress(n_iter)
         if moved == 0:
             break
     return Clustering(labels.copy(), medoids.copy(), dist.astype(np.float32), n_iter)
 
 
 def cluster_levels(
-    ex: ExemplarSet, sizes, members=None, *, seed: int = 0, **options
+    ex: ExemplarSet, sizes, members=None, *, seed: int = 0, progress=None, **options
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Bottom-up appearance hierarchy over ``members`` (Gavrila 2007, §3.4.2).
 
@@ -141,11 +147,20 @@ def cluster_levels(
     the result clusters the members, level j + 1 clusters the prototypes of
     level j.  Returns per level (labels, prototypes): labels (n_j,) of the
     items of that level, prototypes (K_j,) as indices into ``ex``.
+    ``progress(done, total)`` advances per clustering round (seeding + at
+    most ``max_iter`` rounds per level; a level that converges early jumps ahead).
     """
     items = np.ascontiguousarray(np.arange(len(ex)) if members is None else np.asarray(members).reshape(-1), np.int64)
     out = []
+    per = int(options.get("max_iter", 10)) + 1
+    total = per * len(sizes)
+    if progress is not None and total:
+        progress(0, total)
     for j, size in enumerate(sizes):
-        cl = cluster_exemplars(ex, max(1, int(size)), items, seed=seed + 7919 * j, **options)
+        tick = None if progress is None else (lambda r, j=j: progress(j * per + r + 1, total))
+        cl = cluster_exemplars(ex, max(1, int(size)), items, seed=seed + 7919 * j, progress=tick, **options)
+        if progress is not None:
+            progress((j + 1) * per, total)
         protos = items[cl.prototypes]
         out.append((cl.labels, protos))
         items = protos

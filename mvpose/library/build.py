@@ -11,6 +11,15 @@ Steps, each timed and reported through ``progress(step, done, total)``:
    exemplar; a pose seen from another camera is the same pose with ψt shifted,
    :meth:`PoseGrid.with_psi_t_shift`, so one table serves every camera pair)
    and provenance (merged configuration, body model, versions, hashes).
+
+The hybrid tree's long phases run in chunks saved as they finish in a
+:class:`~mvpose.library.chunk_store.ChunkStore` beside the output,
+``<out>.build/`` (keyed by :func:`library_identity` and the chunk size): the
+top tree, the assignment of each chunk of pose ids and the sub-trees of each
+group of S_{L*} nodes.  A build interrupted (Ctrl-C, a killed process) and
+rerun with the same configuration redoes only the missing chunks and writes
+the same library (same arrays, same content hash); the store is removed once
+the file is written.
 """
 
 from __future__ import annotations
@@ -61,6 +70,7 @@ def build_library(
     progress: Progress | None = None,
 ) -> BuildReport:
     """Build the library described by ``config`` into the HDF5 file ``out``."""
+    from mvpose.library.chunk_store import ChunkStore
     from mvpose.library.exemplar_tree import build_hybrid_tree
     from mvpose.library.exemplars import ExemplarRenderer, PoseArraySource
     from mvpose.library.pose_grid import PoseGrid
@@ -98,14 +108,18 @@ def build_library(
     renderer = ExemplarRenderer(model, config.exemplars)
     source = PoseArraySource(renderer, grid.poses, grid.n_poses)
     tree_cfg = config.tree
+    store = None
     if tree_cfg.method == "hybrid":
+        key = fingerprint({"library": library_identity(config, model), "chunk_size": config.build.chunk_size})
+        store = ChunkStore(out.with_name(out.name + ".build"), key)
         tree = build_hybrid_tree(
             source,
             coarse_ids,
             tree_cfg,
             chunk_size=config.build.chunk_size,
             n_jobs=jobs,
-            progress=lambda d, n: step("exemplar tree", d, n),
+            progress=step,
+            store=store,
         )
     else:
         from mvpose.library.angle_kmeans_tree import build_kmeans_tree, kmeans_level_sizes
@@ -119,6 +133,7 @@ def build_library(
     seconds["tree"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    step("writing", 0, 1)
     grid_arrays, grid_meta = grid.to_arrays()
     tree_arrays = tree.to_arrays()
     sections = {"grid": grid_arrays, "tree": tree_arrays}
@@ -131,6 +146,9 @@ def build_library(
         identity_fingerprint=library_identity(config, model),
         extra_attrs={"grid_meta": grid_meta, "grid_stats": grid.stats, "n_coarse": int(coarse_ids.size)},
     )
+    if store is not None:
+        store.remove()
+    step("writing", 1, 1)
     seconds["write"] = time.perf_counter() - t0
     dist = np.asarray(tree_arrays.get("pose_distance", np.array([np.nan])), dtype=np.float64)
     return BuildReport(

@@ -330,11 +330,16 @@ def beam_assign(top: TopTree, coarse: ExemplarSet, queries: ExemplarSet, beam: i
     return top.proto[out_node], out_dist
 
 
-def build_top_tree(coarse: ExemplarSet, config, *, seed=None, **options) -> tuple[list, TopTree]:
-    """Step (a): appearance hierarchy over the N* coarse exemplars (levels L*-1 ... 1)."""
+def build_top_tree(coarse: ExemplarSet, config, *, seed=None, progress=None, **options) -> tuple[list, TopTree]:
+    """Step (a): appearance hierarchy over the N* coarse exemplars (levels L*-1 ... 1).
+
+    ``progress(done, total)`` advances per clustering round (see :func:`cluster_levels`).
+    """
     n_star = len(coarse)
     sizes = level_sizes(n_star, config.branching, config.l_star)
-    hier = cluster_levels(coarse, sizes[-2::-1], seed=config.seed if seed is None else seed, **options)
+    hier = cluster_levels(
+        coarse, sizes[-2::-1], seed=config.seed if seed is None else seed, progress=progress, **options
+    )
     nodes = _Nodes()
     top_idx = np.arange(n_star)
     if hier:
@@ -351,6 +356,34 @@ def build_top_tree(coarse: ExemplarSet, config, *, seed=None, **options) -> tupl
     return [t], top
 
 
+def _top_to_arrays(t: ExemplarTree, top: TopTree) -> dict[str, np.ndarray]:
+    arrays = {f"t_{k}": v for k, v in t.to_arrays().items()}
+    for f in fields(top):
+        arrays[f"top_{f.name}"] = np.asarray(getattr(top, f.name))
+    return arrays
+
+
+def _top_from_arrays(arrays) -> tuple[ExemplarTree, TopTree]:
+    t = ExemplarTree.from_arrays({k[2:]: v for k, v in arrays.items() if k.startswith("t_")})
+    kw = {f.name: np.asarray(arrays[f"top_{f.name}"]) for f in fields(TopTree)}
+    kw["n_first"], kw["n_levels"] = int(kw["n_first"]), int(kw["n_levels"])
+    return t, TopTree(**kw)
+
+
+def _chunked(store, step: str, n: int, work, n_jobs: int, progress) -> list[dict[str, np.ndarray]]:
+    """``work(i)`` for i < n, in order; saved per chunk and resumed through ``store`` (a ChunkStore) if given."""
+    if store is not None:
+        return store.run(step, n, work, n_jobs=n_jobs, progress=progress)
+    if progress is not None:
+        progress(step, 0, n)
+    out = []
+    for r in _run([lambda i=i: work(i) for i in range(n)], n_jobs):
+        out.append(r)
+        if progress is not None:
+            progress(step, len(out), n)
+    return out
+
+
 def build_hybrid_tree(
     source,
     coarse_ids,
@@ -360,7 +393,8 @@ def build_hybrid_tree(
     hints: Callable[[np.ndarray], np.ndarray] | None = None,
     chunk_size: int = 20000,
     n_jobs: int = 1,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+    store=None,
     **options,
 ) -> ExemplarTree:
     """Build the hybrid exemplar tree of Fig. 4 (§3.4.2) over all poses of ``source``.
@@ -371,8 +405,13 @@ def build_hybrid_tree(
     (they must be allowable poses, i.e. ids of ``source``).  ``config`` :
     :class:`TreeConfig` (branching B, l_star L*, levels L, seed).
     ``hints(ids) -> (M, h)`` optional positions in ``coarse_ids`` of pose-space
-    neighbours, compared with the beam's candidates.  ``progress(done,
-    total)`` counts exemplars processed (coarse, assigned, grouped).
+    neighbours, compared with the beam's candidates.  ``progress(step, done,
+    total)`` advances per chunk of each phase ("coarse exemplars", "top tree",
+    "assignment", "sub-trees").  ``store`` : optional
+    :class:`mvpose.library.chunk_store.ChunkStore` (keyed by everything that
+    decides the tree, chunk_size included): the top tree, each chunk's
+    assignment and each group's sub-trees are saved as they finish, and a
+    rerun after an interruption redoes only the missing ones (same tree).
     ``options`` go to :func:`cluster_exemplars` (max_iter, prototype, ...).
     """
     coarse_ids = np.asarray(coarse_ids, dtype=np.int64).reshape(-1)
@@ -384,38 +423,35 @@ def build_hybrid_tree(
     if config.l_star >= config.levels:
         raise ValueError(f"tree.l_star ({config.l_star}) must be smaller than tree.levels ({config.levels})")
     n_star = coarse_ids.size
-    total = n_star + 2 * n_poses
-    done = 0
+    step = progress or (lambda _s, _d, _n: None)
 
-    def tick(k: int) -> None:
-        nonlocal done
-        done += k
-        if progress is not None:
-            progress(done, total)
-
-    coarse = render_in_chunks(source, coarse_ids, chunk_size, n_jobs)
-    (top_tree,), top = build_top_tree(coarse, config, **options)
-    tick(n_star)
+    # (a) the coarse exemplars (re-rendered on a rerun: cheap) and the top tree
+    parts = _chunks(n_star, chunk_size)
+    coarse = ExemplarSet.concatenate(
+        _chunked(None, "coarse exemplars", len(parts), lambda i: source.render(coarse_ids[parts[i]]), n_jobs, progress)
+    )
+    if store is not None and store.has("top tree", 0):
+        top_tree, top = _top_from_arrays(store.load("top tree", 0))
+        step("top tree", 1, 1)
+    else:
+        (top_tree,), top = build_top_tree(coarse, config, progress=lambda d, n: step("top tree", d, n), **options)
+        if store is not None:
+            store.save("top tree", 0, _top_to_arrays(top_tree, top))
 
     # (b) assignment of every pose's exemplar to its nearest S_{L*} exemplar
-    assigned = np.empty(n_poses, dtype=np.int64)
+    chunks = _chunks(n_poses, chunk_size)
 
-    def assign(ids):
-        ex = source.render(ids)
+    def assign(i):
+        ids = chunks[i]
         h = None if hints is None else hints(ids)
-        return ids, *beam_assign(top, coarse, ex, beam, h)
+        pos, _ = beam_assign(top, coarse, source.render(ids), beam, h)
+        return {"pos": pos.astype(np.int32 if n_star < 2**31 else np.int64)}
 
-    for ids, pos, _ in _run([lambda c=c: assign(c) for c in _chunks(n_poses, chunk_size)], n_jobs):
-        assigned[ids] = pos
-        tick(ids.size)
+    res = _chunked(store, "assignment", len(chunks), assign, n_jobs, progress)
+    assigned = np.concatenate([r["pos"] for r in res]).astype(np.int64) if res else np.zeros(0, np.int64)
     assigned[coarse_ids] = np.arange(n_star)
 
     # (c) sub-trees, (d) leaves = clusters of assigned poses at level L
-    nodes = _Nodes()  # build id of a top node = its breadth-first id in top_tree
-    lo = top_tree.level_offsets
-    for lev in range(1, top_tree.n_levels + 1):
-        sel = np.arange(lo[lev - 1], lo[lev])
-        nodes.add(lev, top_tree.parent[sel], coarse_ids[top_tree.prototype[sel]], top_tree.contours.subset(sel))
     order = np.argsort(assigned, kind="stable")
     starts = np.zeros(n_star + 1, dtype=np.int64)
     np.cumsum(np.bincount(assigned, minlength=n_star), out=starts[1:])
@@ -426,25 +462,43 @@ def build_hybrid_tree(
             groups.append((g0, g))
             g0 = g
 
-    def subtrees(g0, g1):
+    def subtrees(i):
+        """The sub-tree nodes of group i (local build ids; a top-node parent t is stored as -(t + 2))."""
+        g0, g1 = groups[i]
         ids = order[starts[g0] : starts[g1]]
         ex = source.render(ids)
-        out = []
+        local = _Nodes()
+        leaf = np.empty(ids.size, dtype=np.int64)
+        dist = np.empty(ids.size, dtype=np.float32)
         for p in range(g0, g1):
             members = np.arange(starts[p], starts[p + 1]) - starts[g0]
             hier = cluster_levels(ex, sub_sizes, members, seed=config.seed + 104729 * p, **options)
-            leaf_local = hier[0][1][hier[0][0]]
-            d = chamfer_pairs(ex, members, ex, leaf_local)
-            out.append((p, hier, members, d))
-        return ids, ex, out
+            dist[members] = chamfer_pairs(ex, members, ex, hier[0][1][hier[0][0]])
+            top_parent = -(int(top.node_of_coarse[p]) + 2)
+            leaf[members] = _hierarchy_nodes(local, hier, ex, lambda q: ids[q], config.l_star + 1, top_parent)
+        c = ContourSet.concatenate(local.contours)
+        return {
+            "pose_ids": ids, "leaf": leaf, "dist": dist, "level": np.concatenate(local.level),
+            "parent": np.concatenate(local.parent), "proto": np.concatenate(local.proto),
+            "c_offsets": c.offsets, "c_points": c.points,
+        }  # fmt: skip
 
+    res = _chunked(store, "sub-trees", len(groups), subtrees, n_jobs, progress)
+    nodes = _Nodes()  # build id of a top node = its breadth-first id in top_tree
+    lo = top_tree.level_offsets
+    for lev in range(1, top_tree.n_levels + 1):
+        sel = np.arange(lo[lev - 1], lo[lev])
+        nodes.add(lev, top_tree.parent[sel], coarse_ids[top_tree.prototype[sel]], top_tree.contours.subset(sel))
     leaf_build = np.empty(n_poses, dtype=np.int64)
     pose_distance = np.empty(n_poses, dtype=np.float32)
-    for ids, ex, out in _run([lambda a=a, b=b: subtrees(a, b) for a, b in groups], n_jobs):
-        for p, hier, members, d in out:
-            top_build = top.node_of_coarse[p]
-            leaf_of_member = _hierarchy_nodes(nodes, hier, ex, lambda q, i=ids: i[q], config.l_star + 1, top_build)
-            leaf_build[ids[members]] = leaf_of_member
-            pose_distance[ids[members]] = d
-        tick(ids.size)
+    for r in res:
+        base = nodes.n
+        par = np.asarray(r["parent"], dtype=np.int64)
+        nodes.level.append(np.asarray(r["level"], dtype=np.int64))
+        nodes.parent.append(np.where(par < 0, -par - 2, par + base))
+        nodes.proto.append(np.asarray(r["proto"], dtype=np.int64))
+        nodes.contours.append(ContourSet(r["c_offsets"], r["c_points"]))
+        nodes.n += r["level"].size
+        leaf_build[r["pose_ids"]] = r["leaf"] + base
+        pose_distance[r["pose_ids"]] = r["dist"]
     return _layout(nodes, leaf_build, pose_distance)

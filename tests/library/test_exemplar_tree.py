@@ -25,7 +25,7 @@ def library():
 def tree(library):
     src, coarse = library
     calls = []
-    t = build_hybrid_tree(src, coarse, CFG, chunk_size=200, progress=lambda d, n: calls.append((d, n)))
+    t = build_hybrid_tree(src, coarse, CFG, chunk_size=200, progress=lambda s, d, n: calls.append((s, d, n)))
     return t, calls
 
 
@@ -50,8 +50,14 @@ def test_tree_invariants(tree, library):
     # a parent's prototype is one of its children's
     for node in range(sizes[0]):
         assert t.prototype[node] in t.prototype[t.children(node)]
-    assert calls[-1] == (80 + 2 * 640, 80 + 2 * 640)
-    assert all(a[0] < b[0] for a, b in itertools.pairwise(calls))
+    # progress advances per chunk of every phase and ends at its total
+    steps = list(dict.fromkeys(c[0] for c in calls))
+    assert steps == ["coarse exemplars", "top tree", "assignment", "sub-trees"]
+    for s in steps:
+        mine = [(d, n) for name, d, n in calls if name == s]
+        assert mine[0][0] == 0 and mine[-1][0] == mine[-1][1] and len({n for _, n in mine}) == 1
+        assert all(a[0] < b[0] for a, b in itertools.pairwise(mine))
+    assert next(n for name, _, n in calls if name == "assignment") == 4  # 640 poses in chunks of 200
     assert t.contours.counts.min() > 0
 
 
