@@ -15,6 +15,7 @@ frame so that such a file fails when the sequence is opened, not mid-run.
 from __future__ import annotations
 
 import re
+from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
@@ -43,7 +44,7 @@ def natural_sort_key(name: str) -> tuple:
     return tuple((0, int(p)) if p.isdigit() else (1, p.lower()) for p in parts if p != "")
 
 
-class _FrameSourceBase:
+class _FrameSourceBase(ABC):
     """Common iteration/context-manager behaviour of the frame sources."""
 
     path: Path
@@ -52,11 +53,13 @@ class _FrameSourceBase:
     height: int
     fps: float | None
 
-    def read(self, index: int) -> np.ndarray:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def read(self, index: int) -> np.ndarray:
+        """Frame ``index`` as BGR uint8 (H, W, 3)."""
 
-    def close(self) -> None:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def close(self) -> None:
+        """Release the underlying file."""
 
     @property
     def size(self) -> tuple[int, int]:
