@@ -1,0 +1,258 @@
+"""Local pose optimisation of the best hypotheses (§3.6.3, eqs. 10–15).
+
+The pose q = (π, x) (16: 13 joint angles in radians, eq. 3 order, then the
+world root in metres) is refined by gradient descent on the average chamfer
+distance D_C of eq. 10 (pixels), with the analytic gradient of eq. 12
+(:func:`mvpose.render.chamfer.average_chamfer_and_gradient`) and the local
+step-size adaptation of Bray et al. (2007) exactly as the paper writes it:
+
+    q_{i+1} = q_i − a_i ⊗ g_i                              (eq. 13)
+    a_i     = a_{i−1} ⊗ exp(μ_g g_i ⊗ v_i)                 (eq. 14)
+    v_{i+1} = λ_g v_i + a_i ⊗ (g_i − λ_g v_i)              (eq. 15)
+
+with v_0 = 0 and a_{−1} the initial step sizes.  Sign convention: the paper's
+v is an exponential average of past *descent steps* a ⊗ g (the negative of
+Schraudolph's v = −∂q/∂log a; the Hessian-vector product H v of Bray et al.
+is replaced by v itself, as §3.6.3 says).  So g_i ⊗ v_i > 0 when the current
+gradient component agrees with the recent ones, and with μ_g > 0 that step
+size grows; it shrinks when the gradient component changes sign
+(oscillation).  Note that eq. 15 as printed mixes units (a has units of
+parameter²/px); it is implemented literally.
+
+Choices of this implementation (not fixed by the paper):
+
+* Initial step sizes (:data:`INITIAL_STEP`): 2e-3 rad²/px for the angles
+  and 2.5e-4 m²/px for the root.  At 640×480, f = 800 px, 4.5 m, the
+  gradient of eq. 12 of a pose 10° / 3 cm off is |g| ≈ 1–15 px/rad and
+  ≈ 5–40 px/m, so the first steps are ≈ 0.1–2° and ≈ 0.1–1 cm.  Chosen by a
+  scan (8 perturbed starts, 3 cameras; mean eq. 7 error 11.0 cm ->):
+  1e-3/2.5e-4: 1.6 cm, 2e-3/2.5e-4: 1.6 cm (best D_C reached earliest),
+  1e-2/1e-3: 1.8 cm, 1e-2/5e-3: 4.0 cm, 3e-2/3e-3: 4.4 cm.
+* A per-iteration trust limit (:data:`MAX_STEP`, 0.1 rad / 0.05 m per
+  component) on |a ⊗ g|: the chamfer gradient jumps where rim vertices change
+  between iterations, and one wild gradient must not throw the pose away.
+  The limit bounds the step taken, not a_i itself.
+* After each step the angles are clamped to the anatomical bounds
+  :data:`mvpose.motion.retarget.ANGLE_BOUNDS` (ψt free).
+* The rim vertices (:class:`~mvpose.render.rim_vertices.ContourSampler`)
+  are re-extracted at q_i every ``rim_every`` iterations (default 5) and
+  held fixed within the gradient of eq. 12 and in between.  Extracting the
+  rims of 3 views costs ≈ 1.8 ms, a gradient ≈ 0.13 ms, so re-extraction
+  dominates.  Measured (80 iterations, 3 views 640×480, 8 starts; mean /
+  worst final eq. 7 error; time per optimisation on a 2-core machine):
+
+  ==========  ==================  ==================  ======
+  rim_every   10° / 3 cm starts   20° / 3 cm starts   time
+  ==========  ==================  ==================  ======
+  1           1.63 / 3.21 cm      4.22 / 8.07 cm      ~120–180 ms
+  5           1.64 / 3.21 cm      4.21 / 8.06 cm      ~31 ms
+  80 (never)  1.63 / 2.96 cm      4.79 / 7.92 cm      ~11 ms
+  ==========  ==================  ==================  ======
+
+  With ``rim_every > 1`` the D_C of an iteration may be scored with the rims
+  of an earlier pose; the kept best is therefore re-scored with its own rims
+  at the end (``d_c_end`` is eq. 10 at the returned pose), and the start is
+  returned if that is not better than D_C at the start.
+* The best q seen (lowest D_C) is returned.
+
+Termination: ``config.opt_max_iterations`` gradient evaluations, or
+‖g_i‖ < ``config.opt_epsilon`` (the Euclidean norm of the 16-vector, mixed
+px/rad and px/m as eq. 12 gives it); a view set without any rim vertex
+(D_C = inf) stops at once and is reported as not converged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mvpose.body.kinematics import forward_kinematics
+from mvpose.estimate.estimate_config import CascadeConfig
+from mvpose.motion.retarget import ANGLE_BOUNDS
+from mvpose.render.chamfer import average_chamfer, average_chamfer_and_gradient
+
+N_Q = 16
+#: Initial step sizes a_{−1} (13 angles: rad²/px, 3 root: m²/px), so that a ⊗ g is in rad / m.
+INITIAL_STEP = np.concatenate([np.full(13, 2.0e-3), np.full(3, 2.5e-4)])
+INITIAL_STEP.flags.writeable = False
+#: Largest step |a_i ⊗ g_i| taken per component and iteration (rad, m).
+MAX_STEP = np.concatenate([np.full(13, 0.1), np.full(3, 0.05)])
+MAX_STEP.flags.writeable = False
+
+_LO = np.concatenate([ANGLE_BOUNDS[:, 0], np.full(3, -np.inf)])
+_HI = np.concatenate([ANGLE_BOUNDS[:, 1], np.full(3, np.inf)])
+
+
+@dataclass(frozen=True, eq=False)
+class OptimisationResult:
+    """Outcome of :func:`optimise_pose`.
+
+    pose : (13,) best joint angles seen (rad); root : (3,) its root (world, m).
+    d_c_start : D_C (eq. 10, px) at the start pose; d_c_end : D_C at the best pose.
+    iterations : gradient evaluations made (≤ opt_max_iterations).
+    converged : True when ‖g‖ < opt_epsilon stopped the descent.
+    history : (iterations,) D_C at q_0, q_1, ... (px); its running minimum is
+        the kept best.  grad_norm : (iterations,) ‖g_i‖.
+    """
+
+    pose: np.ndarray
+    root: np.ndarray
+    d_c_start: float
+    d_c_end: float
+    iterations: int
+    converged: bool
+    history: np.ndarray
+    grad_norm: np.ndarray
+
+
+def step_size_update(a_prev, g, v, mu: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
+    """One application of eqs. 14–15: returns (a_i, v_{i+1}) from a_{i−1}, g_i, v_i."""
+    a = np.asarray(a_prev, dtype=np.float64) * np.exp(mu * np.asarray(g) * np.asarray(v))
+    v_next = lam * np.asarray(v) + a * (np.asarray(g) - lam * np.asarray(v))
+    return a, v_next
+
+
+def clamp_to_bounds(q) -> np.ndarray:
+    """(16,) q with its angles clamped to :data:`ANGLE_BOUNDS` (ψt and the root free)."""
+    return np.clip(np.asarray(q, dtype=np.float64), _LO, _HI)
+
+
+def _initial_step(initial_step) -> np.ndarray:
+    if initial_step is None:
+        return INITIAL_STEP.copy()
+    a = np.asarray(initial_step, dtype=np.float64)
+    if a.shape == ():
+        a = np.full(N_Q, float(a))
+    if a.shape != (N_Q,) or not (np.isfinite(a).all() and (a > 0).all()):
+        raise ValueError(
+            f"initial_step must be None, a positive number or 16 positive step sizes "
+            f"(13 angles rad²/px, 3 root m²/px); got shape {a.shape}"
+        )
+    return a.copy()
+
+
+def _check_inputs(pose, root, cameras, dts):
+    p = np.asarray(pose, dtype=np.float64)
+    r = np.asarray(root, dtype=np.float64)
+    if p.shape != (13,) or r.shape != (3,):
+        raise ValueError(f"pose must have shape (13,) (rad) and root (3,) (m); got {p.shape} and {r.shape}")
+    if not (np.isfinite(p).all() and np.isfinite(r).all()):
+        raise ValueError("pose and root must be finite")
+    if len(cameras) != len(dts) or len(cameras) == 0:
+        raise ValueError(
+            f"need one distance transform per camera and at least one camera; got {len(cameras)} "
+            f"cameras and {len(dts)} distance transforms"
+        )
+    out = []
+    for c, (cam, dt) in enumerate(zip(cameras, dts, strict=True)):
+        a = np.asarray(dt)
+        w, h = cam.size
+        if a.shape != (h, w):
+            raise ValueError(
+                f"dts[{c}] has shape {a.shape}, camera {c} images are (w, h) = {(w, h)}; pass the full-resolution "
+                "distance transform of that camera's foreground edges"
+            )
+        out.append(np.ascontiguousarray(a, dtype=np.float32))
+    return np.r_[p, r], out
+
+
+def optimise_pose(
+    model,
+    pose,
+    root,
+    cameras: Sequence,
+    dts: Sequence[np.ndarray],
+    sampler,
+    config: CascadeConfig,
+    *,
+    initial_step=None,
+    rim_every: int = 5,
+) -> OptimisationResult:
+    """Refine one pose hypothesis (π (13,) rad, x (3,) m) by eqs. 13–15 on D_C (eq. 10).
+
+    ``cameras[c]`` (PinholeCamera) and ``dts[c]`` (float32 (H, W) full-resolution
+    distance transform of the foreground edges, px) belong to view c;
+    ``sampler`` is the body's ContourSampler.  See the module docstring for the
+    step sizes, the trust limit, the bounds and the rim re-extraction.
+    """
+    q, dts = _check_inputs(pose, root, cameras, dts)
+    a = _initial_step(initial_step)
+    if int(rim_every) < 1:
+        raise ValueError(f"rim_every must be >= 1 (iterations between rim re-extractions), got {rim_every}")
+    mu, lam, eps = float(config.opt_mu), float(config.opt_lambda), float(config.opt_epsilon)
+    q = clamp_to_bounds(q)
+    q_start = q.copy()
+    v = np.zeros(N_Q)
+    history, norms = [], []
+    best_q, best_d = q.copy(), np.inf
+    converged = False
+    rims = None
+    for i in range(int(config.opt_max_iterations)):
+        fk = forward_kinematics(model, q[:13], q[13:])
+        if rims is None or i % int(rim_every) == 0:
+            rims = [sampler.rim(fk.part_transforms[0], cam) for cam in cameras]
+        d, g = average_chamfer_and_gradient(model, fk, rims, dts, cameras)
+        gn = float(np.linalg.norm(g))
+        history.append(d)
+        norms.append(gn)
+        if d < best_d:
+            best_d, best_q = d, q.copy()
+        if not np.isfinite(d):
+            break
+        if gn < eps:
+            converged = True
+            break
+        a, v_next = step_size_update(a, g, v, mu, lam)
+        q = clamp_to_bounds(q - np.clip(a * g, -MAX_STEP, MAX_STEP))
+        v = v_next
+    history = np.asarray(history, dtype=np.float64)
+    d_start = float(history[0])
+    if int(rim_every) > 1 and np.isfinite(best_d):
+        # the kept best may have been scored with rims of an earlier pose: score it with its own (eq. 10)
+        fk = forward_kinematics(model, best_q[:13], best_q[13:])
+        rims = [sampler.rim(fk.part_transforms[0], cam) for cam in cameras]
+        best_d = average_chamfer(rims, dts, cameras)
+        if best_d > d_start:
+            best_q, best_d = q_start, d_start
+    return OptimisationResult(
+        pose=best_q[:13].copy(),
+        root=best_q[13:].copy(),
+        d_c_start=d_start,
+        d_c_end=float(best_d),
+        iterations=int(history.size),
+        converged=converged,
+        history=history,
+        grad_norm=np.asarray(norms, dtype=np.float64),
+    )
+
+
+def optimise_candidates(
+    model,
+    poses,
+    roots,
+    cameras: Sequence,
+    dts: Sequence[np.ndarray],
+    sampler,
+    config: CascadeConfig,
+    *,
+    initial_step=None,
+    rim_every: int = 5,
+) -> list[OptimisationResult]:
+    """Optimise the ``config.k_pos_ver_rdr_opt`` best hypotheses (§3.6.3).
+
+    ``poses`` (N, 13) rad and ``roots`` (N, 3) m are ranked best first (as the
+    render verification stage leaves them); the first min(N, K_PosVerRdrOpt)
+    are refined one after another.  Re-ranking by the likelihood of eq. 9 is
+    the caller's job.
+    """
+    p = np.atleast_2d(np.asarray(poses, dtype=np.float64))
+    r = np.atleast_2d(np.asarray(roots, dtype=np.float64))
+    if p.ndim != 2 or p.shape[1] != 13 or r.shape != (p.shape[0], 3):
+        raise ValueError(f"poses must have shape (N, 13) and roots (N, 3); got {p.shape} and {r.shape}")
+    k = min(p.shape[0], int(config.k_pos_ver_rdr_opt))
+    return [
+        optimise_pose(model, p[j], r[j], cameras, dts, sampler, config, initial_step=initial_step, rim_every=rim_every)
+        for j in range(k)
+    ]
