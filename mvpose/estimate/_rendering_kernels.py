@@ -1,0 +1,202 @@
+"""Numba kernels of rendering-based verification (§3.6.2): bi-directional chamfer of one rendered silhouette.
+
+All coordinates are integer pixels; pixel (row i, column j) has its centre
+at (x, y) = (j, i) (OpenCV).  A rendered silhouette lives in a *render
+region* of the observing camera's image whose top-left pixel is (ox, oy);
+the image features (edge points, distance transform) live in that camera's
+pixels as well, the DT covering the box ``roi`` only.  No kernel compiles at
+import time.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def rendered_edge_points(mask, bx0, by0, bx1, by1, cut_left, cut_top, cut_right, cut_bottom, out):
+    """Edge pixels (x, y) of ``mask`` (H, W uint8, nonzero inside) inside its box [bx0, bx1) x [by0, by1).
+
+    A mask pixel is an edge pixel when one of its 4 neighbours is outside the
+    mask (as :func:`mvpose.render.edges.silhouette_edges`).  A neighbour
+    beyond the mask's border counts as outside when that border is a cut
+    (``cut_*`` true: the region was cropped from a larger image there) and
+    as inside when it is the image's own border.  Writes the points into
+    ``out`` (M, 2) int32 (M >= box area suffices) and returns their number.
+    """
+    h, w = mask.shape
+    n = 0
+    for i in range(by0, by1):
+        for j in range(bx0, bx1):
+            if mask[i, j] == 0:
+                continue
+            edge = False
+            if j == 0:
+                edge = cut_left
+            elif mask[i, j - 1] == 0:
+                edge = True
+            if not edge:
+                if j == w - 1:
+                    edge = cut_right
+                elif mask[i, j + 1] == 0:
+                    edge = True
+            if not edge:
+                if i == 0:
+                    edge = cut_top
+                elif mask[i - 1, j] == 0:
+                    edge = True
+            if not edge:
+                if i == h - 1:
+                    edge = cut_bottom
+                elif mask[i + 1, j] == 0:
+                    edge = True
+            if edge:
+                out[n, 0] = j
+                out[n, 1] = i
+                n += 1
+    return n
+
+
+@njit(cache=True, nogil=True)
+def image_dt_lookup(dt, rx0, ry0, x, y):
+    """Distance (px) from camera pixel (x, y) to the nearest image edge, from ``dt`` covering the box at (rx0, ry0).
+
+    Inside the box this is the DT value; outside, the DT at the nearest box
+    pixel plus the Euclidean distance to it (an upper bound of the exact
+    distance within one box-distance of it, exact when the nearest edge lies
+    along the same line).
+    """
+    h, w = dt.shape
+    u = x - rx0
+    v = y - ry0
+    cu = min(max(u, 0), w - 1)
+    cv = min(max(v, 0), h - 1)
+    d = float(dt[cv, cu])
+    if cu != u or cv != v:
+        d += math.sqrt(float((u - cu) * (u - cu) + (v - cv) * (v - cv)))
+    return d
+
+
+@njit(cache=True, nogil=True)
+def row_starts(points, n_points, by0, bh, out):
+    """out (bh + 1,): start of each row by0 + r in ``points`` (sorted by row, then column), out[bh] = n_points."""
+    k = 0
+    for r in range(bh):
+        while k < n_points and points[k, 1] < by0 + r:
+            k += 1
+        out[r] = k
+    out[bh] = n_points
+
+
+@njit(cache=True, nogil=True)
+def nearest_point_distance(points, starts, by0, bh, qx, qy):
+    """Exact Euclidean distance (px) from (qx, qy) to the nearest of ``points`` grouped by :func:`row_starts`.
+
+    Rows are visited outwards from the query's row and the search stops once
+    the row offset alone exceeds the best distance; within a row the nearest
+    column is found by bisection.  Returns inf when there is no point.
+    """
+    best = np.inf
+    r0 = qy - by0
+    dy = 0
+    while True:
+        if float(dy * dy) >= best:
+            break
+        lo_row = r0 - dy
+        hi_row = r0 + dy
+        if lo_row < 0 and hi_row >= bh:
+            break
+        for side in range(2):
+            if side == 1 and dy == 0:
+                break
+            r = lo_row if side == 0 else hi_row
+            if r < 0 or r >= bh:
+                continue
+            a = starts[r]
+            b = starts[r + 1]
+            if a == b:
+                continue
+            # first point of the row with x >= qx
+            lo = a
+            hi = b
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if points[mid, 0] < qx:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            for k in (lo - 1, lo):
+                if a <= k < b:
+                    dx = points[k, 0] - qx
+                    d = float(dx * dx + dy * dy)
+                    if d < best:
+                        best = d
+        dy += 1
+    return math.sqrt(best)
+
+
+@njit(cache=True, nogil=True)
+def rendered_chamfer(
+    mask,
+    bx0,
+    by0,
+    bx1,
+    by1,
+    ox,
+    oy,
+    cut_left,
+    cut_top,
+    cut_right,
+    cut_bottom,
+    dt,
+    rx0,
+    ry0,
+    image_edges,
+    margin,
+    edge_buf,
+):
+    """Both directed chamfer means of one rendered silhouette against one camera's image edges.
+
+    mask (H, W) uint8: the rendering of the render region whose pixel (0, 0)
+    is camera pixel (ox, oy); [bx0, bx1) x [by0, by1) its bounding box
+    (region pixels); cut_*: region borders that are cuts of the image;
+    dt: image distance transform (px) covering the camera box at (rx0, ry0);
+    image_edges (E, 2) int32: image edge pixels (x, y) in camera pixels;
+    margin: px added around the box to collect image edge points;
+    edge_buf (M, 2) int32 scratch of at least the box area.
+
+    Returns (d_rendered_to_image, n_rendered, d_image_to_rendered, n_image):
+    the mean image-DT value over the rendered edge pixels, and the mean
+    exact distance from the image edge pixels inside box ± margin to the
+    nearest rendered edge pixel (both px; 0 with a count of 0 when there is
+    nothing).  No distance image of the rendering is built: the rendered
+    edge pixels come out sorted by row, and each query searches rows
+    outwards from its own (:func:`nearest_point_distance`).
+    """
+    n_r = rendered_edge_points(mask, bx0, by0, bx1, by1, cut_left, cut_top, cut_right, cut_bottom, edge_buf)
+    if n_r == 0:
+        return 0.0, 0, 0.0, 0
+    s_ri = 0.0
+    for k in range(n_r):
+        s_ri += image_dt_lookup(dt, rx0, ry0, edge_buf[k, 0] + ox, edge_buf[k, 1] + oy)
+    # Image -> rendered: image edge pixels inside the box ± margin (region pixels), nearest rendered edge pixel.
+    bh = by1 - by0
+    starts = np.empty(bh + 1, np.int64)
+    row_starts(edge_buf, n_r, by0, bh, starts)
+    wx0 = bx0 - margin
+    wy0 = by0 - margin
+    wx1 = bx1 + margin
+    wy1 = by1 + margin
+    s_ir = 0.0
+    n_i = 0
+    for e in range(image_edges.shape[0]):
+        u = image_edges[e, 0] - ox
+        v = image_edges[e, 1] - oy
+        if wx0 <= u < wx1 and wy0 <= v < wy1:
+            s_ir += nearest_point_distance(edge_buf, starts, by0, bh, u, v)
+            n_i += 1
+    d_ir = s_ir / n_i if n_i > 0 else 0.0
+    return s_ri / n_r, n_r, d_ir, n_i
