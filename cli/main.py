@@ -19,6 +19,11 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
         "build_library_command",
         "Build the 2D pose exemplar library (pose grid, exemplar tree) into one HDF5 file.",
     ),
+    "estimate": (
+        "mvpose_cli.estimate_command",
+        "estimate_command",
+        "Recover 3D upper-body poses for every frame of a sequence (single-frame cascade).",
+    ),
     "fetch-demo": (
         "mvpose_cli.fetch_command",
         "fetch_demo_command",

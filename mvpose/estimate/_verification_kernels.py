@@ -1,0 +1,55 @@
+"""Numba kernels of exemplar-based pose verification (§3.6.1): local chamfer search around projected roots."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def best_chamfer_locations(dt, mask, pts, offsets, node, ax, ay, radius, penalty, out_chamfer, out_x, out_y):
+    """Best uni-directional chamfer location of each candidate's exemplar in one camera.
+
+    dt (H, W) float32 distance transform (px) and mask (H, W) uint8 of the
+    camera's ROI at library scale; pts (M, 2) int32 contour points of all tree
+    nodes relative to the exemplar anchor, node ``n``'s being
+    ``pts[offsets[n]:offsets[n+1]]``; node (K,) the exemplar of each candidate;
+    ax, ay (K, S) float64 anchor positions (ROI px) of the S sampled roots.
+    A sample is searched (anchor ± ``radius`` px) only when the mask is
+    foreground at its rounded anchor.  The chamfer is the mean DT over the
+    contour points (points outside the ROI count ``penalty``).  Writes the
+    minimum (inf when no sample had foreground support) and its anchor.
+    """
+    h, w = dt.shape
+    for k in range(node.size):
+        a = offsets[node[k]]
+        b = offsets[node[k] + 1]
+        n_pts = max(b - a, 1)
+        best = np.inf
+        bx = -1
+        by = -1
+        for s in range(ax.shape[1]):
+            x0 = int(np.floor(ax[k, s] + 0.5))
+            y0 = int(np.floor(ay[k, s] + 0.5))
+            if x0 < 0 or x0 >= w or y0 < 0 or y0 >= h or mask[y0, x0] == 0:
+                continue
+            for dy in range(-radius, radius + 1):
+                for dx in range(-radius, radius + 1):
+                    x = x0 + dx
+                    y = y0 + dy
+                    acc = 0.0
+                    for j in range(a, b):
+                        u = x + pts[j, 0]
+                        v = y + pts[j, 1]
+                        if 0 <= u < w and 0 <= v < h:
+                            acc += dt[v, u]
+                        else:
+                            acc += penalty
+                    m = acc / n_pts
+                    if m < best:
+                        best = m
+                        bx = x
+                        by = y
+        out_chamfer[k] = best
+        out_x[k] = bx
+        out_y[k] = by

@@ -1,0 +1,265 @@
+"""Pose verification using 2D shape exemplars across cameras (§3.6.1, eq. 8, Fig. 6).
+
+Each candidate pose π (:class:`~mvpose.estimate.pose_selection.PoseCandidates`)
+was proposed by one camera c at a root pixel.  Verification:
+
+1. Back-project the root pixel into camera c's viewing ray and sample
+   ``depth_samples`` 3D roots along it, ``±depth_range_m`` around the point of
+   the ray nearest to the blob's approximate root.
+2. Map π into every camera c' (c included) by the torso rotation only:
+   ψt_rel' = wrap(ψt − azimuth(c', approx_root)) (see
+   :mod:`mvpose.estimate.camera_relative`), re-discretised to the nearest grid
+   pose (:meth:`PoseGrid.nearest`), whose exemplar is its leaf prototype
+   (``tree.leaf_of_pose``, the library's look-up table).
+3. Match that exemplar in c' at the projection of every sampled root that has
+   foreground support (mask set at the root pixel), searching ± ``search_px``
+   library pixels; the observation O_c' is the uni-directional chamfer
+   distance (mean DT of c''s silhouette edges under the exemplar's contour
+   points, library px, as O_L of §3.4.3).  The best location per camera is
+   kept; a camera without foreground support gets ``EMPTY_CHAMFER_PX`` and no
+   location.
+4. Eq. 8: log p(π | O) = Σ_c log p(π | O_c), with ``log_likelihood(O)`` (a
+   callable on the (M, C) array of O) or, by default, −O / ``sigma_px``
+   (an exponential likelihood; the prior of eq. 6 is the same for all
+   cameras of one pose and is left out).
+5. The best per-camera root locations are triangulated
+   (:func:`mvpose.cameras.triangulation.triangulate_points`, DLT + LM) into x.
+   We triangulate in each camera's library-scale frame (``CameraFeatures.camera``,
+   the full camera scaled by ``factor``: the same rays as full resolution), so
+   ``max_reprojection_px`` is in library px, i.e. comparable to centimetres
+   whatever the camera resolution.  A triangulation whose reprojection error
+   in any used camera exceeds it (the paper: "distance between triangulated
+   point pairs exceeds a threshold") or that has fewer than 2 views is
+   inconsistent, and the pose is discarded.
+6. Torso correction ψ_corr (Fig. 6).  :func:`torso_correction_angle` gives the
+   paper's angle, from the camera's optical axis to the ray towards the root in
+   the ground plane: ψ_corr = wrap(a_ray − a_axis) with a_ray the azimuth of
+   the camera centre seen from the root and a_axis that of −(optical axis);
+   positive (counter-clockwise seen from above) for a root left of the image
+   centre.  In the paper's optical-axis convention the perspective world
+   heading is ψt = ψt_rel + a_axis + ψ_corr.  This project's candidates are
+   already converted with the ray azimuth at ``approx_root`` (= a_axis +
+   ψ_corr(approx_root)), so the correction applied here, and returned as
+   ``psi_corr``, is the change of that angle once the root is known:
+   ψ_corr(c, x) − ψ_corr(c, approx_root), added to ψt.
+7. Rank by eq. 8, NMS with eq. 7 on world keypoints of (π, x) at u_PosVerEx,
+   keep K_PosVerEx.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mvpose.body.kinematics import keypoints as body_keypoints
+from mvpose.cameras.triangulation import triangulate_points
+from mvpose.estimate import _verification_kernels as _k
+from mvpose.estimate.camera_relative import _wrap, camera_azimuth, camera_relative_pose
+from mvpose.estimate.pose_selection import PoseCandidates, nms_pose_distance
+
+#: O (library px) of a camera where no sampled root has foreground support.
+EMPTY_CHAMFER_PX = 20.0
+#: DT value (px) counted for an exemplar contour point outside the camera's ROI.
+OUTSIDE_ROI_PX = 20.0
+
+
+@dataclass(frozen=True, eq=False)
+class VerifiedPoses:
+    """Verified candidate 3D poses of one frame, best first (§3.6.1).
+
+    pose : (M, 13) world joint angles (rad), ψt corrected by ``psi_corr``.
+    root : (M, 3) triangulated torso centre x (world, m).
+    score : (M,) log p(π | O) of eq. 8.
+    per_camera_chamfer : (M, C) O_c (library px); ``EMPTY_CHAMFER_PX`` without foreground support.
+    root_px : (M, C, 2) best root location per camera (full-resolution px; NaN where unsupported).
+    consistent : (M,) triangulation consistent (always True unless ``keep_inconsistent``).
+    psi_corr : (M,) correction added to ψt (rad), see the module docstring.
+    candidate : (M,) row of the input :class:`PoseCandidates`.
+    """
+
+    pose: np.ndarray
+    root: np.ndarray
+    score: np.ndarray
+    per_camera_chamfer: np.ndarray
+    root_px: np.ndarray
+    consistent: np.ndarray
+    psi_corr: np.ndarray
+    candidate: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.score.size)
+
+    def take(self, idx: np.ndarray) -> VerifiedPoses:
+        """The rows ``idx`` (in that order)."""
+        i = np.asarray(idx, dtype=np.int64)
+        return VerifiedPoses(*(getattr(self, f)[i] for f in self.__dataclass_fields__))
+
+
+def optical_axis_azimuth(camera) -> float:
+    """Ground-plane azimuth (rad) of −(optical axis): the direction towards the camera of a point ahead of it."""
+    z = np.asarray(camera.R, dtype=np.float64)[2]
+    if math.hypot(z[0], z[1]) < 1e-9:
+        raise ValueError(f"camera {getattr(camera, 'name', '?')!r} looks straight up or down: no axis azimuth")
+    return math.atan2(-z[1], -z[0])
+
+
+def torso_correction_angle(camera, root) -> np.ndarray:
+    """(N,) ψ_corr of Fig. 6 (rad): wrap(azimuth of the ray root → camera − :func:`optical_axis_azimuth`).
+
+    Positive for roots left of the image centre (the ray turns counter-clockwise
+    from the axis seen from above); zero on the optical axis.
+    """
+    return _wrap(camera_azimuth(camera, root) - optical_axis_azimuth(camera))
+
+
+def _depth_samples(camera, root_lib_px: np.ndarray, approx_root: np.ndarray, n: int, half_range: float):
+    """(K, S, 3) points along the rays of library-scale pixels ``root_lib_px`` (K, 2) around ``approx_root``."""
+    origin, d = camera.pixel_rays(root_lib_px)
+    t0 = np.maximum(np.einsum("ki,ki->k", approx_root[None, :] - origin, d), 0.05)
+    steps = np.linspace(-half_range, half_range, n) if n > 1 else np.zeros(1)
+    t = np.maximum(t0[:, None] + steps[None, :], 0.05)
+    return origin[:, None, :] + t[..., None] * d[:, None, :]
+
+
+def verify_by_exemplars(
+    candidates: PoseCandidates,
+    features: Sequence,
+    *,
+    grid,
+    tree,
+    model,
+    approx_root,
+    config,
+    exemplar_size: tuple[int, int],
+    depth_samples: int = 11,
+    depth_range_m: float = 0.5,
+    search_px: int = 2,
+    sigma_px: float = 1.0,
+    log_likelihood: Callable[[np.ndarray], np.ndarray] | None = None,
+    max_reprojection_px: float = 3.0,
+    keep_inconsistent: bool = False,
+) -> VerifiedPoses:
+    """Verify candidate poses with the other cameras' 2D exemplars (§3.6.1); see the module docstring.
+
+    ``features`` : per camera :class:`~mvpose.preprocess.CameraFeatures` (mask,
+    dt, roi, factor, camera at library scale, to_full), indexed like
+    ``candidates.camera``; ``approx_root`` (3,) m: the blob's upper-body centre;
+    ``config`` : :class:`~mvpose.estimate.estimate_config.CascadeConfig`
+    (u_pos_ver_ex_cm, k_pos_ver_ex); ``exemplar_size`` (w, h) px of the library
+    exemplars (the root is at ((w-1)/2, (h-1)/2)).
+    """
+    feats = list(features)
+    n_cam = len(feats)
+    if n_cam == 0:
+        raise ValueError("features must hold one CameraFeatures per camera, got none")
+    root0 = np.asarray(approx_root, dtype=np.float64).reshape(-1)
+    if root0.shape != (3,) or not np.isfinite(root0).all():
+        raise ValueError(f"approx_root must be a finite (3,) world point in metres, got {np.shape(approx_root)}")
+    if int(depth_samples) < 1 or not depth_range_m >= 0.0 or int(search_px) < 0 or not sigma_px > 0.0:
+        raise ValueError(
+            "depth_samples must be >= 1, depth_range_m >= 0, search_px >= 0 and sigma_px > 0; got "
+            f"{depth_samples}, {depth_range_m}, {search_px}, {sigma_px}"
+        )
+    cam_of = np.asarray(candidates.camera, dtype=np.int64)
+    if cam_of.size and (cam_of.min() < 0 or cam_of.max() >= n_cam):
+        raise ValueError(f"candidates.camera holds camera indices outside 0..{n_cam - 1} (one features entry each)")
+    k = len(candidates)
+    if k == 0:
+        return _empty(n_cam)
+    pose = np.ascontiguousarray(candidates.pose, dtype=np.float64)
+    w, h = (int(s) for s in exemplar_size)
+    cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
+    anchor = np.array([math.floor(cx), math.floor(cy)])
+    frac = np.array([cx, cy]) - anchor
+    pts = np.ascontiguousarray(np.asarray(tree.contour_points, dtype=np.int32) - anchor.astype(np.int32))
+    offsets = np.ascontiguousarray(tree.contour_offsets, dtype=np.int64)
+    leaf_of_pose = np.asarray(tree.leaf_of_pose)
+
+    # (1) Sampled 3D roots along each candidate's ray (library-scale camera of the proposing camera).
+    samples = np.empty((k, int(depth_samples), 3))
+    for c in np.unique(cam_of):
+        sel = cam_of == c
+        f = feats[int(c)]
+        lib_px = (np.asarray(candidates.root_px, dtype=np.float64)[sel] + 0.5) * f.factor - 0.5
+        samples[sel] = _depth_samples(f.camera, lib_px, root0, int(depth_samples), float(depth_range_m))
+    flat = samples.reshape(-1, 3)
+
+    obs = np.full((k, n_cam), EMPTY_CHAMFER_PX)
+    loc = np.full((k, n_cam, 2), np.nan)  # library-scale pixels of each camera's scaled camera
+    for c, f in enumerate(feats):
+        # (2) The pose as camera c sees it → nearest grid pose → its leaf exemplar.
+        rel = camera_relative_pose(pose, root0, f.camera)
+        node = np.ascontiguousarray(leaf_of_pose[grid.nearest(rel)], dtype=np.int64)
+        # (3) Local chamfer search at the projections of the sampled roots.
+        uv = np.asarray(f.camera.project(flat)).reshape(k, -1, 2)
+        ahead = (np.asarray(f.camera.depth(flat)) > 0.05).reshape(k, -1)
+        ax = np.where(ahead, uv[..., 0] - f.roi[0] - frac[0], -1e9)
+        ay = np.where(ahead, uv[..., 1] - f.roi[1] - frac[1], -1e9)
+        best = np.empty(k)
+        bx = np.empty(k, np.int64)
+        by = np.empty(k, np.int64)
+        _k.best_chamfer_locations(
+            np.ascontiguousarray(f.dt, dtype=np.float32),
+            np.ascontiguousarray(f.mask, dtype=np.uint8),
+            pts, offsets, node,
+            np.ascontiguousarray(ax), np.ascontiguousarray(ay),
+            int(search_px), OUTSIDE_ROI_PX, best, bx, by,
+        )  # fmt: skip
+        ok = np.isfinite(best)
+        obs[ok, c] = best[ok]
+        loc[ok, c, 0] = bx[ok] + frac[0] + f.roi[0]
+        loc[ok, c, 1] = by[ok] + frac[1] + f.roi[1]
+
+    # (4) Eq. 8.
+    if log_likelihood is None:
+        logp = -obs / float(sigma_px)
+    else:
+        logp = np.asarray(log_likelihood(obs), dtype=np.float64)
+        if logp.shape != obs.shape:
+            raise ValueError(f"log_likelihood must map O {obs.shape} to an array of the same shape, got {logp.shape}")
+    score = logp.sum(axis=1)
+
+    # (5) Triangulation of the best per-camera root locations.
+    valid = np.isfinite(loc[..., 0])
+    tri = triangulate_points(
+        [f.camera for f in feats], np.where(valid[..., None], loc, 0.0), valid, threshold_px=float(max_reprojection_px)
+    )
+    consistent = tri.ok & tri.consistent & (tri.n_views >= 2)
+    root = np.where(consistent[:, None], tri.points, np.nan)
+
+    # (6) Torso correction: the ray azimuth of the proposing camera at x instead of at approx_root.
+    psi_corr = np.zeros(k)
+    out_pose = pose.copy()
+    for c in np.unique(cam_of):
+        sel = (cam_of == c) & consistent
+        if sel.any():
+            cam = feats[int(c)].camera
+            psi_corr[sel] = _wrap(camera_azimuth(cam, root[sel]) - camera_azimuth(cam, root0[None])[0])
+    out_pose[:, 2] = _wrap(pose[:, 2] + psi_corr)
+
+    full_px = np.full_like(loc, np.nan)
+    for c, f in enumerate(feats):
+        full_px[:, c] = (loc[:, c] + 0.5) / f.factor - 0.5
+    result = VerifiedPoses(out_pose, root, score, obs, full_px, consistent, psi_corr, np.arange(k, dtype=np.int64))
+    # (7) Rank, drop inconsistent poses, NMS (eq. 7) on world keypoints of (π, x).
+    order = np.argsort(-score, kind="stable")
+    if not keep_inconsistent:
+        order = order[consistent[order]]
+    if order.size == 0:
+        return _empty(n_cam)
+    ranked = result.take(order)
+    r = np.where(np.isfinite(ranked.root), ranked.root, root0[None])
+    kp = body_keypoints(model, ranked.pose, r)
+    keep = nms_pose_distance(kp, float(config.u_pos_ver_ex_cm), int(config.k_pos_ver_ex))
+    return ranked.take(keep)
+
+
+def _empty(n_cam: int) -> VerifiedPoses:
+    z = np.zeros(0)
+    return VerifiedPoses(
+        np.zeros((0, 13)), np.zeros((0, 3)), z, np.zeros((0, n_cam)), np.zeros((0, n_cam, 2)),
+        np.zeros(0, bool), z, np.zeros(0, np.int64),
+    )  # fmt: skip

@@ -1,0 +1,216 @@
+"""The single-frame cascade of §3.3–3.6.3, wired: one multi-view frame → ranked 3D poses (π, x).
+
+Stages (timed per frame, like the paper's Table 4):
+
+1. pre-processing (§3.3): foreground, volume carving, subject blob, library-scale DTs;
+2. hypothesis generation (§3.4.3): hierarchical Bayesian exemplar matching per camera;
+3. pose selection (§3.5): eq. 6 ranking, eq. 7 NMS, K_PosSel;
+4. exemplar-based verification (§3.6.1): eq. 8 with the other views, triangulation, ψ_corr, K_PosVerEx;
+5. rendering verification (§3.6.2): eq. 9 shape term, K_PosVerRdr;
+6. local optimisation (§3.6.3) of the K_PosVerRdrOpt best, then re-ranking by eq. 9.
+
+The pipeline object holds what lives across frames (library arrays, matcher,
+background models and the tracking prior, the leaf-DT cache); each stage is a
+function from arrays to arrays.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mvpose.body.body_model import BodyModel, load_body_model
+from mvpose.body.kinematics import keypoints as body_keypoints
+from mvpose.estimate.estimate_config import EstimateConfig
+
+STAGES = ("preprocess", "matching", "selection", "exemplar_verification", "rendering_verification", "optimisation")
+
+
+@dataclass
+class FrameResult:
+    """The cascade's output for one frame: the ranked final poses and per-stage counts and times."""
+
+    frame: int
+    found: bool
+    pose: np.ndarray  # (K, 13) rad, best first
+    root: np.ndarray  # (K, 3) m
+    score: np.ndarray  # (K,) log p(O | π, x), eq. 9
+    counts: dict[str, int] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def best(self) -> tuple[np.ndarray, np.ndarray, float] | None:
+        if not self.found or len(self.score) == 0:
+            return None
+        return self.pose[0], self.root[0], float(self.score[0])
+
+
+def _full_dt(cf, fill_px: float = 50.0) -> np.ndarray:
+    """The library-scale DT of a camera over its whole (scaled) image; ``fill_px`` outside the ROI."""
+    w, h = cf.camera.size
+    out = np.full((h, w), fill_px, np.float32)
+    x0, y0, x1, y1 = cf.roi
+    out[y0:y1, x0:x1] = cf.dt[: y1 - y0, : x1 - x0]
+    return out
+
+
+class SingleFramePipeline:
+    """Everything the cascade needs for one sequence; :meth:`process` runs one frame."""
+
+    def __init__(
+        self,
+        library_path,
+        sequence,
+        config: EstimateConfig,
+        *,
+        model: BodyModel | None = None,
+        n_jobs: int = 1,
+        use_plates: bool | None = None,
+    ):
+        from mvpose.estimate.hierarchical_matching import matcher_from_library
+        from mvpose.estimate.pose_selection import LeafDistanceTransforms
+        from mvpose.library.build import open_library
+        from mvpose.library.exemplar_tree import ExemplarTree
+        from mvpose.library.exemplars import ExemplarRenderer
+        from mvpose.library.library_config import ExemplarConfig
+        from mvpose.library.pose_grid import PoseGrid
+        from mvpose.preprocess.foreground_features import Preprocessor
+        from mvpose.render.rim_vertices import ContourSampler
+
+        self.config = config
+        self.model = model or load_body_model()
+        self.n_jobs = int(n_jobs)
+        self.library = open_library(library_path, model=self.model)
+        lib = self.library
+        self.grid = PoseGrid.from_arrays(
+            {k: np.asarray(v) for k, v in lib.arrays("grid").items()}, json.loads(lib.attrs["grid_meta"])
+        )
+        self.tree = ExemplarTree.from_arrays({k: np.asarray(v) for k, v in lib.arrays("tree").items()})
+        ex = lib.config["exemplars"]
+        self.exemplar_config = ExemplarConfig(**ex)
+        self.exemplar_size = (self.exemplar_config.width_px, self.exemplar_config.height_px)
+        self.library_scale = float(self.exemplar_config.scale_px_per_m)
+        self.matcher = matcher_from_library(lib, config.matching)
+        self.selection_pdfs = None
+        if lib.has("models"):
+            from mvpose.train.train import load_models
+
+            self.selection_pdfs = load_models(library_path).selection
+        self.leaf_dts = LeafDistanceTransforms(ExemplarRenderer(self.model, self.exemplar_config), self.grid, self.tree)
+        self.sampler = ContourSampler.from_model(self.model, 0.01)
+        from mvpose.preprocess.blobs import BlobCriteria
+
+        # Dark trousers over a light floor are often taken for shadow by MOG2, so the legs may be missing
+        # from the carved volume: accept blobs that start below the torso (h_torso), not only at the floor.
+        criteria = BlobCriteria(
+            h_torso_m=config.preprocess.h_torso_cm / 100.0,
+            max_bottom_m=max(0.5, config.preprocess.h_torso_cm / 100.0 + 0.2),
+        )
+        self.preprocessor = Preprocessor.from_sequence(
+            sequence,
+            self.library_scale,
+            use_plates=use_plates,
+            frame_rate=sequence.frame_rate,
+            criteria=criteria,
+            voxel_size=config.preprocess.voxel_size_m,
+        )
+        m = self.model
+        # Root below the blob's top: head top above the torso centre in the generic body.
+        self.head_top_above_root = float(m.joint_offsets[1, 2] + m.part_centres[2, 2] + m.sq_params[2, 2])
+        self.n_poses = int(self.grid.n_poses)
+
+    def _empty(self, frame: int, timings: dict, counts: dict) -> FrameResult:
+        return FrameResult(frame, False, np.zeros((0, 13)), np.zeros((0, 3)), np.zeros(0), counts, timings)
+
+    def process(self, frame: int, images: list[np.ndarray]) -> FrameResult:
+        from mvpose.estimate.exemplar_verification import verify_by_exemplars
+        from mvpose.estimate.local_optimisation import optimise_candidates
+        from mvpose.estimate.pose_selection import select_poses
+        from mvpose.estimate.rendering_verification import verify_by_rendering
+
+        cas = self.config.cascade
+        timings: dict[str, float] = {}
+        counts: dict[str, int] = {}
+        t = time.perf_counter()
+        ff = self.preprocessor.process(frame, images)
+        timings["preprocess"] = time.perf_counter() - t
+        feats = [cf for cf in ff.cameras]
+        usable = [c for c, cf in enumerate(feats) if cf is not None]
+        if not ff.found or len(usable) < 2:
+            return self._empty(frame, timings, counts)
+        sub = [feats[c] for c in usable]
+        approx_root = np.array([*ff.subject.ground_xy, max(ff.subject.height - self.head_top_above_root, 0.5)])
+
+        t = time.perf_counter()
+        matches = self.matcher.match_cameras(
+            [cf.dt for cf in sub], [(0, 0, cf.dt.shape[1], cf.dt.shape[0]) for cf in sub], n_jobs=self.n_jobs
+        )
+        timings["matching"] = time.perf_counter() - t
+        counts["matching"] = int(sum(len(m) for m in matches))
+        if counts["matching"] == 0:
+            return self._empty(frame, timings, counts)
+
+        t = time.perf_counter()
+        cands = select_poses(
+            matches,
+            sub,
+            tree=self.tree,
+            grid=self.grid,
+            model=self.model,
+            leaf_dts=self.leaf_dts,
+            exemplar_size=self.exemplar_size,
+            approx_root=approx_root,
+            pdfs=self.selection_pdfs,
+            k_pos_sel=cas.k_pos_sel,
+            u_pos_sel_cm=cas.u_pos_sel_cm,
+        )
+        timings["selection"] = time.perf_counter() - t
+        counts["selection"] = len(cands)
+        if len(cands) == 0:
+            return self._empty(frame, timings, counts)
+
+        t = time.perf_counter()
+        ver = verify_by_exemplars(
+            cands,
+            sub,
+            grid=self.grid,
+            tree=self.tree,
+            model=self.model,
+            approx_root=approx_root,
+            config=cas,
+            exemplar_size=self.exemplar_size,
+        )
+        timings["exemplar_verification"] = time.perf_counter() - t
+        counts["exemplar_verification"] = len(ver)
+        if len(ver) == 0:
+            return self._empty(frame, timings, counts)
+
+        t = time.perf_counter()
+        rdr = verify_by_rendering(self.model, ver.pose, ver.root, None, sub, k_keep=cas.k_pos_ver_rdr)
+        timings["rendering_verification"] = time.perf_counter() - t
+        counts["rendering_verification"] = len(rdr.order)
+
+        t = time.perf_counter()
+        pose, root, score = rdr.pose, rdr.root, rdr.score
+        k_opt = min(cas.k_pos_ver_rdr_opt, len(score))
+        if k_opt > 0:
+            cams = [cf.camera for cf in sub]
+            dts = [_full_dt(cf) for cf in sub]
+            results = optimise_candidates(self.model, pose[:k_opt], root[:k_opt], cams, dts, self.sampler, cas)
+            opt_pose = np.array([r.pose for r in results])
+            opt_root = np.array([r.root for r in results])
+            again = verify_by_rendering(self.model, opt_pose, opt_root, None, sub, k_keep=len(results))
+            pose = np.concatenate([again.pose, pose[k_opt:]])
+            root = np.concatenate([again.root, root[k_opt:]])
+            score = np.concatenate([again.score, score[k_opt:]])
+            order = np.argsort(-score, kind="stable")
+            pose, root, score = pose[order], root[order], score[order]
+        timings["optimisation"] = time.perf_counter() - t
+        counts["optimisation"] = int(k_opt)
+        return FrameResult(frame, True, pose, root, score, counts, timings)
+
+    def keypoints(self, pose: np.ndarray, root: np.ndarray) -> np.ndarray:
+        return body_keypoints(self.model, pose, root)

@@ -1,0 +1,208 @@
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mvpose.body.body_model import load_body_model
+from mvpose.body.kinematics import forward_kinematics, keypoints
+from mvpose.estimate import _verification_kernels as vk
+from mvpose.estimate.camera_relative import camera_azimuth, camera_relative_pose
+from mvpose.estimate.estimate_config import CascadeConfig
+from mvpose.estimate.exemplar_verification import (
+    OUTSIDE_ROI_PX,
+    optical_axis_azimuth,
+    torso_correction_angle,
+    verify_by_exemplars,
+)
+from mvpose.estimate.pose_selection import PoseCandidates
+from mvpose.library.build import build_library, open_library
+from mvpose.library.exemplar_tree import ExemplarTree
+from mvpose.library.library_config import load_library_config
+from mvpose.library.pose_grid import PoseGrid
+from mvpose.preprocess.foreground_features import CameraFeatures
+from mvpose.render.body_mesh import BodyMesh
+from mvpose.render.edges import distance_transform, silhouette_edges
+from mvpose.render.rasterize import render_silhouette
+from mvpose.train.matching_likelihoods import look_at_camera
+
+TINY = Path(__file__).resolve().parents[2] / "configs" / "library" / "tiny.toml"
+ROOT = np.array([0.2, -0.1, 1.1])
+
+
+def test_best_chamfer_kernel_matches_brute_force():
+    rng = np.random.default_rng(0)
+    dt = rng.uniform(0, 9, size=(30, 40)).astype(np.float32)
+    mask = (rng.uniform(size=(30, 40)) < 0.7).astype(np.uint8) * 255
+    pts = rng.integers(-6, 7, size=(25, 2)).astype(np.int32)
+    offsets = np.array([0, 10, 25], np.int64)
+    node = np.array([0, 1, 1])
+    ax = rng.uniform(-3, 42, size=(3, 4))
+    ay = rng.uniform(-3, 32, size=(3, 4))
+    best, bx, by = np.empty(3), np.empty(3, np.int64), np.empty(3, np.int64)
+    vk.best_chamfer_locations(dt, mask, pts, offsets, node, ax, ay, 1, OUTSIDE_ROI_PX, best, bx, by)
+    for k in range(3):
+        p = pts[offsets[node[k]] : offsets[node[k] + 1]]
+        want = (np.inf, -1, -1)
+        for s in range(4):
+            x0, y0 = int(np.floor(ax[k, s] + 0.5)), int(np.floor(ay[k, s] + 0.5))
+            if not (0 <= x0 < 40 and 0 <= y0 < 30) or mask[y0, x0] == 0:
+                continue
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    u, v = x0 + dx + p[:, 0], y0 + dy + p[:, 1]
+                    inside = (u >= 0) & (u < 40) & (v >= 0) & (v < 30)
+                    vals = np.where(inside, dt[np.clip(v, 0, 29), np.clip(u, 0, 39)], OUTSIDE_ROI_PX)
+                    if vals.mean() < want[0] - 1e-9:
+                        want = (vals.mean(), x0 + dx, y0 + dy)
+        assert best[k] == pytest.approx(want[0], rel=1e-5)
+        if np.isfinite(want[0]):
+            assert (bx[k], by[k]) == want[1:]
+
+
+def test_torso_correction_angle_closed_form_and_sign():
+    # Camera at the origin looking along +x; a root 1.5 m to its left (+y) at 5 m.
+    cam = look_at_camera("c", [0.0, 0.0, 1.0], [5.0, 0.0, 1.0])
+    assert math.cos(optical_axis_azimuth(cam)) == pytest.approx(-1.0)
+    root = np.array([[5.0, 1.5, 1.0], [5.0, -1.5, 1.0], [5.0, 0.0, 1.0]])
+    corr = torso_correction_angle(cam, root)
+    np.testing.assert_allclose(corr, [math.atan(0.3), -math.atan(0.3), 0.0], atol=1e-12)
+    assert cam.project(root[:1])[0, 0] < cam.cx  # positive correction = root left of the image centre
+    # Optical-axis convention + ψ_corr reproduces the ray-based camera-relative heading.
+    pose = np.zeros((3, 13))
+    pose[:, 2] = 0.4
+    rel = camera_relative_pose(pose, root, cam)[:, 2]
+    np.testing.assert_allclose(
+        np.cos(rel + optical_axis_azimuth(cam) + corr - 0.4), 1.0, atol=1e-12
+    )  # ψt = ψt_rel + a_axis + ψ_corr
+
+
+def _features(cam, mask, factor, depth):
+    edges = silhouette_edges(mask)
+    h, w = mask.shape
+    return CameraFeatures(
+        cam.name, mask, edges, distance_transform(edges), np.zeros((h, w, 3), np.uint8), (0, 0, w, h),
+        (0, 0, cam.width, cam.height), cam.fx / depth, factor, cam, depth,
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    path = tmp_path_factory.mktemp("lib") / "tiny.h5"
+    config = load_library_config(TINY)
+    build_library(config, path)
+    lib = open_library(path)
+    model = load_body_model()
+    grid = PoseGrid.from_arrays(
+        {k: np.asarray(v) for k, v in lib.arrays("grid").items()}, json.loads(lib.attrs["grid_meta"])
+    )
+    tree = ExemplarTree.from_arrays({k: np.asarray(v) for k, v in lib.arrays("tree").items()})
+    mesh = BodyMesh.from_model(model, 12, 16)
+    truth = grid.poses(np.array([1234]))[0]
+    scale = config.exemplars.scale_px_per_m
+    feats = []
+    # Azimuths on the tiny grid's 90° ψt steps, so the truth is a grid pose in every camera.
+    for az in (0.0, 0.5 * np.pi, np.pi):
+        full = look_at_camera(f"c{az:.2f}", ROOT + np.array([5 * np.cos(az), 5 * np.sin(az), 1.2]), ROOT)
+        depth = float(full.depth(ROOT[None])[0])
+        factor = scale / (full.fx / depth)
+        cam = full.scaled(factor)
+        fk = forward_kinematics(model, truth[None], ROOT[None])
+        mask = render_silhouette(mesh, fk.part_transforms[0], cam).mask
+        feats.append(_features(cam, mask, factor, depth))
+    size = (config.exemplars.width_px, config.exemplars.height_px)
+    return dict(model=model, grid=grid, tree=tree, truth=truth, feats=feats, size=size)
+
+
+def _candidates(scene, poses, camera=0, root_px_shift=(0.0, 0.0)):
+    grid, tree, f = scene["grid"], scene["tree"], scene["feats"][camera]
+    n = len(poses)
+    full_cam = f.camera.scaled(1.0 / f.factor)
+    rp = full_cam.project(ROOT[None])[0] + np.asarray(root_px_shift)
+    ids = grid.nearest(camera_relative_pose(poses, ROOT[None], f.camera))
+    return PoseCandidates(
+        pose=np.asarray(poses, np.float64),
+        pose_id=ids,
+        camera=np.full(n, camera, np.int64),
+        root_px=np.repeat(rp[None], n, axis=0),
+        leaf=np.asarray(tree.leaf_of_pose)[ids].astype(np.int64),
+        chamfer=np.zeros(n),
+        score=np.zeros(n),
+    )
+
+
+def _hypotheses(scene):
+    truth, grid = scene["truth"], scene["grid"]
+    rng = np.random.default_rng(5)
+    wrong = [truth.copy() for _ in range(3)]
+    for p, d in zip(wrong, (np.pi, 0.5 * np.pi, -0.5 * np.pi), strict=True):
+        p[2] = (p[2] + d + np.pi) % (2 * np.pi) - np.pi
+    others = grid.poses(rng.choice(grid.n_poses, 6, replace=False))
+    others[:, 2] = truth[2]
+    return np.concatenate([np.array(wrong), others, truth[None]])  # truth last: ranking must find it
+
+
+def _verify(scene, cands, **kw):
+    return verify_by_exemplars(
+        cands, scene["feats"], grid=scene["grid"], tree=scene["tree"], model=scene["model"],
+        approx_root=ROOT + np.array([0.12, -0.08, 0.05]), config=CascadeConfig(u_pos_ver_ex_cm=1.75, k_pos_ver_ex=50),
+        exemplar_size=scene["size"], **kw,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("camera", [0, 1])
+def test_verification_recovers_root_and_ranks_truth_first(scene, camera):
+    model, truth = scene["model"], scene["truth"]
+    hyp = _hypotheses(scene)
+    res = _verify(scene, _candidates(scene, hyp, camera=camera))
+    assert len(res) >= 1 and np.all(np.diff(res.score) <= 0)
+    assert np.all(res.consistent)
+    kp_true = keypoints(model, truth[None], ROOT[None])[0]
+    kp = keypoints(model, res.pose, res.root)
+    d_cm = np.linalg.norm(kp - kp_true, axis=2).mean(axis=1) * 100
+    assert d_cm[0] < 5.0, f"best-ranked pose is {d_cm[0]:.1f} cm (eq. 7) from the truth; all: {np.round(d_cm, 1)}"
+    assert np.linalg.norm(res.root[0] - ROOT) < 0.04
+    # The 180° flip scores clearly lower than the truth.
+    flip = np.flatnonzero(res.candidate == 0)
+    assert flip.size == 0 or res.score[flip[0]] < res.score[0] - 1.0
+    # ψ_corr is the change of the proposing camera's ray azimuth between approx root and x.
+    cam = scene["feats"][camera].camera
+    a = camera_azimuth(cam, res.root[:1])[0] - camera_azimuth(cam, (ROOT + np.array([0.12, -0.08, 0.05]))[None])[0]
+    assert np.cos(res.psi_corr[0] - a) == pytest.approx(1.0)
+    # Best root pixels reproject to the true root in every camera (full resolution).
+    for c, f in enumerate(scene["feats"]):
+        full = f.camera.scaled(1.0 / f.factor)
+        assert np.linalg.norm(res.root_px[0, c] - full.project(ROOT[None])[0]) < 2.5 / f.factor
+
+
+def test_inconsistent_triangulations_are_dropped(scene):
+    cands = _candidates(scene, scene["truth"][None])
+    strict = _verify(scene, cands, max_reprojection_px=1e-6)
+    assert len(strict) == 0
+    kept = _verify(scene, cands, max_reprojection_px=1e-6, keep_inconsistent=True)
+    assert len(kept) == 1 and not kept.consistent[0] and np.isnan(kept.root).all()
+    assert len(_verify(scene, cands)) == 1
+
+
+def test_no_foreground_support_gives_no_pose(scene):
+    # Root pixel moved far off the person: no sampled root projects onto foreground in any camera.
+    cands = _candidates(scene, scene["truth"][None], root_px_shift=(200.0, 0.0))
+    res = _verify(scene, cands, keep_inconsistent=True)
+    assert len(res) == 1 and not res.consistent[0]
+    assert np.all(res.per_camera_chamfer == 20.0)
+
+
+def test_input_errors(scene):
+    cands = _candidates(scene, scene["truth"][None])
+    with pytest.raises(ValueError, match="approx_root"):
+        verify_by_exemplars(
+            cands, scene["feats"], grid=scene["grid"], tree=scene["tree"], model=scene["model"],
+            approx_root=[1.0, 2.0], config=CascadeConfig(), exemplar_size=scene["size"],
+        )  # fmt: skip
+    kw = dict(grid=scene["grid"], tree=scene["tree"], model=scene["model"], approx_root=ROOT)
+    kw.update(config=CascadeConfig(), exemplar_size=scene["size"])
+    with pytest.raises(ValueError, match="features"):
+        verify_by_exemplars(cands, [], **kw)
+    with pytest.raises(ValueError, match="camera indices"):
+        verify_by_exemplars(_candidates(scene, scene["truth"][None], camera=1), scene["feats"][:1], **kw)

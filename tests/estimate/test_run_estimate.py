@@ -1,0 +1,99 @@
+import dataclasses
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from mvpose.body.body_model import load_body_model
+from mvpose.body.kinematics import keypoints
+from mvpose.errors import MvposeError
+from mvpose.estimate.estimate_config import load_estimate_config
+from mvpose.estimate.run_estimate import estimate_sequence
+from mvpose.sequence.pose_table import read_pose_table
+
+ROOT = Path(__file__).resolve().parents[2]
+FAST = ROOT / "configs" / "estimate" / "fast.toml"
+SIM = {
+    "seed": 11,
+    "frame_rate": 20.0,
+    "cameras": {"count": 3, "width": 640, "height": 480},
+    "effects": {"distractor_people": 1, "lighting_steps": 1},
+    "sequences": [{"name": "est", "actor": 2, "outfit": 1, "duration_s": 0.3, "activities": ["raise_both"]}],
+}
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    from mvpose.library.build import build_library
+    from mvpose.library.library_config import load_library_config
+    from mvpose.simulate.sim_config import simulation_config_from_dict
+    from mvpose.simulate.simulator import simulate
+
+    root = tmp_path_factory.mktemp("est")
+    lib = build_library(load_library_config(ROOT / "configs" / "library" / "tiny.toml"), root / "tiny.h5").path
+    (seq,) = simulate(simulation_config_from_dict(SIM, "est.toml"), root / "sim")
+    config = load_estimate_config(FAST)
+    report = estimate_sequence(seq.path, lib, root / "out", config=config)
+    return root, lib, seq.path, config, report
+
+
+def test_results_folder_and_accuracy(setup):
+    root, _, seq, _, report = setup
+    out = root / "out"
+    for name in ("poses.csv", "poses.trc", "poses.json", "hypotheses.h5", "run.json"):
+        assert (out / name).is_file(), name
+    est, gt = read_pose_table(out / "poses.csv"), read_pose_table(seq / "groundtruth.csv")
+    assert len(est) == report.n_frames == 6 and report.n_found == 6
+    assert set(est.source.tolist()) == {"detection"}
+    model = load_body_model()
+    top10 = []
+    with h5py.File(out / "hypotheses.h5") as h5:
+        for i, name in enumerate(sorted(h5["frames"])):
+            g = h5["frames"][name]
+            kp = keypoints(model, g["pose"][:10], g["root"][:10])
+            top10.append((np.linalg.norm(kp - gt.keypoints[i], axis=2).mean(axis=1) * 100).min())
+    # The check: the best of the top 10 after optimisation is within 10 cm for most frames.
+    assert np.mean(np.array(top10) < 10.0) >= 0.8, np.round(top10, 1)
+    best = np.linalg.norm(est.keypoints - gt.keypoints, axis=2).mean(axis=1) * 100
+    assert np.median(best) < 12.0, np.round(best, 1)
+    run = json.loads((out / "run.json").read_text())
+    assert run["frames"]["count"] == 6 and set(run["seconds_per_frame_mean_by_stage"]) >= {"matching", "optimisation"}
+
+
+def test_resume_keeps_finished_frames(setup, tmp_path):
+    _, lib, seq, config, _ = setup
+    quick = dataclasses.replace(config, cascade=dataclasses.replace(config.cascade, k_pos_ver_rdr_opt=0))
+    first = estimate_sequence(seq, lib, tmp_path / "o", config=quick, frames=(0, 2))
+    assert first.n_frames == 2
+    with pytest.raises(MvposeError, match="--resume"):
+        estimate_sequence(seq, lib, tmp_path / "o", config=quick, frames=(0, 3))
+    again = estimate_sequence(seq, lib, tmp_path / "o", config=quick, frames=(0, 3), resume=True)
+    assert again.resumed_frames == 2 and again.n_frames == 3
+    assert len(read_pose_table(tmp_path / "o" / "poses.csv")) == 3
+
+
+def test_estimate_command(setup, tmp_path):
+    from mvpose_cli.main import cli
+
+    _, lib, seq, _, _ = setup
+    args = [
+        "estimate",
+        "--seq",
+        str(seq),
+        "--library",
+        str(lib),
+        "--out",
+        str(tmp_path / "c"),
+        "--frames",
+        "1:3",
+        "--config",
+        str(FAST),
+    ]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    assert "2 frames (0 resumed), subject found in 2" in result.output
+    bad = CliRunner().invoke(cli, [*args[:-4], "--frames", "5:2"])
+    assert bad.exit_code == 2 and "need 0 <= A < B" in bad.output
