@@ -72,11 +72,13 @@ class LeafDistanceTransforms:
             self.dt_scale = float(ex.dt_scale)
             for leaf, dt in zip(missing, ex.dts, strict=True):
                 self._cache[leaf] = np.ascontiguousarray(dt)
+        stacked = np.ascontiguousarray(np.stack([self._cache[int(u)] for u in uniq]))
         for u in uniq:
             self._cache.move_to_end(int(u))
-        while len(self._cache) > self.capacity:
+        # Evict least recently used leaves, never the ones of this call.
+        while len(self._cache) > max(self.capacity, uniq.size):
             self._cache.popitem(last=False)
-        return np.ascontiguousarray(np.stack([self._cache[int(u)] for u in uniq])), slot.astype(np.int64)
+        return stacked, slot.astype(np.int64)
 
 
 def first_level_ancestor(tree) -> np.ndarray:

@@ -144,3 +144,13 @@ def test_first_level_ancestors(tiny):
     while tree.parent[up] >= 0:
         up = tree.parent[up]
     assert anc[node] == up - int(tree.level_offsets[0])
+
+
+def test_leaf_dt_cache_serves_more_leaves_than_its_capacity(tiny):
+    config, _, model, grid, tree = tiny
+    cache = LeafDistanceTransforms(ExemplarRenderer(model, config.exemplars), grid, tree, capacity=5)
+    leaves = np.arange(int(tree.level_offsets[-2]), int(tree.level_offsets[-2]) + 12)
+    dts, slot = cache.stack(leaves)
+    assert dts.shape[0] == 12 and np.array_equal(np.sort(slot), np.arange(12))
+    dts2, _ = cache.stack(leaves[:3])
+    np.testing.assert_array_equal(dts2, dts[slot[:3]])
