@@ -74,3 +74,10 @@ def cli() -> None:
     Complex Environment" (IJCV 2012). Run `mvpose COMMAND --help` for the
     options of each command.
     """
+    import warnings
+
+    def _show(message, category, filename, lineno, file=None, line=None):
+        # The library warns for the user (e.g. a video size that differs from the calibration): one clean line.
+        click.echo(f"warning: {message}", err=True)
+
+    warnings.showwarning = _show
