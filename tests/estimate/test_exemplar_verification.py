@@ -1,5 +1,6 @@
 import json
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ from mvpose.estimate.exemplar_verification import (
     verify_by_exemplars,
 )
 from mvpose.estimate.pose_selection import PoseCandidates
-from mvpose.library.build import build_library, open_library
+from mvpose.library.build import open_library
 from mvpose.library.exemplar_tree import ExemplarTree
 from mvpose.library.library_config import load_library_config
 from mvpose.library.pose_grid import PoseGrid
@@ -88,10 +89,10 @@ def _features(cam, mask, factor, depth):
 
 
 @pytest.fixture(scope="module")
-def scene(tmp_path_factory):
+def scene(tmp_path_factory, tiny_library_path):
     path = tmp_path_factory.mktemp("lib") / "tiny.h5"
     config = load_library_config(TINY)
-    build_library(config, path)
+    shutil.copy(tiny_library_path, path)
     lib = open_library(path)
     model = load_body_model()
     grid = PoseGrid.from_arrays(

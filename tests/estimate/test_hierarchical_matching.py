@@ -1,3 +1,4 @@
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ from mvpose.estimate.hierarchical_matching import (
     matcher_from_library,
     non_maximum_suppression,
 )
-from mvpose.library.build import build_library, open_library
+from mvpose.library.build import open_library
 from mvpose.library.exemplar_tree import ExemplarTree
 from mvpose.library.exemplars import ExemplarRenderer, chamfer_matrix
 from mvpose.library.library_config import load_library_config
@@ -24,10 +25,10 @@ TINY = Path(__file__).resolve().parents[2] / "configs" / "library" / "tiny.toml"
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
+def tiny(tmp_path_factory, tiny_library_path):
     config = load_library_config(TINY)
     path = tmp_path_factory.mktemp("lib") / "tiny.h5"
-    build_library(config, path)
+    shutil.copy(tiny_library_path, path)
     lib = open_library(path)
     return config, lib, matcher_from_library(lib, MatchingConfig())
 

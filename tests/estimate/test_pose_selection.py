@@ -1,3 +1,4 @@
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,7 @@ from mvpose.estimate.pose_selection import (
     nms_pose_distance,
     select_poses,
 )
-from mvpose.library.build import build_library, open_library
+from mvpose.library.build import open_library
 from mvpose.library.exemplar_tree import ExemplarTree
 from mvpose.library.exemplars import ExemplarRenderer
 from mvpose.library.library_config import load_library_config
@@ -71,10 +72,10 @@ class _Features:
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
+def tiny(tmp_path_factory, tiny_library_path):
     path = tmp_path_factory.mktemp("lib") / "tiny.h5"
     config = load_library_config(TINY)
-    build_library(config, path)
+    shutil.copy(tiny_library_path, path)
     lib = open_library(path)
     model = load_body_model()
     grid = PoseGrid.from_arrays(

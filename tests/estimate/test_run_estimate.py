@@ -1,5 +1,6 @@
 import dataclasses
 import json
+import shutil
 from pathlib import Path
 
 import h5py
@@ -26,14 +27,12 @@ SIM = {
 
 
 @pytest.fixture(scope="module")
-def setup(tmp_path_factory):
-    from mvpose.library.build import build_library
-    from mvpose.library.library_config import load_library_config
+def setup(tmp_path_factory, tiny_library_path):
     from mvpose.simulate.sim_config import simulation_config_from_dict
     from mvpose.simulate.simulator import simulate
 
     root = tmp_path_factory.mktemp("est")
-    lib = build_library(load_library_config(ROOT / "configs" / "library" / "tiny.toml"), root / "tiny.h5").path
+    lib = Path(shutil.copy(tiny_library_path, root / "tiny.h5"))
     (seq,) = simulate(simulation_config_from_dict(SIM, "est.toml"), root / "sim")
     config = load_estimate_config(FAST)
     report = estimate_sequence(seq.path, lib, root / "out", config=config)

@@ -1,3 +1,4 @@
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -6,7 +7,7 @@ import pytest
 from mvpose.body.body_model import load_body_model
 from mvpose.estimate.estimate_config import MatchingConfig
 from mvpose.estimate.hierarchical_matching import matcher_from_library
-from mvpose.library.build import build_library, open_library
+from mvpose.library.build import open_library
 from mvpose.library.library_config import load_library_config
 from mvpose.library.library_file import LibraryFile, write_library
 from mvpose.library.pose_grid import PoseGrid
@@ -24,10 +25,10 @@ TINY = Path(__file__).resolve().parents[2] / "configs" / "library" / "tiny.toml"
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
+def trained(tmp_path_factory, tiny_library_path):
     config = load_library_config(TINY)
     path = tmp_path_factory.mktemp("lib") / "tiny.h5"
-    build_library(config, path)
+    shutil.copy(tiny_library_path, path)
     lib = open_library(path)
     matcher = matcher_from_library(lib, MatchingConfig())
     model = load_body_model()

@@ -21,14 +21,12 @@ SIM = {
 
 
 @pytest.fixture(scope="module")
-def setup(tmp_path_factory):
-    from mvpose.library.build import build_library
-    from mvpose.library.library_config import load_library_config
+def setup(tmp_path_factory, tiny_library_path):
     from mvpose.simulate.sim_config import simulation_config_from_dict
     from mvpose.simulate.simulator import simulate
 
     root = tmp_path_factory.mktemp("train")
-    lib = build_library(load_library_config(TINY), root / "tiny.h5").path
+    lib = Path(shutil.copy(tiny_library_path, root / "tiny.h5"))
     (summary,) = simulate(simulation_config_from_dict(SIM, "train-test.toml"), root / "sim", images=True)
     return root, lib, summary.path
 
