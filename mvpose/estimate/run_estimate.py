@@ -45,6 +45,10 @@ def _write_frame(h5, r: FrameResult) -> None:
     g["pose"] = np.asarray(r.pose[:k], np.float64).reshape(-1, 13)
     g["root"] = np.asarray(r.root[:k], np.float64).reshape(-1, 3)
     g["score"] = np.asarray(r.score[:k], np.float64)
+    for stage, (pose, root) in r.stages.items():
+        sg = g.create_group(f"stage_{stage}")
+        sg["pose"] = np.asarray(pose, np.float64).reshape(-1, 13)
+        sg["root"] = np.asarray(root, np.float64).reshape(-1, 3)
     g.attrs["found"] = bool(r.found)
     g.attrs["counts"] = json.dumps(r.counts)
     g.attrs["timings"] = json.dumps(r.timings)
@@ -54,6 +58,7 @@ def _write_frame(h5, r: FrameResult) -> None:
 def _read_frames(h5) -> dict[int, FrameResult]:
     out = {}
     for name, g in h5.get("frames", {}).items():
+        stages = {k[len("stage_") :]: (g[k]["pose"][()], g[k]["root"][()]) for k in g if k.startswith("stage_")}
         out[int(name)] = FrameResult(
             int(name),
             bool(g.attrs["found"]),
@@ -62,8 +67,43 @@ def _read_frames(h5) -> dict[int, FrameResult]:
             g["score"][()],
             json.loads(g.attrs["counts"]),
             json.loads(g.attrs["timings"]),
+            stages,
         )
     return out
+
+
+def best_of_top_k_errors(hypotheses_path, groundtruth_path, ks=(1, 10, 50, 100), model=None) -> dict:
+    """Fig. 10's measure: per stage and K, the mean over frames of the smallest eq. 7 error (cm) among the top K.
+
+    Returns {stage: {K: mean error}}; frames without hypotheses at a stage are left out of that stage's mean.
+    """
+    import h5py
+
+    from mvpose.body.body_model import load_body_model
+    from mvpose.body.kinematics import keypoints
+    from mvpose.sequence.pose_table import read_pose_table
+
+    model = model or load_body_model()
+    gt = read_pose_table(groundtruth_path)
+    subject = gt.person == 0
+    gt_kp = {int(f): kp for f, kp in zip(gt.frame[subject], gt.keypoints[subject], strict=True)}
+    errors: dict[str, dict[int, list[float]]] = {}
+    with h5py.File(hypotheses_path, "r") as h5:
+        for name, g in h5.get("frames", {}).items():
+            f = int(name)
+            if f not in gt_kp:
+                continue
+            for key in g:
+                if not key.startswith("stage_"):
+                    continue
+                pose, root = g[key]["pose"][()], g[key]["root"][()]
+                if len(pose) == 0:
+                    continue
+                d = 100 * np.linalg.norm(keypoints(model, pose, root) - gt_kp[f], axis=2).mean(axis=1)
+                per_k = errors.setdefault(key[len("stage_") :], {k: [] for k in ks})
+                for k in ks:
+                    per_k[k].append(float(d[:k].min()))
+    return {stage: {k: float(np.mean(v)) for k, v in per_k.items() if v} for stage, per_k in errors.items()}
 
 
 def _pose_table(results: list[FrameResult], frame_rate: float, pipeline: SingleFramePipeline):

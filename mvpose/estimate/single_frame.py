@@ -26,6 +26,8 @@ from mvpose.body.body_model import BodyModel, load_body_model
 from mvpose.body.kinematics import keypoints as body_keypoints
 from mvpose.estimate.estimate_config import EstimateConfig
 
+#: Hypotheses kept per verification stage for the Fig. 10 measure.
+STAGE_KEEP = 100
 STAGES = ("preprocess", "matching", "selection", "exemplar_verification", "rendering_verification", "optimisation")
 
 
@@ -40,6 +42,8 @@ class FrameResult:
     score: np.ndarray  # (K,) log p(O | π, x), eq. 9
     counts: dict[str, int] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
+    #: Ranked (pose, root) after each verification stage, for the best-of-top-K measure of Fig. 10.
+    stages: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
     @property
     def best(self) -> tuple[np.ndarray, np.ndarray, float] | None:
@@ -187,11 +191,13 @@ class SingleFramePipeline:
         counts["exemplar_verification"] = len(ver)
         if len(ver) == 0:
             return self._empty(frame, timings, counts)
+        stages = {"exemplar_verification": (ver.pose[:STAGE_KEEP], ver.root[:STAGE_KEEP])}
 
         t = time.perf_counter()
         rdr = verify_by_rendering(self.model, ver.pose, ver.root, None, sub, k_keep=cas.k_pos_ver_rdr)
         timings["rendering_verification"] = time.perf_counter() - t
         counts["rendering_verification"] = len(rdr.order)
+        stages["rendering_verification"] = (rdr.pose[:STAGE_KEEP], rdr.root[:STAGE_KEEP])
 
         t = time.perf_counter()
         pose, root, score = rdr.pose, rdr.root, rdr.score
@@ -210,7 +216,8 @@ class SingleFramePipeline:
             pose, root, score = pose[order], root[order], score[order]
         timings["optimisation"] = time.perf_counter() - t
         counts["optimisation"] = int(k_opt)
-        return FrameResult(frame, True, pose, root, score, counts, timings)
+        stages["optimisation"] = (pose[:STAGE_KEEP], root[:STAGE_KEEP])
+        return FrameResult(frame, True, pose, root, score, counts, timings, stages)
 
     def keypoints(self, pose: np.ndarray, root: np.ndarray) -> np.ndarray:
         return body_keypoints(self.model, pose, root)

@@ -96,3 +96,15 @@ def test_estimate_command(setup, tmp_path):
     assert "2 frames (0 resumed), subject found in 2" in result.output
     bad = CliRunner().invoke(cli, [*args[:-4], "--frames", "5:2"])
     assert bad.exit_code == 2 and "need 0 <= A < B" in bad.output
+
+
+def test_best_of_top_k_per_stage_like_fig10(setup):
+    from mvpose.estimate.run_estimate import best_of_top_k_errors
+
+    root, _, seq, _, _ = setup
+    errs = best_of_top_k_errors(root / "out" / "hypotheses.h5", seq / "groundtruth.csv", ks=(1, 10, 50))
+    assert set(errs) == {"exemplar_verification", "rendering_verification", "optimisation"}
+    for stage, per_k in errs.items():
+        assert per_k[1] >= per_k[10] >= per_k[50] > 0, (stage, per_k)
+    # Verification and optimisation improve the best of the top 10.
+    assert errs["optimisation"][10] <= errs["exemplar_verification"][10] + 1.0
