@@ -1,0 +1,55 @@
+"""Time per frame and per stage of ``mvpose estimate`` (the paper's Table 4 breakdown) on a simulated sequence.
+
+Builds the tiny library and simulates the smoke sequence in a temporary folder, then runs the
+single-frame cascade with the fast and the paper presets.  Pass ``--library LIB.h5 --seq DIR``
+to time another library or sequence.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from pathlib import Path
+
+from mvpose.estimate.estimate_config import load_estimate_config
+from mvpose.estimate.run_estimate import estimate_sequence
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--library", type=Path, default=None)
+    ap.add_argument("--seq", type=Path, default=None)
+    ap.add_argument("--frames", type=int, default=4)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        lib, seq = args.library, args.seq
+        if lib is None:
+            from mvpose.library.build import build_library
+            from mvpose.library.library_config import load_library_config
+
+            lib = build_library(load_library_config(ROOT / "configs/library/tiny.toml"), tmp / "tiny.h5").path
+        if seq is None:
+            from mvpose.simulate.sim_config import load_simulation_config
+            from mvpose.simulate.simulator import simulate
+
+            (s,) = simulate(load_simulation_config(ROOT / "configs/sim/smoke.toml"), tmp / "sim")
+            seq = s.path
+        # Warm-up: compile / load the kernels.
+        estimate_sequence(
+            seq, lib, tmp / "warm", config=load_estimate_config(ROOT / "configs/estimate/fast.toml"), frames=(0, 1)
+        )
+        for preset in ("fast", "paper"):
+            config = load_estimate_config(ROOT / f"configs/estimate/{preset}.toml")
+            r = estimate_sequence(seq, lib, tmp / preset, config=config, frames=(0, args.frames))
+            stages = ", ".join(f"{k} {1000 * v:.0f} ms" for k, v in r.stage_seconds.items())
+            print(
+                f"estimate ({preset} preset, {Path(lib).name}, {r.n_frames} frames): "
+                f"{r.seconds_per_frame:.2f} s per frame [{stages}]"
+            )
+
+
+if __name__ == "__main__":
+    main()
