@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
 import click
 from mvpose_cli.errors import user_errors
+from mvpose_cli.progress import StepProgress
 
 
 class FrameRange(click.ParamType):
@@ -104,24 +104,20 @@ def estimate_command(
 
     config = load_estimate_config(config_path)
     start = time.perf_counter()
-    state = {"bar": None, "done": 0}
-
-    def progress(i: int, n: int, r) -> None:
-        if state["bar"] is None:
-            state["bar"] = click.progressbar(
-                length=n, label="estimating", show_eta=True, show_pos=True, file=sys.stderr
-            )
-            state["bar"].__enter__()
-        state["bar"].update(i - state["done"])
-        state["done"] = i
-
+    bar = StepProgress()
     try:
         report = estimate_sequence(
-            seq_dir, library, out_dir, config=config, frames=frames, resume=resume, n_jobs=jobs, progress=progress
+            seq_dir,
+            library,
+            out_dir,
+            config=config,
+            frames=frames,
+            resume=resume,
+            n_jobs=jobs,
+            progress=lambda i, n, _r: bar("estimating", i, n),
         )
     finally:
-        if state["bar"] is not None:
-            state["bar"].__exit__(None, None, None)
+        bar.close()
     elapsed = time.perf_counter() - start
     click.echo(
         f"{report.n_frames} frames ({report.resumed_frames} resumed), subject found in {report.n_found}; "

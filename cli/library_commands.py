@@ -2,38 +2,12 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
 import click
 from mvpose_cli.errors import user_errors
-
-
-class _StepProgress:
-    """One click progress bar per build step, with an ETA."""
-
-    def __init__(self) -> None:
-        self.bar = None
-        self.step = None
-        self.done = 0
-
-    def __call__(self, step: str, done: int, total: int) -> None:
-        if step != self.step:
-            self.close()
-            self.step = step
-            self.done = 0
-            self.bar = click.progressbar(
-                length=max(total, 1), label=f"{step:<24}", show_eta=True, show_pos=True, file=sys.stderr
-            )
-            self.bar.__enter__()
-        self.bar.update(done - self.done)
-        self.done = done
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.__exit__(None, None, None)
-            self.bar = None
+from mvpose_cli.progress import StepProgress
 
 
 @click.command("build-library")
@@ -86,7 +60,7 @@ def build_library_command(
     if tree_method is not None:
         config = dataclasses.replace(config, tree=dataclasses.replace(config.tree, method=tree_method))
     model = load_body_model(body)
-    progress = _StepProgress()
+    progress = StepProgress()
     start = time.perf_counter()
     try:
         report = build_library(config, out, model=model, n_jobs=jobs, progress=progress)

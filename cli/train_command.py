@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 from mvpose_cli.errors import user_errors
-from mvpose_cli.library_commands import _StepProgress
+from mvpose_cli.progress import StepProgress
 
 
 @click.command("train")
@@ -75,7 +75,7 @@ def train_command(
         from mvpose.train.model_plots import _pyplot
 
         _pyplot()  # fail before training when matplotlib is missing
-    progress = _StepProgress()
+    progress = StepProgress()
     start = time.perf_counter()
     try:
         report = train_models(
