@@ -64,6 +64,15 @@ class TemporalConfig:
 
     window_frames: int = field(default=50, metadata=meta(doc="T", min=1, max=10_000))
     k_traj: int = field(default=500, metadata=meta(doc="K_traj", min=1, max=100_000))
+    #: Predictions per frame as a fraction of K_PosVerRdr (the paper: ½, "half as many predictions as detections").
+    prediction_fraction: float = field(default=0.5, metadata=meta(min=0.0, max=10.0))
+    #: Constant-acceleration Kalman filter of the joint tracks (§3.7; the paper gives no values): std of the
+    #: white-noise jerk (m/s³) and of each measured coordinate (cm).
+    kalman_jerk_sigma: float = field(default=30.0, metadata=meta(unit="m/s^3", min=0.0, max=1e5))
+    kalman_measurement_sigma_cm: float = field(default=2.0, metadata=meta(unit="cm", min=0.01, max=100.0))
+    #: Seed of the prediction sampling (each frame draws from a generator seeded by (seed, frame), so a resumed
+    #: run samples what an uninterrupted one would).
+    seed: int = field(default=2012, metadata=meta(min=0, max=2**31 - 1))
 
 
 @dataclass(frozen=True)
@@ -78,6 +87,10 @@ class TextureConfig:
     r_lower_arm_px: int = field(default=16, metadata=meta(unit="px", min=1, max=512))
     r_neck_px: int = field(default=8, metadata=meta(unit="px", min=1, max=512))
     r_hand_px: int = field(default=8, metadata=meta(unit="px", min=1, max=512))
+    #: Variance (normalised RGB units²) of every texel at its first acquisition (the paper: "user-defined").
+    initial_variance: float = field(default=0.01, metadata=meta(min=1e-8, max=10.0))
+    #: log p_T = -weight · d_texture (eq. 20) added to the shape log-likelihood of eq. 9.
+    weight: float = field(default=1.0, metadata=meta(min=0.0, max=1e4))
 
 
 @dataclass(frozen=True)

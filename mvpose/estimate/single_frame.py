@@ -18,12 +18,14 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from mvpose.body.body_model import BodyModel, load_body_model
 from mvpose.body.kinematics import keypoints as body_keypoints
+from mvpose.errors import MvposeError
 from mvpose.estimate.estimate_config import EstimateConfig
 
 #: Hypotheses kept per verification stage for the Fig. 10 measure.
@@ -44,6 +46,17 @@ class FrameResult:
     timings: dict[str, float] = field(default_factory=dict)
     #: Ranked (pose, root) after each verification stage, for the best-of-top-K measure of Fig. 10.
     stages: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    #: (K,) int8 per final hypothesis: 0 = detection (§3.4–3.6), 1 = prediction (§3.7).
+    source: np.ndarray | None = None
+    #: (K,) bool: the hypothesis went through local optimisation (§3.6.3).
+    optimised: np.ndarray | None = None
+
+    def __post_init__(self):
+        k = len(self.score)
+        if self.source is None:
+            self.source = np.zeros(k, np.int8)
+        if self.optimised is None:
+            self.optimised = np.zeros(k, bool)
 
     @property
     def best(self) -> tuple[np.ndarray, np.ndarray, float] | None:
@@ -125,19 +138,38 @@ class SingleFramePipeline:
         # Root below the blob's top: head top above the torso centre in the generic body.
         self.head_top_above_root = float(m.joint_offsets[1, 2] + m.part_centres[2, 2] + m.sq_params[2, 2])
         self.n_poses = int(self.grid.n_poses)
+        #: Full-resolution cameras of the sequence (texture sampling, §3.8).
+        self.full_cameras = list(sequence.cameras)
+        self.last_features = None
+        self.last_full_cameras = None
 
     def _empty(self, frame: int, timings: dict, counts: dict) -> FrameResult:
         return FrameResult(frame, False, np.zeros((0, 13)), np.zeros((0, 3)), np.zeros(0), counts, timings)
 
-    def process(self, frame: int, images: list[np.ndarray]) -> FrameResult:
-        from mvpose.estimate.exemplar_verification import verify_by_exemplars
-        from mvpose.estimate.local_optimisation import optimise_candidates
-        from mvpose.estimate.pose_selection import select_poses
+    def process(
+        self,
+        frame: int,
+        images: list[np.ndarray],
+        *,
+        predictions: tuple[np.ndarray, np.ndarray] | None = None,
+        texture: Callable[[list, list, np.ndarray, np.ndarray], np.ndarray] | None = None,
+    ) -> FrameResult:
+        """Run the cascade on one multi-view frame.
+
+        ``predictions`` : (pose (P, 13) rad, root (P, 3) m) predicted from the trajectories of the previous frames
+        (§3.7); they join the detections before rendering verification (Fig. 1) and are marked ``source = 1`` in
+        the result.  ``texture`` : ``texture(images, cameras, poses, roots) -> (N,)`` log p_T of eq. 9 (§3.8),
+        with the full-resolution images and cameras of the cameras that see the subject; None: shape only.
+        """
         from mvpose.estimate.rendering_verification import verify_by_rendering
 
         cas = self.config.cascade
         timings: dict[str, float] = {}
         counts: dict[str, int] = {}
+        self.last_features = None
+        self.last_full_cameras = None
+        pred_pose = np.zeros((0, 13)) if predictions is None else np.asarray(predictions[0], np.float64).reshape(-1, 13)
+        pred_root = np.zeros((0, 3)) if predictions is None else np.asarray(predictions[1], np.float64).reshape(-1, 3)
         t = time.perf_counter()
         ff = self.preprocessor.process(frame, images)
         timings["preprocess"] = time.perf_counter() - t
@@ -146,8 +178,62 @@ class SingleFramePipeline:
         if not ff.found or len(usable) < 2:
             return self._empty(frame, timings, counts)
         sub = [feats[c] for c in usable]
+        self.last_features = sub
+        self.last_full_cameras = [self.full_cameras[c] for c in usable]
         approx_root = np.array([*ff.subject.ground_xy, max(ff.subject.height - self.head_top_above_root, 0.5)])
+        ver_pose, ver_root = self._detect(sub, approx_root, timings, counts)
+        stages = {}
+        if len(ver_pose):
+            stages["exemplar_verification"] = (ver_pose[:STAGE_KEEP], ver_root[:STAGE_KEEP])
+        if len(ver_pose) + len(pred_pose) == 0:
+            return self._empty(frame, timings, counts)
 
+        cand_pose = np.concatenate([ver_pose, pred_pose])
+        cand_root = np.concatenate([ver_root, pred_root])
+        cand_source = np.concatenate([np.zeros(len(ver_pose), np.int8), np.ones(len(pred_pose), np.int8)])
+        counts["predictions"] = len(pred_pose)
+        tex = None
+        if texture is not None:
+            full_images = [cf.image for cf in sub]
+            full_cameras = self.last_full_cameras
+
+            def tex(p, r):
+                return texture(full_images, full_cameras, p, r)
+
+        t = time.perf_counter()
+        rdr = verify_by_rendering(self.model, cand_pose, cand_root, None, sub, k_keep=cas.k_pos_ver_rdr, texture=tex)
+        timings["rendering_verification"] = time.perf_counter() - t
+        counts["rendering_verification"] = len(rdr.order)
+        stages["rendering_verification"] = (rdr.pose[:STAGE_KEEP], rdr.root[:STAGE_KEEP])
+
+        t = time.perf_counter()
+        pose, root, score = rdr.pose, rdr.root, rdr.score
+        source = cand_source[rdr.order]
+        optimised = np.zeros(len(score), dtype=bool)
+        k_opt = min(cas.k_pos_ver_rdr_opt, len(score))
+        if k_opt > 0:
+            opt_pose, opt_root = self.optimise(pose[:k_opt], root[:k_opt])
+            again = verify_by_rendering(self.model, opt_pose, opt_root, None, sub, k_keep=k_opt, texture=tex)
+            pose = np.concatenate([again.pose, pose[k_opt:]])
+            root = np.concatenate([again.root, root[k_opt:]])
+            score = np.concatenate([again.score, score[k_opt:]])
+            source = np.concatenate([source[:k_opt][again.order], source[k_opt:]])
+            optimised[:k_opt] = True
+            order = np.argsort(-score, kind="stable")
+            pose, root, score = pose[order], root[order], score[order]
+            source, optimised = source[order], optimised[order]
+        timings["optimisation"] = time.perf_counter() - t
+        counts["optimisation"] = int(k_opt)
+        stages["optimisation"] = (pose[:STAGE_KEEP], root[:STAGE_KEEP])
+        return FrameResult(frame, True, pose, root, score, counts, timings, stages, source, optimised)
+
+    def _detect(self, sub, approx_root, timings, counts) -> tuple[np.ndarray, np.ndarray]:
+        """Hypothesis generation, pose selection and exemplar verification (§3.4.3–3.6.1): the detections."""
+        from mvpose.estimate.exemplar_verification import verify_by_exemplars
+        from mvpose.estimate.pose_selection import select_poses
+
+        cas = self.config.cascade
+        none = (np.zeros((0, 13)), np.zeros((0, 3)))
         t = time.perf_counter()
         matches = self.matcher.match_cameras(
             [cf.dt for cf in sub], [(0, 0, cf.dt.shape[1], cf.dt.shape[0]) for cf in sub], n_jobs=self.n_jobs
@@ -155,8 +241,7 @@ class SingleFramePipeline:
         timings["matching"] = time.perf_counter() - t
         counts["matching"] = int(sum(len(m) for m in matches))
         if counts["matching"] == 0:
-            return self._empty(frame, timings, counts)
-
+            return none
         t = time.perf_counter()
         cands = select_poses(
             matches,
@@ -174,8 +259,7 @@ class SingleFramePipeline:
         timings["selection"] = time.perf_counter() - t
         counts["selection"] = len(cands)
         if len(cands) == 0:
-            return self._empty(frame, timings, counts)
-
+            return none
         t = time.perf_counter()
         ver = verify_by_exemplars(
             cands,
@@ -189,35 +273,22 @@ class SingleFramePipeline:
         )
         timings["exemplar_verification"] = time.perf_counter() - t
         counts["exemplar_verification"] = len(ver)
-        if len(ver) == 0:
-            return self._empty(frame, timings, counts)
-        stages = {"exemplar_verification": (ver.pose[:STAGE_KEEP], ver.root[:STAGE_KEEP])}
+        return np.asarray(ver.pose, np.float64).reshape(-1, 13), np.asarray(ver.root, np.float64).reshape(-1, 3)
 
-        t = time.perf_counter()
-        rdr = verify_by_rendering(self.model, ver.pose, ver.root, None, sub, k_keep=cas.k_pos_ver_rdr)
-        timings["rendering_verification"] = time.perf_counter() - t
-        counts["rendering_verification"] = len(rdr.order)
-        stages["rendering_verification"] = (rdr.pose[:STAGE_KEEP], rdr.root[:STAGE_KEEP])
+    def optimise(self, pose: np.ndarray, root: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Local optimisation (§3.6.3) of poses (K, 13) / roots (K, 3) against the last processed frame."""
+        from mvpose.estimate.local_optimisation import optimise_candidates
 
-        t = time.perf_counter()
-        pose, root, score = rdr.pose, rdr.root, rdr.score
-        k_opt = min(cas.k_pos_ver_rdr_opt, len(score))
-        if k_opt > 0:
-            cams = [cf.camera for cf in sub]
-            dts = [_full_dt(cf) for cf in sub]
-            results = optimise_candidates(self.model, pose[:k_opt], root[:k_opt], cams, dts, self.sampler, cas)
-            opt_pose = np.array([r.pose for r in results])
-            opt_root = np.array([r.root for r in results])
-            again = verify_by_rendering(self.model, opt_pose, opt_root, None, sub, k_keep=len(results))
-            pose = np.concatenate([again.pose, pose[k_opt:]])
-            root = np.concatenate([again.root, root[k_opt:]])
-            score = np.concatenate([again.score, score[k_opt:]])
-            order = np.argsort(-score, kind="stable")
-            pose, root, score = pose[order], root[order], score[order]
-        timings["optimisation"] = time.perf_counter() - t
-        counts["optimisation"] = int(k_opt)
-        stages["optimisation"] = (pose[:STAGE_KEEP], root[:STAGE_KEEP])
-        return FrameResult(frame, True, pose, root, score, counts, timings, stages)
+        sub = self.last_features
+        if sub is None:
+            raise MvposeError("optimise: no frame with features has been processed")
+        pose = np.asarray(pose, np.float64).reshape(-1, 13)
+        root = np.asarray(root, np.float64).reshape(-1, 3)
+        cams = [cf.camera for cf in sub]
+        dts = [_full_dt(cf) for cf in sub]
+        cas = replace(self.config.cascade, k_pos_ver_rdr_opt=len(pose))
+        results = optimise_candidates(self.model, pose, root, cams, dts, self.sampler, cas)
+        return np.array([r.pose for r in results]).reshape(-1, 13), np.array([r.root for r in results]).reshape(-1, 3)
 
     def keypoints(self, pose: np.ndarray, root: np.ndarray) -> np.ndarray:
         return body_keypoints(self.model, pose, root)
