@@ -59,6 +59,10 @@ class SequenceSpec:
     #: Additional foreground persons (multi-person scenes), each with its own ground truth.
     extra_persons: int = field(default=0, metadata=meta(min=0, max=2))
     seed_offset: int = field(default=0, metadata=meta(min=0, max=1_000_000))
+    #: A deliberate failure, to test automatic re-initialisation (§3.7): these cameras (0-based) give black
+    #: frames during ``blackout_s`` = [start, end) seconds.
+    blackout_cameras: tuple[int, ...] = field(default=(), metadata=meta(min=0, max=15))
+    blackout_s: tuple[float, float] = field(default=(0.0, 0.0), metadata=meta(unit="s", min=0.0, max=600.0))
 
 
 @dataclass(frozen=True)
@@ -101,7 +105,17 @@ def simulation_config_from_dict(table: dict, source: str) -> SimulationConfig:
     if seqs is None:
         raise ConfigError(f"{source}: no [[sequences]] given; add at least one [[sequences]] table with a name")
     config = from_table(SimulationConfig, table, source)
-    return replace(config, sequences=_sequences(seqs, f"{source} sequences"))
+    specs = _sequences(seqs, f"{source} sequences")
+    for s in specs:
+        bad = [c for c in s.blackout_cameras if c >= config.cameras.count]
+        if bad:
+            raise ConfigError(
+                f"{source}: sequence {s.name!r}: blackout_cameras {bad} do not exist (cameras are 0 to "
+                f"{config.cameras.count - 1})"
+            )
+        if s.blackout_s[1] < s.blackout_s[0]:
+            raise ConfigError(f"{source}: sequence {s.name!r}: blackout_s must be [start, end] with start <= end")
+    return replace(config, sequences=specs)
 
 
 def load_simulation_config(path: str | Path) -> SimulationConfig:

@@ -263,6 +263,9 @@ def simulate_sequence(
                         colour[y0:y1, x0:x1][front] = layer.colour[front]
                         d[front] = layer.depth[front]
                 frame_images.append(finish_frame(colour, lighting.gain(t), pools[c], f))
+            if spec.blackout_cameras and spec.blackout_s[0] <= t < spec.blackout_s[1]:
+                for c in spec.blackout_cameras:
+                    frame_images[c] = np.zeros_like(frame_images[c])
             writer.write_frame(frame_images)
             if preview and f in preview_at:
                 preview_frames.append(frame_images)

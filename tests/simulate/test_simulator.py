@@ -109,6 +109,16 @@ def test_videos_are_written_and_read_back(tiny_config, tmp_path):
     assert frames[0][1][0].shape == (240, 320, 3)
 
 
+def test_blackout_gives_black_frames_in_the_interval_only(tiny_config, tmp_path):
+    spec = dataclasses.replace(tiny_config.sequences[0], duration_s=0.25, blackout_cameras=(1,), blackout_s=(0.1, 0.2))
+    (summary,) = simulate(dataclasses.replace(tiny_config, sequences=(spec,)), tmp_path, images=True)
+    with open_sequence(summary.path) as seq:
+        frames = list(seq.iter_frames())
+    black = [[int(img.max()) == 0 for img in images] for _, images in frames]
+    # 20 fps: frames 2 and 3 (t = 0.10, 0.15 s) of camera 1 only.
+    assert black == [[False, f in (2, 3), False] for f in range(5)]
+
+
 def test_multi_person_scene_has_ground_truth_per_person(two_person_config, tmp_path):
     (summary,) = simulate(two_person_config, tmp_path, images=True)
     gt = read_pose_table(summary.path / "groundtruth.csv")
@@ -133,6 +143,7 @@ def test_actor_bodies_differ_from_the_generic_model_like_the_papers_actors():
         ({"sequences": [{"name": "x"}, {"name": "x"}]}, "repeated: x"),
         ({"sequences": []}, r"at least one \[\[sequences\]\]"),
         ({"frame_rate": 0}, r"frame_rate: 0\.0 Hz is outside"),
+        ({"sequences": [{"name": "x", "blackout_cameras": [3]}]}, r"blackout_cameras \[3\] do not exist"),
     ],
 )
 def test_bad_presets_name_the_key(tmp_path, change, message):
