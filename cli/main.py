@@ -24,6 +24,11 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
         "estimate_command",
         "Recover 3D upper-body poses for every frame of a sequence (single-frame cascade).",
     ),
+    "eval": (
+        "mvpose_cli.eval_command",
+        "eval_command",
+        "Score estimates against ground truth (eq. 7, cm): tables, plots and a Markdown report.",
+    ),
     "fetch-demo": (
         "mvpose_cli.fetch_command",
         "fetch_demo_command",

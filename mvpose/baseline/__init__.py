@@ -1,0 +1,1 @@
+"""Baselines the paper compares against (§4.3): the hierarchical partitioned annealed particle filter."""
