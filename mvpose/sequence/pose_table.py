@@ -46,7 +46,7 @@ INDEX_COLUMNS = ("frame", "time", "person")
 GROUNDTRUTH_COLUMNS = INDEX_COLUMNS + ANGLE_COLUMNS + ROOT_COLUMNS + KEYPOINT_COLUMNS
 ESTIMATE_COLUMNS = ("log_likelihood", "rank", "source")
 POSES_COLUMNS = GROUNDTRUTH_COLUMNS + ESTIMATE_COLUMNS
-SOURCE_VALUES = ("detection", "prediction")
+SOURCE_VALUES = ("detection", "prediction", "papf")
 MISSING_INT = -1
 
 _EXACT = Context(prec=60)
