@@ -42,9 +42,10 @@ class FrameRange(click.ParamType):
 )
 @click.option(
     "--library",
-    required=True,
+    default=None,
     type=click.Path(exists=True, dir_okay=False, path_type=Path),
-    help="Library file from `mvpose build-library` (trained with `mvpose train` for best results).",
+    help="Library file from `mvpose build-library` (trained with `mvpose train` for best results). Required "
+    "for --method cascade; for papf it only sets the feature scale.",
 )
 @click.option(
     "--out",
@@ -62,11 +63,32 @@ class FrameRange(click.ParamType):
 )
 @click.option("--frames", type=FrameRange(), default=None, help="Frame range A:B (0-based, end exclusive).")
 @click.option(
-    "--detections-only",
-    is_flag=True,
-    default=True,
+    "--mode",
+    type=click.Choice(["full", "shape-predictions", "shape-detections"]),
+    default=None,
+    help="What the system uses (Table 1): full = shape + texture, detections + predictions (default); "
+    "shape-predictions = shape, detections + predictions; shape-detections = shape, detections only. "
+    "Overrides the configuration's `mode`.",
+)
+@click.option(
+    "--method",
+    type=click.Choice(["cascade", "papf"]),
+    default="cascade",
     show_default=True,
-    help="Best single-frame pose per frame. (Temporal integration, §3.7, is not in this version.)",
+    help="cascade = this system (the paper's method); papf = the baseline of §4.3, a hierarchical partitioned "
+    "annealed particle filter initialised from the ground truth of the first frame (needs groundtruth.csv). "
+    "With papf, --config is a PAPF file (configs/baseline/papf.toml).",
+)
+@click.option(
+    "--motion-bvh",
+    type=click.Path(exists=True, path_type=Path),
+    default=None,
+    help="papf only: BVH file or folder (training split) for the diffusion covariance (default: procedural motion).",
+)
+@click.option(
+    "--texture-figures",
+    is_flag=True,
+    help="Mode full: also write texture_views.png (Fig. 7) and texture_progression.png (Fig. 8) into OUT.",
 )
 @click.option("--resume", is_flag=True, help="Continue an interrupted run in OUT, keeping its finished frames.")
 @click.option(
@@ -84,43 +106,84 @@ def estimate_command(
     out_dir: Path,
     config_path: Path | None,
     frames: tuple[int, int | None] | None,
-    detections_only: bool,
+    mode: str | None,
+    method: str,
+    motion_bvh: Path | None,
+    texture_figures: bool,
     resume: bool,
     jobs: int,
 ) -> None:
-    """Recover the 3D upper-body pose in every frame of SEQ with the single-frame cascade (§3.3–3.6.3).
+    """Recover the 3D upper-body pose in every frame of SEQ (the paper's whole system, Fig. 1).
 
     Per frame: foreground and volume carving, hierarchical exemplar matching in
     each camera, pose selection (eq. 6), exemplar verification across cameras
-    (eq. 8), rendering verification (eq. 9) and local optimisation (eqs. 10–15).
+    (eq. 8), rendering verification (eq. 9, shape and, once learned, texture)
+    of the detections and of the predictions from the previous frame, local
+    optimisation (eqs. 10–15); then the List Viterbi over the last T frames
+    (eq. 16), predictions for the next frame (Kalman + inverse kinematics) and
+    the texture model update (eqs. 18–19).
+
+    OUT gets poses.csv/.trc/.json (best whole trajectory), poses_online.csv/.trc
+    (the on-line estimate per frame), poses_single_frame.csv, hypotheses.h5
+    (hypotheses, K best trajectories, texture model) and run.json (timings).
     Frames are written as they finish; --resume continues an interrupted run.
 
     \b
-    Example:
+    Examples:
       mvpose estimate --seq out/sim/smoke --library out/tiny.h5 --out out/est --frames 0:10
+      mvpose estimate --seq SEQ --library lib.h5 --out out/s-det --mode shape-detections
+      mvpose estimate --seq SEQ --out out/papf --method papf --config configs/baseline/papf.toml
     """
-    from mvpose.estimate.estimate_config import load_estimate_config
-    from mvpose.estimate.run_estimate import estimate_sequence
-
-    config = load_estimate_config(config_path)
     start = time.perf_counter()
     bar = StepProgress()
     try:
-        report = estimate_sequence(
-            seq_dir,
-            library,
-            out_dir,
-            config=config,
-            frames=frames,
-            resume=resume,
-            n_jobs=jobs,
-            progress=lambda i, n, _r: bar("estimating", i, n),
-        )
+        if method == "papf":
+            from mvpose.baseline.papf import load_papf_config
+            from mvpose.baseline.run_papf import estimate_sequence_papf
+
+            if mode is not None:
+                raise click.UsageError("--mode selects a configuration of the cascade; it does not apply to papf")
+            report = estimate_sequence_papf(
+                seq_dir,
+                out_dir,
+                config=load_papf_config(config_path),
+                library=library,
+                motion_bvh=motion_bvh,
+                frames=frames,
+                resume=resume,
+                n_jobs=jobs,
+                progress=lambda i, n, _r: bar("tracking (papf)", i, n),
+            )
+        else:
+            from dataclasses import replace
+
+            from mvpose.estimate.estimate_config import load_estimate_config
+            from mvpose.estimate.run_estimate import estimate_sequence
+
+            if library is None:
+                raise click.UsageError("--library is required with --method cascade (build one: mvpose build-library)")
+            if motion_bvh is not None:
+                raise click.UsageError("--motion-bvh is for --method papf; the cascade's motion model comes from train")
+            config = load_estimate_config(config_path)
+            if mode is not None:
+                config = replace(config, mode=mode)
+            report = estimate_sequence(
+                seq_dir,
+                library,
+                out_dir,
+                config=config,
+                frames=frames,
+                resume=resume,
+                n_jobs=jobs,
+                progress=lambda i, n, _r: bar("estimating", i, n),
+                texture_figures=texture_figures,
+            )
     finally:
         bar.close()
     elapsed = time.perf_counter() - start
     click.echo(
-        f"{report.n_frames} frames ({report.resumed_frames} resumed), subject found in {report.n_found}; "
+        f"[{report.mode}] {report.n_frames} frames ({report.resumed_frames} resumed), subject found in "
+        f"{report.n_found}; "
         f"{elapsed:.1f} s, {report.seconds_per_frame:.2f} s per frame -> {report.out_dir}"
     )
     click.echo("  per stage (s/frame): " + ", ".join(f"{k} {v:.3f}" for k, v in report.stage_seconds.items()))

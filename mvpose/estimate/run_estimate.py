@@ -1,12 +1,27 @@
-"""``mvpose estimate``: stream a sequence through the single-frame cascade and write the results folder.
+"""``mvpose estimate``: stream a sequence through the whole system of the paper and write the results folder.
 
-Results folder (DESIGN.md): ``poses.csv`` (best single-frame pose per frame,
-``source = detection``), ``poses.trc`` (Pose2Sim/OpenSim markers), ``poses.json``,
-``hypotheses.h5`` (per frame the ranked final hypotheses, so later stages and
-re-runs need not redo matching) and ``run.json`` (configuration, library
-identity, versions, per-stage times like Table 4, frame counts).  Frames are
-appended to ``hypotheses.h5`` as they finish; ``resume`` continues an
-interrupted run from the frames already there.
+Per frame (Fig. 1): the single-frame cascade (§3.3–3.6.3), whose rendering
+verification also scores the predictions made at the previous frame (§3.7) and,
+once a texture model exists, adds its likelihood (§3.8); then temporal
+integration: the ranked hypotheses become a trellis frame, the List Viterbi
+gives the K_traj best trajectories over the last T frames, the best one's
+newest pose is the on-line estimate, predictions for the next frame are drawn
+from the trajectories, and the texture model is updated from the best
+trajectory's pose.  ``mode`` (Table 1) selects what is used:
+
+- ``shape-detections``: shape likelihood, detections only;
+- ``shape-predictions``: shape likelihood, detections + predictions;
+- ``full``: shape + texture, detections + predictions (the paper's whole system).
+
+Results folder (DESIGN.md): ``poses.csv`` / ``poses.trc`` / ``poses.json`` — the best whole trajectory
+over the sequence (the final answer); ``poses_online.csv`` / ``poses_online.trc`` — the on-line estimate
+(best trajectory at each frame's newest pose, what a live system would report); ``poses_single_frame.csv``
+— the best single-frame hypothesis per frame (no temporal integration); ``hypotheses.h5`` — per frame the
+trellis nodes (pose, root, score, source, optimised), the stage-wise ranked hypotheses (Fig. 10), the K best
+trajectories over the window with their scores (Fig. 14) and the latest texture model; ``run.json`` —
+configuration, library identity, versions, per-stage times (Table 4), frame counts.  Frames are appended to
+``hypotheses.h5`` as they finish; ``resume`` continues an interrupted run: the finished frames are replayed
+into the trellis, the texture model is restored, and predictions are re-drawn with the same per-frame seeds.
 """
 
 from __future__ import annotations
@@ -14,6 +29,7 @@ from __future__ import annotations
 import json
 import platform
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,8 +41,18 @@ from mvpose.errors import MvposeError
 from mvpose.estimate.estimate_config import EstimateConfig
 from mvpose.estimate.single_frame import STAGES, FrameResult, SingleFramePipeline
 
-#: Hypotheses kept per frame in hypotheses.h5.
-KEEP_HYPOTHESES = 100
+#: Stages of temporal integration and texture adaptation timed per frame (Table 4).
+TEMPORAL_STAGES = ("temporal_integration", "prediction", "texture")
+ALL_STAGES = STAGES + TEMPORAL_STAGES
+MODES = {
+    "shape-detections": "S, detections only (Table 1)",
+    "shape-predictions": "S, detections + predictions (Table 1)",
+    "full": "S + T, detections + predictions (Table 1, the full system)",
+}
+
+
+class UntrainedLibraryWarning(UserWarning):
+    """The library holds no trained models; generic stand-ins are used."""
 
 
 @dataclass
@@ -37,19 +63,31 @@ class EstimateReport:
     seconds_per_frame: float
     stage_seconds: dict[str, float] = field(default_factory=dict)
     resumed_frames: int = 0
+    mode: str = "full"
 
 
-def _write_frame(h5, r: FrameResult) -> None:
-    g = h5.require_group("frames").create_group(f"{r.frame:06d}")
-    k = min(KEEP_HYPOTHESES, len(r.score))
-    g["pose"] = np.asarray(r.pose[:k], np.float64).reshape(-1, 13)
-    g["root"] = np.asarray(r.root[:k], np.float64).reshape(-1, 3)
-    g["score"] = np.asarray(r.score[:k], np.float64)
+def _write_frame(h5, r: FrameResult, online: int | None, trajectories) -> None:
+    frames = h5.require_group("frames")
+    name = f"{r.frame:06d}"
+    if name in frames:  # recomputed after a resume that could not replay it
+        del frames[name]
+    g = frames.create_group(name)
+    g["pose"] = np.asarray(r.pose, np.float64).reshape(-1, 13)
+    g["root"] = np.asarray(r.root, np.float64).reshape(-1, 3)
+    g["score"] = np.asarray(r.score, np.float64)
+    g["source"] = np.asarray(r.source, np.int8)
+    g["optimised"] = np.asarray(r.optimised, bool)
     for stage, (pose, root) in r.stages.items():
         sg = g.create_group(f"stage_{stage}")
         sg["pose"] = np.asarray(pose, np.float64).reshape(-1, 13)
         sg["root"] = np.asarray(root, np.float64).reshape(-1, 3)
+    if trajectories is not None:
+        tg = g.create_group("trajectories")
+        tg.create_dataset("nodes", data=trajectories.nodes.astype(np.int32), compression="gzip", shuffle=True)
+        tg["scores"] = trajectories.scores
+        tg["frames"] = trajectories.frames
     g.attrs["found"] = bool(r.found)
+    g.attrs["online_node"] = -1 if online is None else int(online)
     g.attrs["counts"] = json.dumps(r.counts)
     g.attrs["timings"] = json.dumps(r.timings)
     h5.flush()
@@ -68,8 +106,20 @@ def _read_frames(h5) -> dict[int, FrameResult]:
             json.loads(g.attrs["counts"]),
             json.loads(g.attrs["timings"]),
             stages,
+            g["source"][()] if "source" in g else None,
+            g["optimised"][()] if "optimised" in g else None,
         )
     return out
+
+
+def _write_texture(h5, texture, frame: int) -> None:
+    if "texture" in h5:
+        del h5["texture"]
+    g = h5.create_group("texture")
+    for k, v in texture.to_arrays().items():
+        g[k] = v
+    g.attrs["frame"] = int(frame)
+    h5.flush()
 
 
 def best_of_top_k_errors(hypotheses_path, groundtruth_path, ks=(1, 10, 50, 100), model=None) -> dict:
@@ -106,29 +156,32 @@ def best_of_top_k_errors(hypotheses_path, groundtruth_path, ks=(1, 10, 50, 100),
     return {stage: {k: float(np.mean(v)) for k, v in per_k.items() if v} for stage, per_k in errors.items()}
 
 
-def _pose_table(results: list[FrameResult], frame_rate: float, pipeline: SingleFramePipeline):
+def _pose_table(results: list[FrameResult], choice: dict[int, int], frame_rate: float, pipeline: SingleFramePipeline):
+    """The poses table of the chosen node of each frame (``choice``: frame -> node); other frames empty."""
     from mvpose.sequence.pose_table import PoseTable
 
     n = len(results)
     pose = np.full((n, 13), np.nan)
     root = np.full((n, 3), np.nan)
-    kp = np.full((n, 8, 3), np.nan)
     ll = np.full(n, np.nan)
     rank = np.full(n, -1)
     source = np.array([""] * n, dtype=object)
     for i, r in enumerate(results):
-        best = r.best
-        if best is None:
+        j = choice.get(r.frame)
+        if j is None or j < 0 or j >= len(r.score):
             continue
-        pose[i], root[i], ll[i] = best
-        kp[i] = pipeline.keypoints(best[0], best[1])[0]
+        pose[i], root[i], ll[i] = r.pose[j], r.root[j], r.score[j]
         rank[i] = 0
-        source[i] = "detection"
+        source[i] = "prediction" if int(r.source[j]) == 1 else "detection"
+    kp = np.full((n, 8, 3), np.nan)
+    ok = rank >= 0
+    if ok.any():
+        kp[ok] = pipeline.keypoints(pose[ok], root[ok])
     frames = np.array([r.frame for r in results], dtype=np.int64)
     return PoseTable(
         frame=frames,
         time=frames / frame_rate,
-        person=np.where(rank >= 0, 0, -1),
+        person=np.where(ok, 0, -1),
         pose=pose,
         root=root,
         keypoints=kp,
@@ -136,6 +189,143 @@ def _pose_table(results: list[FrameResult], frame_rate: float, pipeline: SingleF
         rank=rank,
         source=source.astype(str),
     )
+
+
+def transition_model_for(library_path, library, frame_rate: float):
+    """The transition model of eq. 17 at ``frame_rate``: the library's trained one, else (with a warning) one fitted
+    to the package's procedural motion (mvpose.motion.procedural), which is generic but better than nothing."""
+    from mvpose.train.transition_model import TransitionModel
+
+    if library.has("models"):
+        from mvpose.train.train import load_models
+
+        model = load_models(library_path).transition
+    else:
+        from mvpose.motion.procedural import generate_motion
+
+        warnings.warn(
+            f"{library_path} has no trained models; temporal integration uses a transition model fitted to "
+            "procedural motion. Run `mvpose train` on the library for the learned one.",
+            UntrainedLibraryWarning,
+            stacklevel=2,
+        )
+        clips = [generate_motion(seed, 60.0, frame_rate) for seed in range(4)]
+        model = TransitionModel.fit(clips, frame_rate)
+    if abs(model.frame_rate - frame_rate) > 1e-6 * frame_rate:
+        model = model.at_frame_rate(frame_rate)
+    return model
+
+
+class _Temporal:
+    """The per-sequence state of §3.7–3.8 wired for :func:`estimate_sequence`."""
+
+    def __init__(self, pipeline: SingleFramePipeline, config: EstimateConfig, transition, frame_rate: float):
+        from mvpose.temporal.kalman_prediction import ConstantAccelerationModel
+        from mvpose.temporal.trajectory_tracker import TrajectoryTracker
+
+        tc = config.temporal
+        self.pipeline = pipeline
+        self.config = config
+        self.mode = config.mode
+        self.tracker = TrajectoryTracker(transition, window=tc.window_frames, k_traj=tc.k_traj)
+        self.kalman = ConstantAccelerationModel(
+            dt=1.0 / frame_rate,
+            jerk_sigma=tc.kalman_jerk_sigma,
+            measurement_sigma=tc.kalman_measurement_sigma_cm / 100.0,
+        )
+        self.n_predictions = round(tc.prediction_fraction * config.cascade.k_pos_ver_rdr)
+        self.texture = None
+        if self.mode == "full":
+            from mvpose.texture.texture_model import TextureModel
+
+            xc = config.texture
+            resolutions = {
+                "torso": xc.r_torso_px,
+                "neck": xc.r_neck_px,
+                "head": xc.r_head_px,
+                "upper_arm": xc.r_upper_arm_px,
+                "lower_arm": xc.r_lower_arm_px,
+                "hand": xc.r_hand_px,
+            }
+            self.texture = TextureModel.from_model(
+                pipeline.model,
+                resolutions=resolutions,
+                alpha=xc.alpha,
+                initial_variance=xc.initial_variance,
+                weight=xc.weight,
+            )
+        self.frames_tracked = 0
+        self.acquisitions = 0
+        #: (frame, mean maps) after the 1st, 6th, 36th, 236th acquisition (Fig. 8 shows frames 15, 20, 50, 250).
+        self.snapshots: list[tuple[int, dict]] = []
+
+    def restore_texture(self, h5) -> None:
+        if self.texture is not None and "texture" in h5:
+            from mvpose.texture.texture_model import TextureModel
+
+            arrays = {k: v[()] for k, v in h5["texture"].items()}
+            self.texture = TextureModel.from_arrays(self.pipeline.model, arrays)
+
+    def predictions(self, frame: int):
+        if self.mode == "shape-detections" or self.n_predictions <= 0 or self.tracker.length == 0:
+            return None
+        rng = np.random.default_rng([self.config.temporal.seed, int(frame)])
+        pred = self.tracker.predict(self.pipeline.model, self.n_predictions, rng, self.kalman)
+        return None if pred is None else (pred.pose, pred.root)
+
+    def texture_hook(self):
+        if self.texture is None or not self.texture.has_model:
+            return None
+        return self.texture.log_likelihood
+
+    def push(self, r: FrameResult):
+        from mvpose.temporal.trajectory_tracker import TrellisFrame
+
+        if not r.found or len(r.score) == 0:
+            self.tracker.push(None, frame=r.frame)
+            return None, None
+        nodes = TrellisFrame(
+            r.frame,
+            r.pose,
+            r.root,
+            r.score,
+            self.pipeline.keypoints(r.pose, r.root),
+            np.asarray(r.source, np.int8),
+            np.asarray(r.optimised, bool),
+        )
+        traj = self.tracker.push(nodes)
+        self.frames_tracked += 1
+        return traj, self.tracker.online_best()
+
+    def update_texture(self, r: FrameResult, node: int | None) -> bool:
+        """§3.8: acquire from the best trajectory's pose at this frame (optimised first if it was not)."""
+        if self.texture is None or node is None or self.frames_tracked < self.config.texture.start_frame:
+            return False
+        pose, root = r.pose[node], r.root[node]
+        if not bool(r.optimised[node]):
+            pose, root = self.pipeline.optimise(pose[None], root[None])
+            pose, root = pose[0], root[0]
+        feats = self.pipeline.last_features
+        if not feats:
+            return False
+        self.texture.update(self.pipeline.last_full_images, self.pipeline.last_full_cameras, pose, root)
+        self.acquisitions += 1
+        if self.acquisitions in (1, 6, 36, 236):
+            self.snapshots.append((r.frame, self.texture.mean_maps()))
+        return True
+
+
+def _write_texture_figures(out: Path, temporal: _Temporal, ordered: list[FrameResult], best_path: dict) -> None:
+    from mvpose.texture.texture_figures import write_progression_figure, write_textured_body_figure
+
+    last = max(best_path)
+    r = next(r for r in ordered if r.frame == last)
+    j = best_path[last]
+    write_textured_body_figure(out / "texture_views.png", temporal.texture, r.pose[j], r.root[j])
+    snaps = list(temporal.snapshots)
+    if not snaps or snaps[-1][0] != last:
+        snaps.append((last, temporal.texture.mean_maps()))
+    write_progression_figure(out / "texture_progression.png", snaps)
 
 
 def estimate_sequence(
@@ -148,8 +338,14 @@ def estimate_sequence(
     resume: bool = False,
     n_jobs: int = 1,
     progress: Callable[[int, int, FrameResult | None], None] | None = None,
+    texture_figures: bool = False,
 ) -> EstimateReport:
-    """Run the cascade over ``frames`` of the sequence at ``seq_dir`` and write the results folder ``out_dir``."""
+    """Run the whole system (``config.mode``, Table 1) over ``frames`` of ``seq_dir``; write the results folder.
+
+    ``texture_figures`` (mode ``full``): also write ``texture_views.png`` (the learned texture model on the
+    last pose of the best trajectory, from several viewpoints, Fig. 7) and ``texture_progression.png`` (its
+    mean maps after 1, 6, 36 and 236 acquisitions and at the end, Fig. 8).
+    """
     import h5py
 
     from mvpose.export.json_export import write_poses_json
@@ -169,31 +365,70 @@ def estimate_sequence(
     start = time.perf_counter()
     with seq:
         pipeline = SingleFramePipeline(library, seq, config, n_jobs=n_jobs)
+        transition = transition_model_for(library, pipeline.library, seq.frame_rate)
+        temporal = _Temporal(pipeline, config, transition, seq.frame_rate)
         todo = list(seq.frames)
+        online: dict[int, int] = {}
         with h5py.File(hyp_path, "a") as h5:
             done = _read_frames(h5) if resume else {}
+            if done and h5.attrs.get("mode", config.mode) != config.mode:
+                raise MvposeError(
+                    f"{out} was started in mode {h5.attrs['mode']!r}; resume it with the same mode, not {config.mode!r}"
+                )
+            h5.attrs["mode"] = config.mode
             resumed = len([f for f in todo if f in done])
             results = dict(done)
+            replay = True
             for i, (f, images) in enumerate(seq.iter_frames()):
-                if f in done:
+                if f in done and replay:
+                    # Rebuild the trellis from the stored frame (no images needed).
                     r = None
+                    temporal.push(done[f])
+                    node = temporal.tracker.online_best()
+                    if node is not None:
+                        online[f] = node
                 else:
-                    r = pipeline.process(f, images)
-                    _write_frame(h5, r)
+                    if replay and done:
+                        temporal.restore_texture(h5)
+                    replay = False
+                    t = time.perf_counter()
+                    preds = temporal.predictions(f)
+                    t_pred = time.perf_counter() - t
+                    r = pipeline.process(f, images, predictions=preds, texture=temporal.texture_hook())
+                    t = time.perf_counter()
+                    traj, node = temporal.push(r)
+                    r.timings["temporal_integration"] = time.perf_counter() - t
+                    r.timings["prediction"] = t_pred
+                    t = time.perf_counter()
+                    if temporal.update_texture(r, node):
+                        _write_texture(h5, temporal.texture, f)
+                    r.timings["texture"] = time.perf_counter() - t
+                    _write_frame(h5, r, node, traj)
                     results[f] = r
+                    if node is not None:
+                        online[f] = node
                 if progress is not None:
                     progress(i + 1, len(todo), r)
         ordered = [results[f] for f in todo]
-        table = _pose_table(ordered, seq.frame_rate, pipeline)
+        best_path = temporal.tracker.best_whole_path()
+        table = _pose_table(ordered, best_path, seq.frame_rate, pipeline)
         write_pose_table(out / "poses.csv", table)
         write_trc(out / "poses.trc", table, seq.frame_rate)
         write_poses_json(out / "poses.json", table, frame_rate=seq.frame_rate)
+        online_table = _pose_table(ordered, online, seq.frame_rate, pipeline)
+        write_pose_table(out / "poses_online.csv", online_table)
+        write_trc(out / "poses_online.trc", online_table, seq.frame_rate)
+        single = {r.frame: 0 for r in ordered if r.best is not None}
+        write_pose_table(out / "poses_single_frame.csv", _pose_table(ordered, single, seq.frame_rate, pipeline))
+        if texture_figures and temporal.texture is not None and temporal.texture.has_model and best_path:
+            _write_texture_figures(out, temporal, ordered, best_path)
         computed = [r for f, r in results.items() if f in todo and f not in done]
         stage_seconds = {
-            s: float(np.mean([r.timings.get(s, 0.0) for r in computed])) if computed else 0.0 for s in STAGES
+            s: float(np.mean([r.timings.get(s, 0.0) for r in computed])) if computed else 0.0 for s in ALL_STAGES
         }
         elapsed = time.perf_counter() - start
         n_found = int(sum(1 for r in ordered if r.best is not None))
+        sources = [int(r.source[j]) for r in ordered if (j := best_path.get(r.frame)) is not None]
         run = {
             "mvpose_version": __version__,
             "python": platform.python_version(),
@@ -202,20 +437,25 @@ def estimate_sequence(
             "library_identity": pipeline.library.attrs.get("identity_fingerprint"),
             "library_content_sha256": pipeline.library.attrs.get("content_sha256"),
             "config": config.to_dict(),
-            "mode": "detections-only (single-frame cascade, §3.3–3.6.3)",
+            "mode": config.mode,
+            "mode_description": MODES.get(config.mode, config.mode),
+            "transition_model": {"frame_rate": transition.frame_rate, "sources": list(transition.sources)[:20]},
             "frames": {
                 "first": todo[0] if todo else None,
                 "count": len(todo),
                 "found": n_found,
                 "resumed": resumed,
                 "computed": len(computed),
+                "best_trajectory": len(best_path),
+                "best_trajectory_predictions": int(sum(sources)),
             },
             "seconds_per_frame_mean_by_stage": stage_seconds,
             "seconds_per_frame": float(sum(stage_seconds.values())),
             "wall_seconds": elapsed,
             "counts_mean_by_stage": {
-                s: float(np.mean([r.counts.get(s, 0) for r in computed])) if computed else 0.0 for s in STAGES
+                s: float(np.mean([r.counts.get(s, 0) for r in computed])) if computed else 0.0
+                for s in (*STAGES, "predictions")
             },
         }
         (out / "run.json").write_text(json.dumps(run, indent=2))
-    return EstimateReport(out, len(todo), n_found, run["seconds_per_frame"], stage_seconds, resumed)
+    return EstimateReport(out, len(todo), n_found, run["seconds_per_frame"], stage_seconds, resumed, config.mode)

@@ -142,6 +142,7 @@ class SingleFramePipeline:
         self.full_cameras = list(sequence.cameras)
         self.last_features = None
         self.last_full_cameras = None
+        self.last_full_images = None
 
     def _empty(self, frame: int, timings: dict, counts: dict) -> FrameResult:
         return FrameResult(frame, False, np.zeros((0, 13)), np.zeros((0, 3)), np.zeros(0), counts, timings)
@@ -168,6 +169,7 @@ class SingleFramePipeline:
         counts: dict[str, int] = {}
         self.last_features = None
         self.last_full_cameras = None
+        self.last_full_images = None
         pred_pose = np.zeros((0, 13)) if predictions is None else np.asarray(predictions[0], np.float64).reshape(-1, 13)
         pred_root = np.zeros((0, 3)) if predictions is None else np.asarray(predictions[1], np.float64).reshape(-1, 3)
         t = time.perf_counter()
@@ -180,6 +182,7 @@ class SingleFramePipeline:
         sub = [feats[c] for c in usable]
         self.last_features = sub
         self.last_full_cameras = [self.full_cameras[c] for c in usable]
+        self.last_full_images = [images[c] for c in usable]
         approx_root = np.array([*ff.subject.ground_xy, max(ff.subject.height - self.head_top_above_root, 0.5)])
         ver_pose, ver_root = self._detect(sub, approx_root, timings, counts)
         stages = {}
@@ -194,7 +197,7 @@ class SingleFramePipeline:
         counts["predictions"] = len(pred_pose)
         tex = None
         if texture is not None:
-            full_images = [cf.image for cf in sub]
+            full_images = self.last_full_images
             full_cameras = self.last_full_cameras
 
             def tex(p, r):

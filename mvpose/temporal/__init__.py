@@ -1,1 +1,1 @@
-"""Temporal integration (§3.7): List Viterbi trajectories over a sliding window, Kalman prediction, inverse kinematics."""
+"""Temporal integration (§3.7): List Viterbi trajectories, Kalman prediction, inverse kinematics."""

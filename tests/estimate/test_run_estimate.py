@@ -15,6 +15,9 @@ from mvpose.estimate.estimate_config import load_estimate_config
 from mvpose.estimate.run_estimate import estimate_sequence
 from mvpose.sequence.pose_table import read_pose_table
 
+# The tiny library is untrained: the transition model falls back to procedural motion, with a warning.
+pytestmark = pytest.mark.filterwarnings("ignore::mvpose.estimate.run_estimate.UntrainedLibraryWarning")
+
 ROOT = Path(__file__).resolve().parents[2]
 FAST = ROOT / "configs" / "estimate" / "fast.toml"
 SIM = {
@@ -108,3 +111,48 @@ def test_best_of_top_k_per_stage_like_fig10(setup):
         assert per_k[1] >= per_k[10] >= per_k[50] > 0, (stage, per_k)
     # Verification and optimisation improve the best of the top 10.
     assert errs["optimisation"][10] <= errs["exemplar_verification"][10] + 1.0
+
+
+def test_estimate_command_runs_the_papf_baseline_and_checks_its_options(setup, tmp_path):
+    from mvpose_cli.main import cli
+
+    _, _, seq, _, _ = setup
+    base = ["estimate", "--seq", str(seq), "--frames", "0:2"]
+    result = CliRunner().invoke(cli, [*base, "--out", str(tmp_path / "p"), "--method", "papf"])
+    assert result.exit_code == 0, result.output
+    est = read_pose_table(tmp_path / "p" / "poses.csv")
+    assert len(est) == 2 and set(est.source.tolist()) == {"papf"}
+    no_lib = CliRunner().invoke(cli, [*base, "--out", str(tmp_path / "c")])
+    assert no_lib.exit_code == 2 and "--library is required" in no_lib.output
+    mixed = CliRunner().invoke(cli, [*base, "--out", str(tmp_path / "m"), "--method", "papf", "--mode", "full"])
+    assert mixed.exit_code == 2 and "does not apply to papf" in mixed.output
+
+
+def test_modes_and_temporal_outputs(setup, tmp_path):
+    _, lib, seq, config, _ = setup
+    quick = dataclasses.replace(config, cascade=dataclasses.replace(config.cascade, k_pos_ver_rdr_opt=1))
+    quick = dataclasses.replace(quick, texture=dataclasses.replace(quick.texture, start_frame=2))
+    for mode in ("shape-detections", "shape-predictions", "full"):
+        out = tmp_path / mode
+        cfg = dataclasses.replace(quick, mode=mode)
+        report = estimate_sequence(seq, lib, out, config=cfg, frames=(0, 4), texture_figures=True)
+        assert report.mode == mode and report.n_found == 4
+        for name in ("poses.csv", "poses_online.csv", "poses_single_frame.csv", "poses_online.trc"):
+            assert len(read_pose_table(out / name) if name.endswith(".csv") else [1]) > 0
+        run = json.loads((out / "run.json").read_text())
+        assert run["mode"] == mode and {"temporal_integration", "prediction"} <= set(
+            run["seconds_per_frame_mean_by_stage"]
+        )
+        with h5py.File(out / "hypotheses.h5") as h5:
+            n_pred = [int(h5["frames"][f]["source"][()].sum()) for f in sorted(h5["frames"])]
+            traj = h5["frames"][sorted(h5["frames"])[-1]]["trajectories"]
+            assert traj["nodes"].shape[1] == 4 and np.all(np.diff(traj["scores"][()]) <= 0)
+        # Frame 0 has no trajectory to predict from; later frames carry predictions only in that mode.
+        assert n_pred[0] == 0
+        assert (sum(n_pred[1:]) > 0) == (mode != "shape-detections"), n_pred
+        # The texture model is learned from frame start_frame on (after 2 tracked frames) only in mode full.
+        with h5py.File(out / "hypotheses.h5") as h5:
+            assert ("texture" in h5) == (mode == "full")
+            if mode == "full":
+                assert h5["texture"].attrs["frame"] == 3
+        assert (out / "texture_views.png").is_file() == (out / "texture_progression.png").is_file() == (mode == "full")
