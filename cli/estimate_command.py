@@ -86,6 +86,14 @@ class FrameRange(click.ParamType):
     help="papf only: BVH file or folder (training split) for the diffusion covariance (default: procedural motion).",
 )
 @click.option(
+    "--detections-from",
+    type=click.Path(exists=True, path_type=Path),
+    default=None,
+    help="Reuse the detections (after exemplar verification) stored by an earlier run's OUT on this sequence with "
+    "the same library and detection settings: only rendering verification onwards runs. How the modes of "
+    "Table 1 share one matching pass.",
+)
+@click.option(
     "--texture-figures",
     is_flag=True,
     help="Mode full: also write texture_views.png (Fig. 7) and texture_progression.png (Fig. 8) into OUT.",
@@ -109,6 +117,7 @@ def estimate_command(
     mode: str | None,
     method: str,
     motion_bvh: Path | None,
+    detections_from: Path | None,
     texture_figures: bool,
     resume: bool,
     jobs: int,
@@ -177,6 +186,7 @@ def estimate_command(
                 n_jobs=jobs,
                 progress=lambda i, n, _r: bar("estimating", i, n),
                 texture_figures=texture_figures,
+                detections_from=detections_from,
             )
     finally:
         bar.close()

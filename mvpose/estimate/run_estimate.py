@@ -26,6 +26,7 @@ into the trellis, the texture model is restored, and predictions are re-drawn wi
 
 from __future__ import annotations
 
+import contextlib
 import json
 import platform
 import time
@@ -66,7 +67,7 @@ class EstimateReport:
     mode: str = "full"
 
 
-def _write_frame(h5, r: FrameResult, online: int | None, trajectories) -> None:
+def _write_frame(h5, r: FrameResult, online: int | None, trajectories, detections=None) -> None:
     frames = h5.require_group("frames")
     name = f"{r.frame:06d}"
     if name in frames:  # recomputed after a resume that could not replay it
@@ -81,6 +82,10 @@ def _write_frame(h5, r: FrameResult, online: int | None, trajectories) -> None:
         sg = g.create_group(f"stage_{stage}")
         sg["pose"] = np.asarray(pose, np.float64).reshape(-1, 13)
         sg["root"] = np.asarray(root, np.float64).reshape(-1, 3)
+    if detections is not None:
+        dg = g.create_group("detections")
+        dg["pose"] = np.asarray(detections[0], np.float64).reshape(-1, 13)
+        dg["root"] = np.asarray(detections[1], np.float64).reshape(-1, 3)
     if trajectories is not None:
         tg = g.create_group("trajectories")
         tg.create_dataset("nodes", data=trajectories.nodes.astype(np.int32), compression="gzip", shuffle=True)
@@ -315,6 +320,42 @@ class _Temporal:
         return True
 
 
+def _open_detections(path, pipeline: SingleFramePipeline, own: Path):
+    """The hypotheses.h5 of ``path`` (a results folder or the file) opened for reading, after checking that its
+    detections were made with this library and these detection settings; None for None."""
+    if path is None:
+        return None
+    import h5py
+
+    p = Path(path)
+    p = p / "hypotheses.h5" if p.is_dir() else p
+    if not p.is_file():
+        raise MvposeError(f"--detections-from {path}: no hypotheses.h5 there (run mvpose estimate into it first)")
+    if p.resolve() == own.resolve():
+        raise MvposeError(f"--detections-from {path} is the output of this run; give an earlier run's folder")
+    h5 = h5py.File(p, "r")
+    theirs = h5.attrs.get("detection_signature")
+    if theirs != pipeline.detection_signature():
+        h5.close()
+        raise MvposeError(
+            f"--detections-from {path}: its detections were made with another library or other detection settings "
+            "(preprocess, matching, k_pos_sel, k_pos_ver_ex, ...); rerun without --detections-from, or use the "
+            "same library and configuration up to exemplar verification"
+        )
+    return h5
+
+
+def _stored_detections(h5, frame: int, where):
+    if h5 is None:
+        return None
+    g = h5.get(f"frames/{frame:06d}")
+    if g is None:
+        raise MvposeError(f"--detections-from {where}: frame {frame} is not in it; it must cover the frames run here")
+    if "detections" not in g:
+        return np.zeros((0, 13)), np.zeros((0, 3))
+    return g["detections/pose"][()], g["detections/root"][()]
+
+
 def _write_texture_figures(out: Path, temporal: _Temporal, ordered: list[FrameResult], best_path: dict) -> None:
     from mvpose.texture.texture_figures import write_progression_figure, write_textured_body_figure
 
@@ -339,12 +380,16 @@ def estimate_sequence(
     n_jobs: int = 1,
     progress: Callable[[int, int, FrameResult | None], None] | None = None,
     texture_figures: bool = False,
+    detections_from: str | Path | None = None,
 ) -> EstimateReport:
     """Run the whole system (``config.mode``, Table 1) over ``frames`` of ``seq_dir``; write the results folder.
 
     ``texture_figures`` (mode ``full``): also write ``texture_views.png`` (the learned texture model on the
     last pose of the best trajectory, from several viewpoints, Fig. 7) and ``texture_progression.png`` (its
     mean maps after 1, 6, 36 and 236 acquisitions and at the end, Fig. 8).
+    ``detections_from``: a results folder (or its hypotheses.h5) of an earlier run on the same sequence with
+    the same library and detection settings; its stored detections (after §3.6.1) are reused, so only
+    rendering verification onwards runs (how the configurations of Table 1 share one detection pass).
     """
     import h5py
 
@@ -369,7 +414,12 @@ def estimate_sequence(
         temporal = _Temporal(pipeline, config, transition, seq.frame_rate)
         todo = list(seq.frames)
         online: dict[int, int] = {}
-        with h5py.File(hyp_path, "a") as h5:
+        source_h5 = _open_detections(detections_from, pipeline, hyp_path)
+        with (
+            contextlib.closing(source_h5) if source_h5 is not None else contextlib.nullcontext(),
+            h5py.File(hyp_path, "a") as h5,
+        ):
+            h5.attrs["detection_signature"] = pipeline.detection_signature()
             done = _read_frames(h5) if resume else {}
             if done and h5.attrs.get("mode", config.mode) != config.mode:
                 raise MvposeError(
@@ -394,7 +444,10 @@ def estimate_sequence(
                     t = time.perf_counter()
                     preds = temporal.predictions(f)
                     t_pred = time.perf_counter() - t
-                    r = pipeline.process(f, images, predictions=preds, texture=temporal.texture_hook())
+                    reused = _stored_detections(source_h5, f, detections_from)
+                    r = pipeline.process(
+                        f, images, predictions=preds, texture=temporal.texture_hook(), detections=reused
+                    )
                     t = time.perf_counter()
                     traj, node = temporal.push(r)
                     r.timings["temporal_integration"] = time.perf_counter() - t
@@ -403,7 +456,7 @@ def estimate_sequence(
                     if temporal.update_texture(r, node):
                         _write_texture(h5, temporal.texture, f)
                     r.timings["texture"] = time.perf_counter() - t
-                    _write_frame(h5, r, node, traj)
+                    _write_frame(h5, r, node, traj, pipeline.last_detections)
                     results[f] = r
                     if node is not None:
                         online[f] = node

@@ -25,6 +25,7 @@ import numpy as np
 
 from mvpose.body.body_model import BodyModel, load_body_model
 from mvpose.body.kinematics import keypoints as body_keypoints
+from mvpose.config.schema import to_table
 from mvpose.errors import MvposeError
 from mvpose.estimate.estimate_config import EstimateConfig
 
@@ -143,6 +144,7 @@ class SingleFramePipeline:
         self.last_features = None
         self.last_full_cameras = None
         self.last_full_images = None
+        self.last_detections = None
 
     def _empty(self, frame: int, timings: dict, counts: dict) -> FrameResult:
         return FrameResult(frame, False, np.zeros((0, 13)), np.zeros((0, 3)), np.zeros(0), counts, timings)
@@ -154,6 +156,7 @@ class SingleFramePipeline:
         *,
         predictions: tuple[np.ndarray, np.ndarray] | None = None,
         texture: Callable[[list, list, np.ndarray, np.ndarray], np.ndarray] | None = None,
+        detections: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> FrameResult:
         """Run the cascade on one multi-view frame.
 
@@ -161,6 +164,9 @@ class SingleFramePipeline:
         (§3.7); they join the detections before rendering verification (Fig. 1) and are marked ``source = 1`` in
         the result.  ``texture`` : ``texture(images, cameras, poses, roots) -> (N,)`` log p_T of eq. 9 (§3.8),
         with the full-resolution images and cameras of the cameras that see the subject; None: shape only.
+        ``detections`` : (pose, root) of this frame's exemplar-verified detections from an earlier run with the
+        same library and detection settings (see :func:`detection_signature`); matching, selection and exemplar
+        verification are then skipped.
         """
         from mvpose.estimate.rendering_verification import verify_by_rendering
 
@@ -170,6 +176,7 @@ class SingleFramePipeline:
         self.last_features = None
         self.last_full_cameras = None
         self.last_full_images = None
+        self.last_detections = None
         pred_pose = np.zeros((0, 13)) if predictions is None else np.asarray(predictions[0], np.float64).reshape(-1, 13)
         pred_root = np.zeros((0, 3)) if predictions is None else np.asarray(predictions[1], np.float64).reshape(-1, 3)
         t = time.perf_counter()
@@ -184,7 +191,13 @@ class SingleFramePipeline:
         self.last_full_cameras = [self.full_cameras[c] for c in usable]
         self.last_full_images = [images[c] for c in usable]
         approx_root = np.array([*ff.subject.ground_xy, max(ff.subject.height - self.head_top_above_root, 0.5)])
-        ver_pose, ver_root = self._detect(sub, approx_root, timings, counts)
+        if detections is None:
+            ver_pose, ver_root = self._detect(sub, approx_root, timings, counts)
+        else:
+            ver_pose = np.asarray(detections[0], np.float64).reshape(-1, 13)
+            ver_root = np.asarray(detections[1], np.float64).reshape(-1, 3)
+            counts["exemplar_verification"] = len(ver_pose)
+        self.last_detections = (ver_pose, ver_root)
         stages = {}
         if len(ver_pose):
             stages["exemplar_verification"] = (ver_pose[:STAGE_KEEP], ver_root[:STAGE_KEEP])
@@ -292,6 +305,18 @@ class SingleFramePipeline:
         cas = replace(self.config.cascade, k_pos_ver_rdr_opt=len(pose))
         results = optimise_candidates(self.model, pose, root, cams, dts, self.sampler, cas)
         return np.array([r.pose for r in results]).reshape(-1, 13), np.array([r.root for r in results]).reshape(-1, 3)
+
+    def detection_signature(self) -> str:
+        """What the detections (§3.4.3–3.6.1) depend on: library identity and the settings of those stages."""
+        cas = self.config.cascade
+        sig = {
+            "library": self.library.attrs.get("content_sha256"),
+            "preprocess": to_table(self.config.preprocess),
+            "matching": to_table(self.config.matching),
+            "selection": [cas.u_pos_sel_cm, cas.k_pos_sel, cas.u_pos_ver_ex_cm, cas.k_pos_ver_ex],
+            "trained": self.selection_pdfs is not None,
+        }
+        return json.dumps(sig, sort_keys=True)
 
     def keypoints(self, pose: np.ndarray, root: np.ndarray) -> np.ndarray:
         return body_keypoints(self.model, pose, root)

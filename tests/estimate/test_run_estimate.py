@@ -156,3 +156,18 @@ def test_modes_and_temporal_outputs(setup, tmp_path):
             if mode == "full":
                 assert h5["texture"].attrs["frame"] == 3
         assert (out / "texture_views.png").is_file() == (out / "texture_progression.png").is_file() == (mode == "full")
+
+
+def test_detections_are_reused_exactly_and_mismatches_refused(setup, tmp_path):
+    root, lib, seq, config, _ = setup
+    cfg = dataclasses.replace(config, mode="shape-detections")
+    fresh = tmp_path / "fresh"
+    estimate_sequence(seq, lib, fresh, config=cfg, frames=(0, 3))
+    reused = tmp_path / "reused"
+    report = estimate_sequence(seq, lib, reused, config=cfg, frames=(0, 3), detections_from=root / "out")
+    assert report.stage_seconds["matching"] == 0.0
+    a, b = read_pose_table(fresh / "poses.csv"), read_pose_table(reused / "poses.csv")
+    np.testing.assert_allclose(a.pose, b.pose, atol=1e-9)
+    other = dataclasses.replace(cfg, cascade=dataclasses.replace(cfg.cascade, k_pos_ver_ex=7))
+    with pytest.raises(MvposeError, match="other detection settings"):
+        estimate_sequence(seq, lib, tmp_path / "bad", config=other, frames=(0, 3), detections_from=root / "out")
