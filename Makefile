@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 SHARED ?= ../shared
 OUT ?= out
 
-.PHONY: help install test test-fast coverage lint format bench demo platform12 clean
+.PHONY: help install test test-fast coverage lint format bench bench-paper bench-paper-fast demo platform12 clean
 
 help:  ## list targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -42,6 +42,15 @@ MOCAP := $(wildcard $(SHARED)/data/mocap-bandai-namco/bvh)
 platform12:  ## the 12-sequence simulated benchmark (mocap-driven when ../shared's takes exist)
 	$(BIN)/mvpose simulate --config configs/sim/platform12.toml --out $(OUT)/platform12 --preview -j 2 \
 		$(if $(MOCAP),--motion-bvh $(MOCAP))
+
+bench-paper:  ## the paper's experiments (§4) on platform-12: reports/table1.md, table2.md, table4.md, plots
+	$(BIN)/python benchmarks/paper_experiments.py --out reports --work $(OUT)/paper $(if $(MOCAP),--motion-bvh $(MOCAP)) \
+		$(if $(PLATFORM),--platform $(PLATFORM)) $(if $(LIBRARY),--library $(LIBRARY))
+
+bench-paper-fast:  ## the same on 3 sequences and fewer frames (into $(OUT)/paper-fast/report)
+	$(BIN)/python benchmarks/paper_experiments.py --out $(OUT)/paper-fast/report --work $(OUT)/paper-fast \
+		--sequences 3 --frames 0:30 --folds 3 $(if $(MOCAP),--motion-bvh $(MOCAP)) \
+		$(if $(PLATFORM),--platform $(PLATFORM)) $(if $(LIBRARY),--library $(LIBRARY))
 
 demo:  ## the README's main job on the embedded default data
 	bash scripts/demo.sh $(OUT)

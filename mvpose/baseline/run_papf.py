@@ -375,10 +375,7 @@ def estimate_sequence_papf(
                     last.estimate_pose,
                     last.estimate_root,
                 )
-            criteria = BlobCriteria(
-                h_torso_m=preprocess.h_torso_cm / 100.0,
-                max_bottom_m=max(0.5, preprocess.h_torso_cm / 100.0 + 0.2),
-            )
+            criteria = BlobCriteria.for_upper_body(preprocess.h_torso_cm / 100.0)
             pre = Preprocessor.from_sequence(
                 seq,
                 library_scale,

@@ -35,6 +35,9 @@ class MatchingConfig:
     #: ``tau`` when the library holds trained likelihoods; the paper's τ_l prune everything with our
     #: priors (docs/matching.md).
     use_trained_tau: bool = True
+    #: Beam: at most this many survivors per tree level and camera (the best by posterior); the paper bounds the
+    #: search by τ_l alone (K_PosHyp ≈ 300 000 over its cameras).  A speed/recall trade-off (docs/matching.md).
+    max_survivors_per_level: int = field(default=2_000_000, metadata=meta(min=1, max=100_000_000))
     #: u_PosHyp: non-maximum suppression of matches of the same leaf (px).
     u_pos_hyp_px: float = field(default=2.0, metadata=meta(unit="px", min=0.0, max=100.0))
 

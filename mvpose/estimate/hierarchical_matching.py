@@ -383,6 +383,7 @@ def matcher_from_library(lib, config, *, likelihoods=None, **options) -> Hierarc
     tau = config.tau
     if likelihoods is not None and config.use_trained_tau:
         tau = tuple(float(t) for t in likelihoods.tau_trained)
+    options.setdefault("max_candidates", config.max_survivors_per_level)
     return HierarchicalMatcher(
         tree, (int(ex["width_px"]), int(ex["height_px"])), config.grid_px, tau, config.u_pos_hyp_px,
         likelihoods, **options,

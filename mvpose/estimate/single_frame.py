@@ -121,12 +121,7 @@ class SingleFramePipeline:
         self.sampler = ContourSampler.from_model(self.model, 0.01)
         from mvpose.preprocess.blobs import BlobCriteria
 
-        # Dark trousers over a light floor are often taken for shadow by MOG2, so the legs may be missing
-        # from the carved volume: accept blobs that start below the torso (h_torso), not only at the floor.
-        criteria = BlobCriteria(
-            h_torso_m=config.preprocess.h_torso_cm / 100.0,
-            max_bottom_m=max(0.5, config.preprocess.h_torso_cm / 100.0 + 0.2),
-        )
+        criteria = BlobCriteria.for_upper_body(config.preprocess.h_torso_cm / 100.0)
         self.preprocessor = Preprocessor.from_sequence(
             sequence,
             self.library_scale,

@@ -42,6 +42,13 @@ class BlobCriteria:
     #: Only voxels at least this high (m) locate the blob on the ground (torso and head, not raised legs).
     ground_from_m: float = 1.0
 
+    @classmethod
+    def for_upper_body(cls, h_torso_m: float = H_TORSO) -> BlobCriteria:
+        """The criteria estimation and training use: dark trousers over a light floor are often taken for
+        shadow by MOG2, so the legs may be missing from the carved volume; accept blobs that start below the
+        torso (h_torso + 0.2 m), not only at the floor."""
+        return cls(h_torso_m=h_torso_m, max_bottom_m=max(0.5, h_torso_m + 0.2))
+
 
 @dataclass(frozen=True, eq=False)
 class Blob:

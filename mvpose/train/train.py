@@ -167,7 +167,10 @@ def labelled_images(
             raise SequenceError(f"{gt_path}: no frame has a finite pose of person 0 (the subject)")
         if rows.size > max_frames:
             rows = rows[np.unique(np.linspace(0, rows.size - 1, max_frames).round().astype(np.int64))]
-        pre = Preprocessor.from_sequence(seq, ctx.scale)
+        from mvpose.preprocess.blobs import BlobCriteria
+
+        # The same blob criteria as `mvpose estimate`, so training sees the frames estimation will see.
+        pre = Preprocessor.from_sequence(seq, ctx.scale, criteria=BlobCriteria.for_upper_body())
         images: list[LabelledImage] = []
         used = skipped = 0
         for k, r in enumerate(rows):
