@@ -9,14 +9,7 @@ bin="$(dirname "$0")/../.venv/bin"
 rm -rf "$out/estimate"
 "$bin/mvpose" estimate --seq "$out/sim/smoke" --library "$out/tiny.h5" --out "$out/estimate" \
     --config configs/estimate/fast.toml
-"$bin/python" - "$out" <<'PY'
-import sys
-import numpy as np
-from mvpose.sequence.pose_table import read_pose_table
-out = sys.argv[1]
-est = read_pose_table(f"{out}/estimate/poses.csv")
-gt = read_pose_table(f"{out}/sim/smoke/groundtruth.csv")
-err = 100 * np.linalg.norm(est.keypoints - gt.keypoints[gt.person == 0], axis=2).mean(axis=1)
-print(f"mean pose error (eq. 7) against the ground truth: {np.nanmean(err):.1f} cm over {np.isfinite(err).sum()} frames")
-PY
+# The paper's metric (eq. 7, cm): best whole trajectory, on-line estimate and best single-frame hypothesis.
+"$bin/mvpose" eval --gt "$out/sim/smoke" --pred "trajectory=$out/estimate" \
+    --pred "online=$out/estimate/poses_online.csv" --pred "single-frame=$out/estimate/poses_single_frame.csv"
 echo "contact sheet: $out/sim/smoke/preview.png; results: $out/estimate/"

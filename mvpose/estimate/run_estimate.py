@@ -293,7 +293,7 @@ class _Temporal:
             r.frame,
             r.pose,
             r.root,
-            r.score,
+            self.config.temporal.observation_weight * np.asarray(r.score, np.float64),
             self.pipeline.keypoints(r.pose, r.root),
             np.asarray(r.source, np.int8),
             np.asarray(r.optimised, bool),
