@@ -31,12 +31,13 @@ def pixel_lookup(uv, in_front, width, height, offset, out):
 
 
 @njit(cache=True, nogil=True)
-def carve(lookup, active, masks, min_hits, max_misses, occupancy):
+def carve(lookup, active, masks, usable, min_hits, max_misses, occupancy):
     """Set ``occupancy[v] = 1`` for active voxels that are foreground in enough cameras.
 
-    A voxel seen by ``s`` cameras (its look-up is not -1) with ``h`` foreground
-    hits is occupied when ``h >= min_hits`` and ``s - h <= max_misses``.
-    ``active`` (M,) lists the voxels to test; the others are left untouched.
+    A voxel seen by ``s`` usable cameras (its look-up is not -1 and ``usable[c]``)
+    with ``h`` foreground hits is occupied when ``h >= min_hits`` and
+    ``s - h <= max_misses``.  ``active`` (M,) lists the voxels to test; the
+    others are left untouched.
     """
     n_cams = lookup.shape[0]
     for k in range(active.shape[0]):
@@ -45,7 +46,7 @@ def carve(lookup, active, masks, min_hits, max_misses, occupancy):
         hits = 0
         for c in range(n_cams):
             idx = lookup[c, v]
-            if idx < 0:
+            if idx < 0 or usable[c] == 0:
                 continue
             if masks[idx] != 0:
                 hits += 1

@@ -76,6 +76,16 @@ def _disc(radius_px: float) -> np.ndarray | None:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
 
 
+#: A frame whose sampled grey levels span fewer than this many levels carries no picture (a dropout).
+BLANK_SPAN_LEVELS = 6
+
+
+def is_blank(image: np.ndarray) -> bool:
+    """True for a frame without signal: its grey levels (every 8th pixel) span < BLANK_SPAN_LEVELS levels."""
+    sample = np.asarray(image)[::8, ::8]
+    return int(sample.max()) - int(sample.min()) < BLANK_SPAN_LEVELS
+
+
 class BackgroundModel:
     """Foreground segmentation of one camera at its processing resolution.
 
@@ -206,8 +216,13 @@ class SequenceBackground:
         models = [BackgroundModel(c, p, cfg) for c, p in zip(small, learned, strict=True)]
         return cls(models, factors, "two-pass", time.perf_counter() - start)
 
-    def foreground(self, images: list[np.ndarray], learn: bool = True) -> list[np.ndarray]:
-        """One processing-size mask per camera for one frame set (full-resolution BGR images)."""
+    def foreground(self, images: list[np.ndarray], learn: bool = True) -> list[np.ndarray | None]:
+        """One processing-size mask per camera for one frame set (full-resolution BGR images).
+
+        A camera whose frame has no signal (:func:`is_blank`: a black, white or frozen-grey frame from a
+        dropped connection) gets None and its background model does not learn from it, so it is sound
+        again as soon as the signal returns.
+        """
         if len(images) != len(self.models):
             raise ValueError(f"expected one image per camera ({len(self.models)}), got {len(images)}")
-        return [m.foreground(im, learn) for m, im in zip(self.models, images, strict=True)]
+        return [None if is_blank(im) else m.foreground(im, learn) for m, im in zip(self.models, images, strict=True)]

@@ -252,6 +252,8 @@ def preprocess_frame(
     if subject is not None and len(subject.upper):
         points = carver.grid.index_to_world(subject.upper)
         for c, cam in enumerate(cameras):
+            if seg[c] is None:  # no signal from this camera in this frame
+                continue
             feats[c] = camera_features(
                 cam.name, images[c], seg[c], background.cameras[c], cam, points, carver.grid.voxel_size, library_scale
             )

@@ -164,15 +164,19 @@ class VolumeCarver:
         self.active = np.flatnonzero(seen >= max(self.min_views, 1 + self.max_misses)).astype(np.int64)
         self._flat = np.zeros(int(self.offsets[-1]), dtype=np.uint8)
 
-    def carve(self, masks: list[np.ndarray], dilate: bool = True) -> np.ndarray:
+    def carve(self, masks: list[np.ndarray | None], dilate: bool = True) -> np.ndarray:
         """Occupancy ``(nx, ny, nz) uint8`` (1 = occupied) from one foreground mask per camera.
 
-        ``masks`` : (H, W) per camera at the carver cameras' sizes, nonzero = foreground.
+        ``masks`` : (H, W) per camera at the carver cameras' sizes, nonzero = foreground; None for a camera
+        without signal this frame (it neither confirms nor vetoes a voxel).
         With ``dilate`` the occupancy is dilated by ``dilation`` voxels (6-connected).
         """
         if len(masks) != len(self.cameras):
             raise ValueError(f"carve needs one mask per camera ({len(self.cameras)}), got {len(masks)}")
+        usable = np.array([m is not None for m in masks], dtype=np.uint8)
         for c, m in enumerate(masks):
+            if m is None:
+                continue
             w, h = self.sizes[c]
             if m.shape != (h, w):
                 raise ValueError(
@@ -180,7 +184,7 @@ class VolumeCarver:
                 )
             self._flat[self.offsets[c] : self.offsets[c + 1]] = np.asarray(m, dtype=np.uint8).ravel()
         occ = np.zeros(self.grid.n_voxels, dtype=np.uint8)
-        _k.carve(self.lookup, self.active, self._flat, self.min_views, self.max_misses, occ)
+        _k.carve(self.lookup, self.active, self._flat, usable, self.min_views, self.max_misses, occ)
         occ = occ.reshape(self.grid.shape)
         if dilate and self.dilation > 0:
             box = occupied_box(occ, pad=self.dilation)

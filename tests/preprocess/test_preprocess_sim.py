@@ -114,3 +114,17 @@ def test_no_plate_mode_learns_the_background_from_the_clip(walking):
             [_iou(_to_full(cf, sil[r.frame][c][1].shape), sil[r.frame][c][1]) for c, cf in enumerate(r.cameras)]
         )
     assert np.all(np.median(ious, axis=0) > 0.5), np.round(ious, 2)
+
+
+def test_a_blacked_out_camera_is_left_out_and_its_model_keeps_working(sim_sequence):
+    seq = open_sequence(sim_sequence)
+    pre = Preprocessor.from_sequence(seq, LIBRARY_SCALE)
+    frames = list(seq.iter_frames())
+    seq.close()
+    for f, images in frames[:3]:
+        dark = [np.zeros_like(images[0]), *images[1:]]
+        r = pre.process(f, dark)
+        assert r.cameras[0] is None and r.found  # two cameras still carve the subject
+        assert all(cf is not None for cf in r.cameras[1:])
+    r = pre.process(frames[3][0], frames[3][1])  # the signal returns: the model did not learn black
+    assert r.found and r.cameras[0] is not None and (r.cameras[0].mask > 0).mean() < 0.5

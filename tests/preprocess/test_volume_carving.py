@@ -79,3 +79,23 @@ def test_tracking_prior_keeps_the_subject_against_a_larger_bystander():
     assert select_subject(blobs, subject.ground_xy + 0.05) is subject
     assert select_subject(blobs, np.array([0.0, 0.0]), gate_m=0.3) is bystander  # nothing in the gate
     assert select_subject([], None) is None
+
+
+def test_a_camera_without_signal_neither_confirms_nor_vetoes():
+    rng = np.random.default_rng(4)
+    cams = _rig()
+    grid = VoxelGrid.from_bounds((-1.0, -1.0, 0.0), (1.0, 1.0, 2.0), 0.08)
+    carver = VolumeCarver(grid, cams, min_views=2, max_misses=0)
+    masks = [(rng.random((c.height, c.width)) < 0.9).astype(np.uint8) * 255 for c in cams]
+    three = VolumeCarver(grid, cams[1:], min_views=2, max_misses=0).carve(masks[1:], dilate=False)
+    np.testing.assert_array_equal(carver.carve([None, *masks[1:]], dilate=False), three)
+    assert not carver.carve([None, None, None, masks[3]], dilate=False).any()  # one view confirms nothing
+
+
+def test_blank_frames_are_recognised():
+    from mvpose.preprocess.background_model import is_blank
+
+    rng = np.random.default_rng(5)
+    assert is_blank(np.zeros((48, 64, 3), np.uint8)) and is_blank(np.full((48, 64, 3), 200, np.uint8))
+    assert is_blank(np.clip(100 + rng.normal(0, 0.8, (48, 64, 3)), 0, 255).astype(np.uint8))
+    assert not is_blank(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8))
