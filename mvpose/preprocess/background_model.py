@@ -132,15 +132,28 @@ class BackgroundModel:
             return frame
         return cv2.convertScaleAbs(frame, alpha=1.0 / gain)
 
-    def raw_foreground(self, frame: np.ndarray, learn: bool = True) -> np.ndarray:
-        """MOG2 label image (0 background, 127 shadow, 255 foreground) at the processing size."""
+    def raw_foreground(self, frame: np.ndarray, learn: bool = True, protect: np.ndarray | None = None) -> np.ndarray:
+        """MOG2 label image (0 background, 127 shadow, 255 foreground) at the processing size.
+
+        ``protect`` : uint8 mask at the processing size of pixels the model must not learn (where the subject
+        is): they are labelled from the frame but learned from the model's own background image, so a subject
+        who stands still is not absorbed into the background (MOG2 absorbs a static foreground after about
+        0.1 / learning_rate frames: 50 frames, 2.5 s at 20 Hz).
+        """
         small = self._compensate(reduce_image(frame, self.camera))
         rate = self.config.learning_rate if learn else 0.0
-        return self._mog.apply(small, learningRate=rate)
+        if protect is None or not learn or not protect.any():
+            return self._mog.apply(small, learningRate=rate)
+        fg = self._mog.apply(small, learningRate=0.0)
+        taught = small.copy()
+        where = protect > 0
+        taught[where] = self._mog.getBackgroundImage()[where]
+        self._mog.apply(taught, learningRate=rate)
+        return fg
 
-    def foreground(self, frame: np.ndarray, learn: bool = True) -> np.ndarray:
+    def foreground(self, frame: np.ndarray, learn: bool = True, protect: np.ndarray | None = None) -> np.ndarray:
         """uint8 mask (255 = foreground, shadows excluded) after opening, closing and dilation."""
-        fg = self.raw_foreground(frame, learn)
+        fg = self.raw_foreground(frame, learn, protect)
         mask = np.where(fg == 255, np.uint8(255), np.uint8(0))
         if self._open is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._open)
@@ -216,13 +229,20 @@ class SequenceBackground:
         models = [BackgroundModel(c, p, cfg) for c, p in zip(small, learned, strict=True)]
         return cls(models, factors, "two-pass", time.perf_counter() - start)
 
-    def foreground(self, images: list[np.ndarray], learn: bool = True) -> list[np.ndarray | None]:
+    def foreground(
+        self, images: list[np.ndarray], learn: bool = True, protect: list[np.ndarray | None] | None = None
+    ) -> list[np.ndarray | None]:
         """One processing-size mask per camera for one frame set (full-resolution BGR images).
 
+        ``protect`` : per camera a mask of pixels not to learn (see :meth:`BackgroundModel.raw_foreground`).
         A camera whose frame has no signal (:func:`is_blank`: a black, white or frozen-grey frame from a
         dropped connection) gets None and its background model does not learn from it, so it is sound
         again as soon as the signal returns.
         """
         if len(images) != len(self.models):
             raise ValueError(f"expected one image per camera ({len(self.models)}), got {len(images)}")
-        return [None if is_blank(im) else m.foreground(im, learn) for m, im in zip(self.models, images, strict=True)]
+        protect = protect or [None] * len(self.models)
+        return [
+            None if is_blank(im) else m.foreground(im, learn, pr)
+            for m, im, pr in zip(self.models, images, protect, strict=True)
+        ]

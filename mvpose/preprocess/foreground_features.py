@@ -197,6 +197,8 @@ class Preprocessor:
         self.criteria = criteria or BlobCriteria()
         self.gate_m = max_speed / frame_rate + 0.3
         self.prior_xy: np.ndarray | None = None
+        #: Per camera the subject's reprojected voxels of the last frame (dilated): not learned as background.
+        self.protect: list[np.ndarray] | None = None
 
     @classmethod
     def from_sequence(cls, seq, library_scale: float, use_plates: bool | None = None, **kwargs) -> Preprocessor:
@@ -217,9 +219,18 @@ class Preprocessor:
             self.criteria,
             self.prior_xy,
             self.gate_m,
+            self.protect,
         )
         if result.subject is not None:
             self.prior_xy = result.subject.ground_xy.copy()
+            points = self.carver.grid.index_to_world(result.subject.voxels)
+            grow = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
+            self.protect = [
+                cv2.dilate(reproject_voxels(points, self.carver.grid.voxel_size, cam), grow)
+                for cam in self.background.cameras
+            ]
+        else:
+            self.protect = None
         return result
 
 
@@ -233,6 +244,7 @@ def preprocess_frame(
     criteria: BlobCriteria | None = None,
     prior_xy: np.ndarray | None = None,
     gate_m: float = 0.5,
+    protect: list[np.ndarray] | None = None,
 ) -> FrameFeatures:
     """§3.3 for one frame set: foreground, carving, blobs, subject selection, per-camera features.
 
@@ -241,7 +253,7 @@ def preprocess_frame(
     """
     crit = criteria or BlobCriteria()
     t0 = time.perf_counter()
-    seg = background.foreground(images)
+    seg = background.foreground(images, protect=protect)
     t1 = time.perf_counter()
     occ = carver.carve(seg)
     t2 = time.perf_counter()

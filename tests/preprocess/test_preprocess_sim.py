@@ -128,3 +128,19 @@ def test_a_blacked_out_camera_is_left_out_and_its_model_keeps_working(sim_sequen
         assert all(cf is not None for cf in r.cameras[1:])
     r = pre.process(frames[3][0], frames[3][1])  # the signal returns: the model did not learn black
     assert r.found and r.cameras[0] is not None and (r.cameras[0].mask > 0).mean() < 0.5
+
+
+@pytest.mark.slow
+def test_a_subject_standing_still_is_not_absorbed_into_the_background(sim_config, tmp_path):
+    from mvpose.simulate.sim_config import SequenceSpec
+    from mvpose.simulate.simulator import simulate
+
+    # MOG2 at learning rate 0.002 absorbs a static foreground after ~50 frames; 4.5 s = 90 frames.
+    spec = SequenceSpec(name="still", actor=1, outfit=2, duration_s=4.5, activities=("stand",))
+    cfg = dataclasses.replace(sim_config, sequences=(spec,))
+    (summary,) = simulate(cfg, tmp_path, images=True)
+    seq = open_sequence(summary.path)
+    pre = Preprocessor.from_sequence(seq, LIBRARY_SCALE)
+    found = [pre.process(f, images).found for f, images in seq.iter_frames()]
+    seq.close()
+    assert all(found[60:]), "".join("x" if f else "." for f in found)
