@@ -385,10 +385,14 @@ def estimate_sequence_papf(
             )
             mesh = BodyMesh.from_model(model, 12, 16)
             results = dict(done)
+            prior_root = np.asarray(init_root, dtype=np.float64)
             for i, (f, images) in enumerate(seq.iter_frames()):
                 if f in done:
-                    # Keep the adaptive background model where an uninterrupted run would have it.
-                    pre.background.foreground(images)
+                    # Keep the adaptive background model (and the subject mask it is kept from learning)
+                    # where an uninterrupted run would have it: the same pre-processing with the same prior.
+                    pre.prior_xy = prior_root[:2].copy()
+                    pre.process(f, images)
+                    prior_root = np.asarray(done[f].estimate_root, dtype=np.float64)
                     r = None
                 else:
                     r = _track_frame(f, images, pre, tracker, model, mesh, config, n_jobs)
