@@ -117,9 +117,15 @@ def _run_sequence(seq: Path, library: Path, runs: Path, frames: tuple[int, int],
     from mvpose.baseline.run_papf import estimate_sequence_papf
     from mvpose.estimate.estimate_config import load_estimate_config
     from mvpose.estimate.run_estimate import estimate_sequence
+    from mvpose.sequence.pose_table import read_pose_table
 
     base = load_estimate_config(preset)
     n = frames[1] - frames[0]
+    # Whom to follow in multi-person scenes: the subject's floor position at the first frame (the PAPF gets
+    # its whole first pose; this is the root's x, y only).
+    gt = read_pose_table(seq / "groundtruth.csv")
+    first_row = (gt.person == 0) & (gt.frame == frames[0])
+    start_xy = tuple(gt.root[first_row][0, :2]) if first_row.any() else None
     seconds = {}
     first = None
     for label, mode in CONFIGS:
@@ -129,7 +135,7 @@ def _run_sequence(seq: Path, library: Path, runs: Path, frames: tuple[int, int],
             estimate_sequence(
                 seq, library, out, config=dataclasses.replace(base, mode=mode), frames=frames,
                 resume=(out / "hypotheses.h5").is_file(), detections_from=first,
-                texture_figures=(mode == "full"),
+                texture_figures=(mode == "full"), start_xy=start_xy,
             )  # fmt: skip
         seconds[label] = time.perf_counter() - t
         first = first or out

@@ -94,6 +94,14 @@ class FrameRange(click.ParamType):
     "Table 1 share one matching pass.",
 )
 @click.option(
+    "--start-xy",
+    type=(float, float),
+    default=None,
+    metavar="X Y",
+    help="World floor position (m) of the subject at the first frame: with several people in view it picks "
+    "whom to follow.",
+)
+@click.option(
     "--texture-figures",
     is_flag=True,
     help="Mode full: also write texture_views.png (Fig. 7) and texture_progression.png (Fig. 8) into OUT.",
@@ -118,6 +126,7 @@ def estimate_command(
     method: str,
     motion_bvh: Path | None,
     detections_from: Path | None,
+    start_xy: tuple[float, float] | None,
     texture_figures: bool,
     resume: bool,
     jobs: int,
@@ -187,6 +196,7 @@ def estimate_command(
                 progress=lambda i, n, _r: bar("estimating", i, n),
                 texture_figures=texture_figures,
                 detections_from=detections_from,
+                start_xy=start_xy,
             )
     finally:
         bar.close()

@@ -381,6 +381,7 @@ def estimate_sequence(
     progress: Callable[[int, int, FrameResult | None], None] | None = None,
     texture_figures: bool = False,
     detections_from: str | Path | None = None,
+    start_xy: tuple[float, float] | None = None,
 ) -> EstimateReport:
     """Run the whole system (``config.mode``, Table 1) over ``frames`` of ``seq_dir``; write the results folder.
 
@@ -390,6 +391,8 @@ def estimate_sequence(
     ``detections_from``: a results folder (or its hypotheses.h5) of an earlier run on the same sequence with
     the same library and detection settings; its stored detections (after §3.6.1) are reused, so only
     rendering verification onwards runs (how the configurations of Table 1 share one detection pass).
+    ``start_xy``: (x, y) m, world floor position of the subject at the first frame; in a scene with several
+    people it picks which one to follow (default: the blob nearest to no prior, i.e. the first found).
     """
     import h5py
 
@@ -410,6 +413,11 @@ def estimate_sequence(
     start = time.perf_counter()
     with seq:
         pipeline = SingleFramePipeline(library, seq, config, n_jobs=n_jobs)
+        if start_xy is not None:
+            xy = np.asarray(start_xy, dtype=np.float64).reshape(-1)
+            if xy.shape != (2,) or not np.isfinite(xy).all():
+                raise MvposeError(f"start_xy must be two finite numbers (x, y) in metres, got {start_xy!r}")
+            pipeline.preprocessor.prior_xy = xy
         transition = transition_model_for(library, pipeline.library, seq.frame_rate)
         temporal = _Temporal(pipeline, config, transition, seq.frame_rate)
         todo = list(seq.frames)

@@ -171,3 +171,14 @@ def test_detections_are_reused_exactly_and_mismatches_refused(setup, tmp_path):
     other = dataclasses.replace(cfg, cascade=dataclasses.replace(cfg.cascade, k_pos_ver_ex=7))
     with pytest.raises(MvposeError, match="other detection settings"):
         estimate_sequence(seq, lib, tmp_path / "bad", config=other, frames=(0, 3), detections_from=root / "out")
+
+
+def test_start_position_picks_the_subject_and_is_validated(setup, tmp_path):
+    _, lib, seq, config, _ = setup
+    gt = read_pose_table(seq / "groundtruth.csv")
+    quick = dataclasses.replace(config, mode="shape-detections")
+    xy = tuple(gt.root[(gt.person == 0) & (gt.frame == 0)][0, :2])
+    report = estimate_sequence(seq, lib, tmp_path / "s", config=quick, frames=(0, 1), start_xy=xy)
+    assert report.n_found == 1
+    with pytest.raises(MvposeError, match="start_xy must be two finite numbers"):
+        estimate_sequence(seq, lib, tmp_path / "bad", config=quick, frames=(0, 1), start_xy=(float("nan"), 0.0))
