@@ -228,9 +228,9 @@ def main() -> None:
     started = time.perf_counter()
     work = args.work
     work.mkdir(parents=True, exist_ok=True)
-    seqs = _platform(args, work)[: args.sequences]
+    all_seqs = _platform(args, work)
+    seqs = all_seqs[: args.sequences]
     library = _library(args, work)
-    all_seqs = _platform(argparse.Namespace(**{**vars(args), "platform": seqs[0].parent}), work)
     folds = _folds(seqs, args.folds)
     libs = {}
     for i, test in enumerate(folds):
