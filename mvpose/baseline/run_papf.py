@@ -299,12 +299,10 @@ def estimate_sequence_papf(
     import h5py
 
     from mvpose.estimate.estimate_config import PreprocessConfig
-    from mvpose.export.json_export import write_poses_json
-    from mvpose.export.trc import write_trc
+    from mvpose.export.results_files import write_pose_files
     from mvpose.preprocess.blobs import BlobCriteria
     from mvpose.preprocess.foreground_features import Preprocessor
     from mvpose.render.body_mesh import BodyMesh
-    from mvpose.sequence.pose_table import write_pose_table
     from mvpose.sequence.sequence_folder import open_sequence
 
     config = config or PAPFConfig()
@@ -403,9 +401,7 @@ def estimate_sequence_papf(
 
         ordered = [results[f] for f in todo]
         table = _pose_table(ordered, seq.frame_rate, model)
-        write_pose_table(out / "poses.csv", table)
-        write_trc(out / "poses.trc", table, seq.frame_rate)
-        write_poses_json(out / "poses.json", table, frame_rate=seq.frame_rate)
+        write_pose_files(out, "poses", table, seq.frame_rate, model)
         computed = [results[f] for f in todo if f not in done]
         stage_seconds = {
             s: float(np.mean([r.timings.get(s, 0.0) for r in computed])) if computed else 0.0 for s in STAGES

@@ -396,8 +396,7 @@ def estimate_sequence(
     """
     import h5py
 
-    from mvpose.export.json_export import write_poses_json
-    from mvpose.export.trc import write_trc
+    from mvpose.export.results_files import write_pose_files
     from mvpose.sequence.pose_table import write_pose_table
     from mvpose.sequence.sequence_folder import open_sequence
 
@@ -473,12 +472,9 @@ def estimate_sequence(
         ordered = [results[f] for f in todo]
         best_path = temporal.tracker.best_whole_path()
         table = _pose_table(ordered, best_path, seq.frame_rate, pipeline)
-        write_pose_table(out / "poses.csv", table)
-        write_trc(out / "poses.trc", table, seq.frame_rate)
-        write_poses_json(out / "poses.json", table, frame_rate=seq.frame_rate)
+        write_pose_files(out, "poses", table, seq.frame_rate, pipeline.model)
         online_table = _pose_table(ordered, online, seq.frame_rate, pipeline)
-        write_pose_table(out / "poses_online.csv", online_table)
-        write_trc(out / "poses_online.trc", online_table, seq.frame_rate)
+        write_pose_files(out, "poses_online", online_table, seq.frame_rate, pipeline.model, formats=("csv", "trc"))
         single = {r.frame: 0 for r in ordered if r.best is not None}
         write_pose_table(out / "poses_single_frame.csv", _pose_table(ordered, single, seq.frame_rate, pipeline))
         if texture_figures and temporal.texture is not None and temporal.texture.has_model and best_path:

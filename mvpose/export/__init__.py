@@ -1,1 +1,1 @@
-"""Results out: TRC (Pose2Sim/OpenSim), JSON and BVH exports of estimated poses."""
+"""Results out: TRC (Pose2Sim/OpenSim), JSON, BVH and C3D exports of estimated poses."""

@@ -38,7 +38,8 @@ from mvpose.library.library_config import AngleRange, PoseGridConfig
 
 #: Config fields of the nine angle rows of Table 5, in eq. 3 order (arms shared by both sides).
 ANGLE_ROWS: tuple[str, ...] = ("phi_t", "theta_t", "psi_t", "phi_h", "psi_h", "phi_s", "theta_s", "psi_s", "theta_e")
-#: Neutral value (degrees) of the rows that ``reading = "neutral_torso_head"`` fixes.
+#: Neutral value (degrees) of the rows that ``reading = "neutral_torso_head"`` fixes
+#: (``"neutral_head"`` fixes the head rows only and crosses the torso lean rows).
 NEUTRAL_DEG = {"phi_t": 90.0, "theta_t": 90.0, "phi_h": 0.0, "psi_h": 0.0}
 #: Pairs never tested: parent-child (``non_adjacent_pairs``) and neck-head (joined at the head pivot).
 EXCLUDED_PAIRS: tuple[tuple[int, int], ...] = ((1, 2),)
@@ -187,8 +188,11 @@ class PoseGrid:
         values = []
         for name in ANGLE_ROWS:
             v = angle_values(getattr(config, name))
-            if config.reading == "neutral_torso_head" and name in NEUTRAL_DEG:
-                v = v[[int(np.argmin(np.abs(v - np.radians(NEUTRAL_DEG[name]))))]]
+            fixed = NEUTRAL_DEG if config.reading == "neutral_torso_head" else {}
+            if config.reading == "neutral_head":
+                fixed = {k: d for k, d in NEUTRAL_DEG.items() if k in ("phi_h", "psi_h")}
+            if name in fixed:
+                v = v[[int(np.argmin(np.abs(v - np.radians(fixed[name]))))]]
             values.append(np.ascontiguousarray(v))
         n = [v.size for v in values]
         stats: dict = {

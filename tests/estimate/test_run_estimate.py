@@ -13,6 +13,7 @@ from mvpose.body.kinematics import keypoints
 from mvpose.errors import MvposeError
 from mvpose.estimate.estimate_config import load_estimate_config
 from mvpose.estimate.run_estimate import estimate_sequence
+from mvpose.export.c3d_export import read_c3d
 from mvpose.sequence.pose_table import read_pose_table
 
 # The tiny library is untrained: the transition model falls back to procedural motion, with a warning.
@@ -45,9 +46,11 @@ def setup(tmp_path_factory, tiny_library_path):
 def test_results_folder_and_accuracy(setup):
     root, _, seq, _, report = setup
     out = root / "out"
-    for name in ("poses.csv", "poses.trc", "poses.json", "hypotheses.h5", "run.json"):
+    for name in ("poses.csv", "poses.trc", "poses.json", "poses.bvh", "poses.c3d", "hypotheses.h5", "run.json"):
         assert (out / name).is_file(), name
     est, gt = read_pose_table(out / "poses.csv"), read_pose_table(seq / "groundtruth.csv")
+    # The exports carry the same keypoints as poses.csv.
+    np.testing.assert_allclose(read_c3d(out / "poses.c3d").marker("RWrist"), est.keypoints[:, 7], atol=1e-6)
     assert len(est) == report.n_frames == 6 and report.n_found == 6
     assert set(est.source.tolist()) == {"detection"}
     model = load_body_model()

@@ -72,6 +72,12 @@ def test_value_tables_match_table5(body):
     g = PoseGrid.build(cfg, body)
     assert_allclose(np.degrees([g.values[k][0] for k in (0, 1, 3, 4)]), [90, 90, 0, 0], atol=1e-9)
     assert [v.size for v in g.values[:5]] == [1, 1, 4, 1, 1]
+    # the neutral-head reading keeps the torso lean rows whole
+    cfg = _small_config(reading="neutral_head", collisions=False, theta_t=AngleRange(80.0, 100.0, 3))
+    g = PoseGrid.build(cfg, body)
+    assert_allclose(np.degrees([g.values[k][0] for k in (3, 4)]), [0, 0], atol=1e-9)
+    assert_allclose(np.degrees(g.values[1]), [80, 90, 100], atol=1e-9)
+    assert [v.size for v in g.values[:5]] == [cfg.phi_t.steps, 3, 4, 1, 1]
 
 
 def test_inequalities_match_brute_force_loop(body):
