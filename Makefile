@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 SHARED ?= ../shared
 OUT ?= out
 
-.PHONY: help install test test-fast coverage lint format bench bench-paper bench-paper-fast demo platform12 clean
+.PHONY: help install test test-fast coverage lint format bench bench-paper bench-paper-fast bench-trees demo platform12 clean
 
 help:  ## list targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -51,6 +51,10 @@ bench-paper-fast:  ## the same on 3 sequences and fewer frames (into $(OUT)/pape
 	$(BIN)/python benchmarks/paper_experiments.py --out $(OUT)/paper-fast/report --work $(OUT)/paper-fast \
 		--sequences 3 --frames 0:30 --folds 3 $(if $(MOCAP),--motion-bvh $(MOCAP)) \
 		$(if $(PLATFORM),--platform $(PLATFORM)) $(if $(LIBRARY),--library $(LIBRARY))
+
+bench-trees:  ## Fig. 9 (§4.1): hybrid vs joint-angle k-means tree -> reports/fig9 (LIBRARY_CONFIG= to pick a preset)
+	$(BIN)/python benchmarks/tree_comparison.py --out reports/fig9 --work $(OUT)/fig9 \
+		$(if $(LIBRARY_CONFIG),--library-config $(LIBRARY_CONFIG))
 
 demo:  ## the README's main job on the embedded default data
 	bash scripts/demo.sh $(OUT)
