@@ -34,6 +34,11 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
         "fetch_demo_command",
         "Fetch real demo footage (the Pose2Sim trial from PyPI) as a sequence folder.",
     ),
+    "render": (
+        "mvpose_cli.render_command",
+        "render_command",
+        "Draw estimated poses over the camera views (overlay video, PNG frames) and plot the 3D trajectories.",
+    ),
     "simulate": (
         "mvpose_cli.simulate_command",
         "simulate_command",
