@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 SHARED ?= ../shared
 OUT ?= out
 
-.PHONY: help install test test-fast coverage lint format bench bench-paper bench-paper-fast bench-trees demo platform12 clean
+.PHONY: help install test test-fast coverage lint format bench bench-paper bench-paper-fast bench-trees demo real platform12 clean
 
 help:  ## list targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -47,9 +47,9 @@ bench-paper:  ## the paper's experiments (§4) on platform-12: reports/table1.md
 	$(BIN)/python benchmarks/paper_experiments.py --out reports --work $(OUT)/paper $(if $(MOCAP),--motion-bvh $(MOCAP)) \
 		$(if $(PLATFORM),--platform $(PLATFORM)) $(if $(LIBRARY),--library $(LIBRARY))
 
-bench-paper-fast:  ## the same on 3 sequences and fewer frames (into $(OUT)/paper-fast/report)
+bench-paper-fast:  ## the same on 3 sequences, 30 frames and the tiny library (into $(OUT)/paper-fast/report)
 	$(BIN)/python benchmarks/paper_experiments.py --out $(OUT)/paper-fast/report --work $(OUT)/paper-fast \
-		--sequences 3 --frames 0:30 --folds 3 $(if $(MOCAP),--motion-bvh $(MOCAP)) \
+		--sequences 3 --frames 0:30 --folds 3 --library-preset tiny $(if $(MOCAP),--motion-bvh $(MOCAP)) \
 		$(if $(PLATFORM),--platform $(PLATFORM)) $(if $(LIBRARY),--library $(LIBRARY))
 
 bench-trees:  ## Fig. 9 (§4.1): hybrid vs joint-angle k-means tree -> reports/fig9 (LIBRARY_CONFIG= to pick a preset)
@@ -58,6 +58,9 @@ bench-trees:  ## Fig. 9 (§4.1): hybrid vs joint-angle k-means tree -> reports/f
 
 demo:  ## the README's main job on the embedded default data
 	bash scripts/demo.sh $(OUT)
+
+real:  ## real footage end to end: the Pose2Sim trial -> $(OUT)/real (estimate, exports, overlay video)
+	bash scripts/real_trial.sh "$(SEQ)" $(OUT)/real
 
 clean:
 	rm -rf $(OUT) .pytest_cache .ruff_cache .coverage htmlcov

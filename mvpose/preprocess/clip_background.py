@@ -1,23 +1,43 @@
 """Two-pass background plates learned from a clip in which the subject is always in view (§3.3).
 
-Pass 1 (per camera, per pixel): temporal median of ``n_samples`` frames spread
-over the clip, then motion rejection: samples that differ from it by more
-than ``motion_threshold`` (grey levels, any channel) are dropped and the
-median is recomputed from the remaining, stable, samples.  A subject who keeps
-still over part of a pixel leaves a ghost in this estimate.
+Pass 1 (per camera, per pixel): the samples' brightness is normalised to their
+median (a global light change would make every pixel "move"), then the
+temporal median of ``n_samples`` frames spread over the clip, then motion
+rejection: samples that differ from it by more than ``motion_threshold`` (grey
+levels, any channel) are dropped and the median is recomputed from the
+remaining, stable, samples.  A subject who keeps still over part of a pixel
+leaves a ghost in this estimate.
 
-Pass 2 (multi-view): each sample's foreground against the pass-1 plates is
-carved into a voxel volume (:mod:`mvpose.preprocess.volume_carving`), every
-accepted 3D blob (:mod:`mvpose.preprocess.blobs`) is dilated and re-projected,
-and each pixel's plate value becomes the median of the samples in which no
-blob covers it (and which pass 1 calls stable).  Pixels that are covered in
-almost every sample keep the pass-1 value.  Why not MOG2 warmed over the
-clip: a mixture learns whatever a pixel shows most often, so a subject who
-stays in one place for most of the clip (the shared real trial) is learned as
-background, exactly the ghost that pass 2 removes by geometry.  Measured on
-that trial: pass 1 alone leaves the subject's frame-0 pose in the plates when
-learned from 20 frames; pass 2 over 40 frames of the whole clip gives plates
-without the subject (a blob in each of the first 20 frames, ground steps < 6 cm).
+Pass 2 (multi-view, two rounds): each sample's foreground is carved into a
+voxel volume (:mod:`mvpose.preprocess.volume_carving`); around every 3D
+component a vertical person cylinder is excluded from that sample, and each
+pixel's plate value becomes the median of the samples in which no cylinder
+covers it (and which pass 1 calls stable).  Round 1's foreground is what
+moved against the pass-1 median, often the arms alone, so its cylinders are
+wide (``person_radius_m``) and tall (``person_top_m``): the still torso beside
+a waving arm is excluded too.  A sample in which nothing moved takes the
+cylinders of its nearest samples (a still subject is where they were).  Round
+2's foreground is against round 1's plates, so its blobs are whole bodies:
+cylinders of ``body_radius_m`` up to each blob's top.
+
+Pixels covered in almost every sample (fewer than ``min_clear`` clear samples:
+the subject stands there for the whole clip) cannot be learned.  The pass-1
+value there is background, or the still subject (the ghost that would hide
+them in every frame).  Where it differs from an inpainted fill (Telea, from
+the revealed plate around) it is a ghost candidate; the candidates of all
+cameras are carved strictly, and only candidates that are the image of a
+carved voxel take the fill: the subject stands in 3D, whereas a fill that
+cannot continue a pillar edge is a candidate in one camera only, where the
+pass-1 value (the real background) stays.
+
+Why not MOG2 warmed over the clip: a mixture learns whatever a pixel shows
+most often, so a subject who stays in one place for most of the clip (the
+shared real trial) is learned as background.  Measured on
+``configs/sim/no_plate.toml`` (4 cameras, 1.7 s, the subject waving in place,
+tiny library, fast preset, full system): with the blob-exclusion pass 2 of
+before, 151 of 204 frames lost the subject and the rest were 36 cm off; with
+the cylinders and the multi-view fill every frame is found, 16.7 cm on the
+"reach" sequence (6.2 cm with the true plates).
 """
 
 from __future__ import annotations
@@ -53,6 +73,48 @@ def _sample_indices(frames: range, n_samples: int) -> list[int]:
     return sorted({frames[round(i)] for i in np.linspace(0, n - 1, k)})
 
 
+def normalise_gains(samples: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """``samples`` (S, H, W, 3) uint8 scaled so that each one's median grey ratio to ``reference`` is 1.
+
+    A global brightness change (lights, auto exposure) otherwise makes every pixel of a sample "move".
+    """
+    ref = reference.astype(np.float32).mean(axis=-1) + 1.0
+    out = np.empty_like(samples)
+    for s in range(samples.shape[0]):
+        grey = samples[s].astype(np.float32).mean(axis=-1) + 1.0
+        gain = float(np.median(grey / ref))
+        if 0.2 < gain < 5.0 and abs(gain - 1.0) >= 0.02:
+            out[s] = np.clip(samples[s].astype(np.float32) / gain, 0, 255).astype(np.uint8)
+        else:
+            out[s] = samples[s]
+    return out
+
+
+def cylinder_mask(camera: PinholeCamera, ground_xy, radius_m: float, z0: float, z1: float) -> np.ndarray:
+    """uint8 mask (255 inside) of the image of a vertical cylinder (world m) in ``camera``.
+
+    The image of a convex solid is convex, so it is the convex hull of the projected rims (points behind
+    the camera are dropped; an empty mask when none is in front).
+    """
+    import cv2
+
+    a = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)
+    ring = np.stack([ground_xy[0] + radius_m * np.cos(a), ground_xy[1] + radius_m * np.sin(a)], axis=1)
+    pts = np.concatenate([np.column_stack([ring, np.full(len(a), z)]) for z in (z0, z1)])
+    mask = np.zeros((camera.height, camera.width), np.uint8)
+    pts = pts[camera.depth(pts) > 0.05]
+    if len(pts) < 3:
+        return mask
+    uv = camera.project(pts)
+    uv = uv[np.isfinite(uv).all(axis=1)]
+    if len(uv) < 3:
+        return mask
+    lim = 4.0 * max(camera.width, camera.height)
+    hull = cv2.convexHull(np.clip(uv, -lim, lim).astype(np.float32)).round().astype(np.int32)
+    cv2.fillConvexPoly(mask, hull, 255)
+    return mask
+
+
 def learn_plates(
     seq,
     cameras: list[PinholeCamera],
@@ -61,17 +123,23 @@ def learn_plates(
     grid=None,
     motion_threshold: float = 25.0,
     min_clear: int = 3,
+    person_radius_m: float = 0.45,
+    body_radius_m: float = 0.3,
+    person_top_m: float = 1.9,
+    max_person_mass_m3: float = 2.0,
 ) -> list[np.ndarray]:
     """Background plates (BGR uint8 at each processing camera's size) learned from ``seq``'s frames.
 
     ``cameras`` are the processing-resolution cameras; ``config`` a
-    :class:`~mvpose.preprocess.background_model.SegmentationConfig`.
+    :class:`~mvpose.preprocess.background_model.SegmentationConfig`.  Pass 2 excludes, in each sample, a
+    vertical cylinder (``person_radius_m``, floor to ``person_top_m``) around every moving 3D component
+    (even an arm alone: the still torso beside it is then excluded too); a sample whose moving volume
+    exceeds ``max_person_mass_m3`` (a scene-wide change) is left out entirely.
     """
     import cv2
 
     from mvpose.preprocess.background_model import reduce_image
-    from mvpose.preprocess.blobs import BlobCriteria, find_blobs
-    from mvpose.preprocess.foreground_features import reproject_voxels
+    from mvpose.preprocess.blobs import BlobCriteria
     from mvpose.preprocess.volume_carving import VolumeCarver, VoxelGrid
 
     indices = _sample_indices(range(seq.n_frames), n_samples)  # the whole clip, not just the selected frames
@@ -79,37 +147,137 @@ def learn_plates(
     for s, index in enumerate(indices):
         for c, image in enumerate(seq.read_frame(index)):
             samples[c][s] = reduce_image(image, cameras[c])
-    # Pass 1: median, then the median of the stable samples.
+    # Pass 1: brightness-normalised samples, their median, then the median of the stable samples.
     stable, plates1 = [], []
     for c in range(len(cameras)):
+        samples[c] = normalise_gains(samples[c], np.median(samples[c], axis=0).astype(np.uint8))
         med = np.median(samples[c], axis=0).astype(np.uint8)
         dev = np.abs(samples[c].astype(np.int16) - med[None]).max(axis=-1)
         ok = dev < motion_threshold
         plate, _ = masked_median(samples[c], ok)
         stable.append(ok)
         plates1.append(plate)
-    # Pass 2: exclude the re-projected 3D blobs of every sample.
+    # Pass 2, twice: exclude a person-sized cylinder around every moving 3D component of every sample.
+    # The first round sees only what moved (often the arms alone, off the body's axis); the second
+    # round's foreground is against the first round's plates, which hold less of the subject, so its
+    # blobs are whole bodies and their cylinders sit on the body.
     grid = grid or VoxelGrid.from_cameras(cameras, voxel_size=0.05)
     carver = VolumeCarver(grid, cameras, dilation=2)
     k = max(cameras[0].size) / 640.0
     close = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * round(3 * k) + 1,) * 2)
-    grow = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * round(6 * k) + 1,) * 2)
-    criteria = BlobCriteria(min_height_m=0.5)
-    plates = []
-    clear = [np.ones(s.shape[:3], dtype=bool) for s in samples]
-    for s in range(len(indices)):
-        masks = []
-        for c in range(len(cameras)):
-            m = np.where(~stable[c][s], np.uint8(255), np.uint8(0))
-            masks.append(cv2.morphologyEx(m, cv2.MORPH_CLOSE, close))
-        occ = carver.carve(masks)
-        for blob in find_blobs(occ, grid, criteria):
+    moving = BlobCriteria(min_mass_m3=0.004, min_voxels=20, min_height_m=0.5, max_bottom_m=2.0, ground_from_m=0.0)
+    foreground = [~ok for ok in stable]
+    for whole_bodies in (False, True):
+        # Round 2 knows the bodies: cylinders end at the blob's top, not at person_top_m (a fill that reaches
+        # above the head is never exact, and what it gets wrong there looks like a raised arm).
+        clear = _clear_of_people(
+            foreground,
+            cameras,
+            carver,
+            grid,
+            moving,
+            close,
+            body_radius_m if whole_bodies else person_radius_m,
+            None if whole_bodies else person_top_m,
+            max_person_mass_m3,
+        )
+        parts = [
+            _plate(samples[c], clear[c] & stable[c], plates1[c], min_clear, motion_threshold, k)
+            for c in range(len(cameras))
+        ]
+        plates = _fill_still_subject(parts, cameras, grid)
+        foreground = [
+            np.abs(samples[c].astype(np.int16) - plates[c][None]).max(axis=-1) >= motion_threshold
+            for c in range(len(cameras))
+        ]
+    return plates
+
+
+def _clear_of_people(foreground, cameras, carver, grid, criteria, close, radius_m, top_m, max_mass_m3):
+    """Per camera (S, H, W) bool: the sample pixels outside every person cylinder (see :func:`learn_plates`).
+
+    ``top_m``: cylinder top (m), at least; None: each blob's own top.
+    """
+    import cv2
+
+    from mvpose.preprocess.blobs import find_blobs
+
+    n = foreground[0].shape[0]
+    people: list[list[tuple[np.ndarray, float]] | None] = []
+    for s in range(n):
+        masks = [
+            cv2.morphologyEx(np.where(fg[s], np.uint8(255), np.uint8(0)), cv2.MORPH_CLOSE, close) for fg in foreground
+        ]
+        blobs = find_blobs(carver.carve(masks), grid, criteria)
+        if sum(b.mass_m3 for b in blobs) > max_mass_m3:
+            people.append(None)  # a scene-wide change: this sample is left out
+        else:
+            people.append(
+                [(b.ground_xy, min(float(b.height), 2.3) if top_m is None else max(top_m, b.height)) for b in blobs]
+            )
+    found = [s for s, p in enumerate(people) if p]
+    clear = [np.ones(fg.shape, dtype=bool) for fg in foreground]
+    for s in range(n):
+        here = people[s]
+        if here is None:
+            for c in range(len(cameras)):
+                clear[c][s] = False
+            continue
+        if not here and found:
+            # Nothing moved in this sample: a still subject is where they were in the nearest samples.
+            d = np.abs(np.array(found) - s)
+            here = [q for j in np.flatnonzero(d == d.min()) for q in people[found[j]]]
+        for xy, top in here:
             for c, cam in enumerate(cameras):
-                cover = reproject_voxels(grid.index_to_world(blob.voxels), grid.voxel_size, cam)
-                clear[c][s] &= cv2.dilate(cover, grow) == 0
-    for c in range(len(cameras)):
-        valid = clear[c] & stable[c]
-        plate, count = masked_median(samples[c], valid)
-        plate[count < min_clear] = plates1[c][count < min_clear]
-        plates.append(plate)
+                clear[c][s] &= cylinder_mask(cam, xy, radius_m, 0.0, top) == 0
+    return clear
+
+
+def _plate(samples, valid, plate1, min_clear, threshold, k):
+    """One camera's plate parts: (plate, fill, candidates).
+
+    ``plate``: the median of the ``valid`` samples, the pass-1 value ``plate1`` where a pixel was never
+    revealed (fewer than ``min_clear`` valid samples); ``fill``: the plate with those pixels inpainted from
+    the revealed surroundings; ``candidates``: never-revealed pixels whose pass-1 value differs from the
+    fill, i.e. where the pass-1 value may be the still subject (or where the fill is wrong).
+    """
+    import cv2
+
+    plate, count = masked_median(samples, valid)
+    hidden = count < min_clear
+    if hidden.all():
+        return plate1, plate1, np.zeros(hidden.shape, bool)
+    plate = np.where(hidden[..., None], plate1, plate)
+    if not hidden.any():
+        return plate, plate, hidden
+    fill = cv2.inpaint(plate, hidden.astype(np.uint8), max(3.0, 5.0 * k), cv2.INPAINT_TELEA)
+    blur = (2 * round(2 * k) + 1,) * 2
+    diff = np.abs(cv2.GaussianBlur(plate1, blur, 0).astype(np.int16) - cv2.GaussianBlur(fill, blur, 0)).max(axis=-1)
+    return plate, fill, hidden & (diff >= threshold)
+
+
+def _fill_still_subject(parts, cameras, grid):
+    """Plates with the still subject replaced by the fill, where the cameras agree that it is there.
+
+    A ghost candidate of one camera is kept only where it is the image of a voxel that is a candidate in
+    every camera (strict carving): the subject stands in 3D, while a wrong fill (a pillar edge the
+    inpainting cannot continue) is a candidate of one camera only, and the pass-1 value, which is the
+    real background there, stays.
+    """
+    from mvpose.preprocess.foreground_features import reproject_voxels
+    from mvpose.preprocess.volume_carving import VolumeCarver
+
+    candidates = [np.where(cand, np.uint8(255), np.uint8(0)) for _, _, cand in parts]
+    carver = VolumeCarver(grid, cameras, max_misses=0, dilation=1)
+    occ = carver.carve(candidates)
+    points = grid.index_to_world(np.argwhere(occ))
+    plates = []
+    for c, (plate, fill, cand) in enumerate(parts):
+        if not cand.any() or len(points) == 0:
+            plates.append(plate)
+            continue
+        still = cand & (reproject_voxels(points, grid.voxel_size, cameras[c]) != 0)
+        out = plate.copy()
+        out[still] = fill[still]
+        plates.append(out)
     return plates

@@ -63,6 +63,9 @@ class SequenceSpec:
     #: frames during ``blackout_s`` = [start, end) seconds.
     blackout_cameras: tuple[int, ...] = field(default=(), metadata=meta(min=0, max=15))
     blackout_s: tuple[float, float] = field(default=(0.0, 0.0), metadata=meta(unit="s", min=0.0, max=600.0))
+    #: Write the empty-scene plates (``background/``).  False mimics real footage in which the subject is
+    #: in view in every frame, so ``estimate`` must learn the background from the clip (issue 8).
+    plates: bool = True
 
 
 @dataclass(frozen=True)

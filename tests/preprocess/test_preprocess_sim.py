@@ -144,3 +144,31 @@ def test_a_subject_standing_still_is_not_absorbed_into_the_background(sim_config
     found = [pre.process(f, images).found for f, images in seq.iter_frames()]
     seq.close()
     assert all(found[60:]), "".join("x" if f else "." for f in found)
+
+
+@pytest.fixture(scope="module")
+def gesturing_in_place(sim_config, tmp_path_factory):
+    """The real trial's condition: no plate, the subject never leaves their spot, only the arms move."""
+    from mvpose.simulate.simulator import simulate
+
+    spec = dataclasses.replace(
+        sim_config.sequences[0], duration_s=2.0, activities=("raise_both", "gesticulate"), plates=False
+    )
+    config = dataclasses.replace(sim_config, frame_rate=10.0, sequences=(spec,))
+    (summary,) = simulate(config, tmp_path_factory.mktemp("inplace"), images=True)
+    return _run(config, summary.path, None)
+
+
+def test_a_subject_who_never_leaves_their_spot_is_segmented_without_a_plate(gesturing_in_place):
+    seq, pre, results, sil, gt = gesturing_in_place
+    assert not (seq.path / "background").exists() and pre.background.mode == "two-pass"
+    ious = []
+    for r in results:
+        assert r.found, r.frame
+        assert np.linalg.norm(r.subject.ground_xy - gt.root[r.frame][:2]) < 0.15
+        ious.append(
+            [_iou(_to_full(cf, sil[r.frame][c][1].shape), sil[r.frame][c][1]) for c, cf in enumerate(r.cameras)]
+        )
+    # Without the person cylinders and the multi-view ghost fill, the torso stays in the learned plate: the
+    # subject is lost after a few frames.
+    assert np.all(np.median(ious, axis=0) > 0.5), np.round(ious, 2)
