@@ -55,9 +55,7 @@ class PoseGridConfig:
     #: value nearest the neutral pose (90°, 90°, 0°, 0°) and crosses ψt with both arms;
     #: "neutral_head" fixes only the head rows and crosses the torso lean rows (φt, θt), ψt and
     #: both arms (for subjects who lean far, e.g. configs/library/lean.toml).
-    reading: str = field(
-        default="crossed", metadata=meta(choices=("crossed", "neutral_torso_head", "neutral_head"))
-    )
+    reading: str = field(default="crossed", metadata=meta(choices=("crossed", "neutral_torso_head", "neutral_head")))
     #: Drop duplicate straight arms: at θe = 0 the twist ψs moves no keypoint (it only turns
     #: the hand about the arm axis), so keep one ψs (the allowed value nearest 0°) per (φs, θs).
     dedup_straight_twist: bool = False

@@ -36,8 +36,9 @@ shared real trial) is learned as background.  Measured on
 ``configs/sim/no_plate.toml`` (4 cameras, 1.7 s, the subject waving in place,
 tiny library, fast preset, full system): with the blob-exclusion pass 2 of
 before, 151 of 204 frames lost the subject and the rest were 36 cm off; with
-the cylinders and the multi-view fill every frame is found, 16.7 cm on the
-"reach" sequence (6.2 cm with the true plates).
+the cylinders and the multi-view fill every frame is found, 11.9 cm on the
+"reach" sequence (6.2 cm with the true plates; the tiny library fails the
+other sequence, "gestures", with plates too: 28 cm with, 49 cm without).
 """
 
 from __future__ import annotations
@@ -126,7 +127,7 @@ def learn_plates(
     person_radius_m: float = 0.45,
     body_radius_m: float = 0.3,
     person_top_m: float = 1.9,
-    max_person_mass_m3: float = 2.0,
+    max_person_mass_m3: float = 4.0,
 ) -> list[np.ndarray]:
     """Background plates (BGR uint8 at each processing camera's size) learned from ``seq``'s frames.
 
@@ -134,7 +135,8 @@ def learn_plates(
     :class:`~mvpose.preprocess.background_model.SegmentationConfig`.  Pass 2 excludes, in each sample, a
     vertical cylinder (``person_radius_m``, floor to ``person_top_m``) around every moving 3D component
     (even an arm alone: the still torso beside it is then excluded too); a sample whose moving volume
-    exceeds ``max_person_mass_m3`` (a scene-wide change) is left out entirely.
+    exceeds ``max_person_mass_m3`` (a scene-wide change) is left out entirely; components smaller than a
+    quarter of a sample's largest (flicker, a bystander's small movement) get no cylinder.
     """
     import cv2
 
@@ -203,17 +205,23 @@ def _clear_of_people(foreground, cameras, carver, grid, criteria, close, radius_
     from mvpose.preprocess.blobs import find_blobs
 
     n = foreground[0].shape[0]
+    grow_m = 0.5 * carver.dilation * grid.voxel_size  # blob tops include the carver's dilation
     people: list[list[tuple[np.ndarray, float]] | None] = []
     for s in range(n):
         masks = [
             cv2.morphologyEx(np.where(fg[s], np.uint8(255), np.uint8(0)), cv2.MORPH_CLOSE, close) for fg in foreground
         ]
-        blobs = find_blobs(carver.carve(masks), grid, criteria)
-        if sum(b.mass_m3 for b in blobs) > max_mass_m3:
+        blobs = find_blobs(carver.carve(masks), grid, criteria)  # largest first
+        if blobs and blobs[0].mass_m3 > max_mass_m3:
             people.append(None)  # a scene-wide change: this sample is left out
         else:
+            # The subject's moving parts, not every flicker: components of at least a quarter of the largest.
+            blobs = [b for b in blobs if b.mass_m3 >= 0.25 * blobs[0].mass_m3]
             people.append(
-                [(b.ground_xy, min(float(b.height), 2.3) if top_m is None else max(top_m, b.height)) for b in blobs]
+                [
+                    (b.ground_xy, min(float(b.height) - grow_m, 2.3) if top_m is None else max(top_m, b.height))
+                    for b in blobs
+                ]
             )
     found = [s for s, p in enumerate(people) if p]
     clear = [np.ones(fg.shape, dtype=bool) for fg in foreground]
