@@ -366,9 +366,7 @@ def matcher_from_library(lib, config, *, likelihoods=None, **options) -> Hierarc
     trained likelihoods are read from the library's ``matching`` section when
     it has one and ``likelihoods`` is None.
     """
-    from mvpose.library.exemplar_tree import ExemplarTree
-
-    tree = ExemplarTree.from_arrays({k: np.asarray(v) for k, v in lib.arrays("tree").items()})
+    tree = lib.exemplar_tree()
     ex = lib.config["exemplars"]
     if likelihoods is None:
         from mvpose.train.matching_likelihoods import MatchingLikelihoods

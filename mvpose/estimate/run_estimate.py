@@ -397,7 +397,6 @@ def estimate_sequence(
     import h5py
 
     from mvpose.export.results_files import write_pose_files
-    from mvpose.sequence.pose_table import write_pose_table
     from mvpose.sequence.sequence_folder import open_sequence
 
     config = config or EstimateConfig()
@@ -476,7 +475,8 @@ def estimate_sequence(
         online_table = _pose_table(ordered, online, seq.frame_rate, pipeline)
         write_pose_files(out, "poses_online", online_table, seq.frame_rate, pipeline.model, formats=("csv", "trc"))
         single = {r.frame: 0 for r in ordered if r.best is not None}
-        write_pose_table(out / "poses_single_frame.csv", _pose_table(ordered, single, seq.frame_rate, pipeline))
+        single_table = _pose_table(ordered, single, seq.frame_rate, pipeline)
+        write_pose_files(out, "poses_single_frame", single_table, seq.frame_rate, pipeline.model, formats=("csv",))
         if texture_figures and temporal.texture is not None and temporal.texture.has_model and best_path:
             _write_texture_figures(out, temporal, ordered, best_path)
         computed = [r for f, r in results.items() if f in todo and f not in done]

@@ -91,10 +91,8 @@ class SingleFramePipeline:
         from mvpose.estimate.hierarchical_matching import matcher_from_library
         from mvpose.estimate.pose_selection import LeafDistanceTransforms
         from mvpose.library.build import open_library
-        from mvpose.library.exemplar_tree import ExemplarTree
         from mvpose.library.exemplars import ExemplarRenderer
         from mvpose.library.library_config import ExemplarConfig
-        from mvpose.library.pose_grid import PoseGrid
         from mvpose.preprocess.foreground_features import Preprocessor
         from mvpose.render.rim_vertices import ContourSampler
 
@@ -103,10 +101,8 @@ class SingleFramePipeline:
         self.n_jobs = int(n_jobs)
         self.library = open_library(library_path, model=self.model)
         lib = self.library
-        self.grid = PoseGrid.from_arrays(
-            {k: np.asarray(v) for k, v in lib.arrays("grid").items()}, json.loads(lib.attrs["grid_meta"])
-        )
-        self.tree = ExemplarTree.from_arrays({k: np.asarray(v) for k, v in lib.arrays("tree").items()})
+        self.grid = lib.pose_grid()
+        self.tree = lib.exemplar_tree()
         ex = lib.config["exemplars"]
         self.exemplar_config = ExemplarConfig(**ex)
         self.exemplar_size = (self.exemplar_config.width_px, self.exemplar_config.height_px)

@@ -347,13 +347,11 @@ class _TreeSide:
 def _open_side(name: str, path: Path, model, matching_config) -> tuple[_TreeSide, dict]:
     from mvpose.estimate.hierarchical_matching import matcher_from_library
     from mvpose.library.build import open_library
-    from mvpose.library.exemplar_tree import ExemplarTree
-    from mvpose.library.pose_grid import PoseGrid
 
     lib = open_library(path, model=model)
-    grid_arrays = {k: np.asarray(v) for k, v in lib.arrays("grid").items()}
-    grid = PoseGrid.from_arrays(grid_arrays, json.loads(lib.attrs["grid_meta"]))
-    tree = ExemplarTree.from_arrays({k: np.asarray(v) for k, v in lib.arrays("tree").items()})
+    grid_arrays = {k: np.asarray(v) for k, v in lib.arrays("grid").items()}  # hashed below
+    grid = lib.pose_grid()
+    tree = lib.exemplar_tree()
     matcher = matcher_from_library(lib, matching_config)
     meta = json.loads(lib.attrs["grid_meta"])
     meta.pop("stats", None)  # build statistics (timings), not the grid

@@ -137,6 +137,19 @@ class LibraryFile:
             )
         return {name: self.array(section, name) for name in self._layout[section]}
 
+    def pose_grid(self):
+        """The allowable poses H (:class:`mvpose.library.pose_grid.PoseGrid`) of the ``grid`` section."""
+        from mvpose.library.pose_grid import PoseGrid
+
+        arrays = {k: np.asarray(v) for k, v in self.arrays("grid").items()}
+        return PoseGrid.from_arrays(arrays, json.loads(self.attrs["grid_meta"]))
+
+    def exemplar_tree(self):
+        """The exemplar tree (:class:`mvpose.library.exemplar_tree.ExemplarTree`) of the ``tree`` section."""
+        from mvpose.library.exemplar_tree import ExemplarTree
+
+        return ExemplarTree.from_arrays({k: np.asarray(v) for k, v in self.arrays("tree").items()})
+
     @classmethod
     def open(
         cls,

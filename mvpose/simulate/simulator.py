@@ -216,8 +216,10 @@ def simulate_sequence(
     try:
         pools = [NoisePool(noise, (cam.height, cam.width), c) for c, cam in enumerate(cameras)]
         # Plates are a separate exposure of the empty scene: a frame index no sequence frame uses.
-        plates = [finish_frame(colour, lighting.gain(0.0), pools[c], 10**9) for c, (colour, _, _) in enumerate(statics)]
         if spec.plates:
+            plates = [
+                finish_frame(colour, lighting.gain(0.0), pools[c], 10**9) for c, (colour, _, _) in enumerate(statics)
+            ]
             writer.write_background(plates)
         rows: dict[str, list] = {"frame": [], "time": [], "person": [], "pose": [], "root": [], "keypoints": []}
         preview_at = set(np.linspace(0, n_frames - 1, PREVIEW_FRAMES).round().astype(int).tolist())

@@ -122,15 +122,13 @@ def _open_library(path: Path) -> _Library:
     from mvpose.library.build import open_library
     from mvpose.library.exemplars import ExemplarRenderer
     from mvpose.library.library_config import library_config_from_dict
-    from mvpose.library.pose_grid import PoseGrid
 
     lib = open_library(path)
     for sec in ("grid", "tree"):
         if not lib.has(sec):
             raise LibraryError(f"{path} has no '{sec}' section; rebuild it with `mvpose build-library`")
     config = library_config_from_dict(lib.config, f"{path} (recorded configuration)")
-    grid = PoseGrid.from_arrays({k: np.asarray(v) for k, v in lib.arrays("grid").items()},
-                                json.loads(lib.attrs["grid_meta"]))  # fmt: skip
+    grid = lib.pose_grid()
     matcher = matcher_from_library(lib, MatchingConfig(), likelihoods=None)
     from mvpose.body.body_model import load_body_model
 

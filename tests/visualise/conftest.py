@@ -15,6 +15,7 @@ from mvpose.body.kinematics import keypoints
 from mvpose.cameras.calibration_toml import write_calibration
 from mvpose.cameras.pinhole import PinholeCamera
 from mvpose.sequence.pose_table import PoseTable, write_pose_table
+from mvpose.simulate.camera_rig import look_at_rotation
 
 N_FRAMES = 8  # frames in the sequence
 POSE_FRAMES = 6  # poses.csv covers frames 0..5
@@ -23,15 +24,6 @@ FPS = 10.0
 ROOT = np.array([0.1, -0.1, 1.2])
 POSE_DEG = np.array([90, 90, 20, 0, 0, 30, 40, 0, 60, 20, 30, 10, 45], dtype=np.float64)
 BACKGROUND = 70  # grey level of the tiny frames
-
-
-def look_at(centre, target) -> np.ndarray:
-    """World->camera rotation (OpenCV axes, +Z up) of a camera at ``centre`` facing ``target``."""
-    z = np.asarray(target, float) - np.asarray(centre, float)
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    return np.vstack([x, np.cross(z, x), z])
 
 
 def make_cameras() -> list[PinholeCamera]:
@@ -45,7 +37,7 @@ def make_cameras() -> list[PinholeCamera]:
     for name, (w, h), centre, dist in specs:
         f = 1.1 * max(w, h)
         K = np.array([[f, 0.0, w / 2 - 1.3], [0.0, f, h / 2 + 0.7], [0.0, 0.0, 1.0]])
-        R = look_at(centre, ROOT)
+        R = look_at_rotation(centre, ROOT)
         cams.append(PinholeCamera(name, (w, h), K, np.array(dist), R, -R @ np.asarray(centre)))
     return cams
 

@@ -10,6 +10,7 @@ from mvpose.body.kinematics import forward_kinematics
 from mvpose.cameras.pinhole import PinholeCamera
 from mvpose.render.body_mesh import BodyMesh
 from mvpose.render.rasterize import render_silhouette
+from mvpose.simulate.camera_rig import look_at_rotation
 from mvpose.visualise import RenderError
 from mvpose.visualise.overlay import (
     SIDE_COLOURS,
@@ -22,7 +23,7 @@ from mvpose.visualise.overlay import (
     skeleton_points,
     tile_layout,
 )
-from tests.visualise.conftest import POSE_DEG, ROOT, frame_image, look_at
+from tests.visualise.conftest import POSE_DEG, ROOT, frame_image
 
 
 def _pose():
@@ -206,7 +207,7 @@ def test_four_portrait_cameras_draw_a_reasonable_frame(model):
     for k in range(4):
         a = np.pi / 2 * k + 0.3
         centre = np.array([4.0 * np.cos(a), 4.0 * np.sin(a), 1.5])
-        R = look_at(centre, ROOT)
+        R = look_at_rotation(centre, ROOT)
         K = np.array([[1500.0, 0.0, 543.5], [0.0, 1500.0, 959.5], [0.0, 0.0, 1.0]])
         cams.append(PinholeCamera(f"p{k}", (1088, 1920), K, np.zeros(5), R, -R @ centre))
     pose, root = _pose()
