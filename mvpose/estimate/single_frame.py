@@ -126,6 +126,7 @@ class SingleFramePipeline:
             criteria=criteria,
             voxel_size=config.preprocess.voxel_size_m,
         )
+        self.preprocessor.background.n_threads = self.n_jobs
         m = self.model
         # Root below the blob's top: head top above the torso centre in the generic body.
         self.head_top_above_root = float(m.joint_offsets[1, 2] + m.part_centres[2, 2] + m.sq_params[2, 2])
@@ -208,7 +209,9 @@ class SingleFramePipeline:
                 return texture(full_images, full_cameras, p, r)
 
         t = time.perf_counter()
-        rdr = verify_by_rendering(self.model, cand_pose, cand_root, None, sub, k_keep=cas.k_pos_ver_rdr, texture=tex)
+        rdr = verify_by_rendering(
+            self.model, cand_pose, cand_root, None, sub, k_keep=cas.k_pos_ver_rdr, texture=tex, n_threads=self.n_jobs
+        )
         timings["rendering_verification"] = time.perf_counter() - t
         counts["rendering_verification"] = len(rdr.order)
         stages["rendering_verification"] = (rdr.pose[:STAGE_KEEP], rdr.root[:STAGE_KEEP])
@@ -220,7 +223,9 @@ class SingleFramePipeline:
         k_opt = min(cas.k_pos_ver_rdr_opt, len(score))
         if k_opt > 0:
             opt_pose, opt_root = self.optimise(pose[:k_opt], root[:k_opt])
-            again = verify_by_rendering(self.model, opt_pose, opt_root, None, sub, k_keep=k_opt, texture=tex)
+            again = verify_by_rendering(
+                self.model, opt_pose, opt_root, None, sub, k_keep=k_opt, texture=tex, n_threads=self.n_jobs
+            )
             pose = np.concatenate([again.pose, pose[k_opt:]])
             root = np.concatenate([again.root, root[k_opt:]])
             score = np.concatenate([again.score, score[k_opt:]])

@@ -18,6 +18,9 @@ Activities (module constants; their value is the name used in configs):
   held 1–2 s, the head turned part of the way towards it.
 * :data:`RAISE_LEFT`, :data:`RAISE_RIGHT`, :data:`RAISE_BOTH` — arm(s) raised overhead.
 * :data:`REACH` — one arm forward/down with a 15–25° forward bend of the torso.
+* :data:`BALANCE` — balancing on one leg (the shared real trial): the torso leans 15–30° to one
+  side and bends 0–30° forward or 10° back, the arms are spread out sideways to about horizontal,
+  held 1.5–3 s with filtered-noise sway, beyond Table 5's ±10–15° torso range.
 * :data:`WALK` — turn towards a random point of the platform (within
   ``area_radius`` of the start) and walk there at 1.0–1.4 m/s (peak), with a
   gait bob of ~2.5 cm and a simple gait model for the legs.
@@ -52,12 +55,13 @@ RAISE_LEFT = "raise_left"
 RAISE_RIGHT = "raise_right"
 RAISE_BOTH = "raise_both"
 REACH = "reach"
+BALANCE = "balance"
 WALK = "walk"
 TURN = "turn"
 DOUBLE_TURN = "double_turn"
 ACTIVITIES: tuple[str, ...] = (
     STAND, GESTICULATE, WAVE_LEFT, WAVE_RIGHT, WAVE_BOTH, POINT, RAISE_LEFT, RAISE_RIGHT,
-    RAISE_BOTH, REACH, WALK, TURN, DOUBLE_TURN,
+    RAISE_BOTH, REACH, BALANCE, WALK, TURN, DOUBLE_TURN,
 )  # fmt: skip
 #: The mix drawn when no activities are given (turns and walks included).
 DEFAULT_MIX: tuple[str, ...] = (
@@ -166,6 +170,19 @@ def _schedule(rng, duration, activities, area_radius, start_xy, start_heading) -
             pose[0] = (90 + rng.uniform(-8, 8)) * DEG
             pose[3] = rng.uniform(-30, -15) * DEG
             t += plan.key(t, pose) + rng.uniform(0.8, 1.6)
+        elif name == BALANCE:
+            side = 1.0 if rng.random() < 0.5 else -1.0
+            pose[0] = (90 + side * rng.uniform(15, 30)) * DEG
+            pose[1] = (90 + rng.uniform(-10, 30)) * DEG
+            pose[3] = rng.uniform(-25, 5) * DEG
+            for s in (0, 1):
+                # Spread out sideways (φs near 0° is the arm to the side), about horizontal, elbows loose.
+                arm = (rng.uniform(-10, 35), rng.uniform(65, 115), rng.uniform(-20, 30), rng.uniform(5, 45))
+                pose[5 + 4 * s : 9 + 4 * s] = np.array(arm) * DEG
+            tr = plan.key(t, pose)
+            hold = rng.uniform(1.5, 3.0)
+            plan.noise.append((t, t + tr + hold, rng.uniform(5, 10) * DEG))
+            t += tr + hold
         elif name == GESTICULATE:
             pose[5:9], pose[9:13] = _arm(rng, "gest"), _arm(rng, "gest")
             tr = plan.key(t, pose)

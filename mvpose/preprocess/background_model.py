@@ -47,6 +47,14 @@ class SegmentationConfig:
     close_px: int = 3
     dilate_px: int = 1
     seed: int = 0
+    #: Label the pixels a learned plate never saw by a per-frame graph cut on colour
+    #: (:mod:`mvpose.preprocess.unseen_background`) instead of by their difference to the fill.
+    refine_unseen: bool = True
+    #: Longest image side (px) at which that graph cut runs (never above the processing size), its
+    #: iterations, and the margin of seen pixels around the unseen ones (px at a 640-px longest side).
+    unseen_long_side_px: int = 320
+    unseen_iterations: int = 1
+    unseen_margin_px: int = 12
 
 
 def processing_factor(size: tuple[int, int], max_side: int = 640) -> float:
@@ -90,11 +98,19 @@ class BackgroundModel:
     """Foreground segmentation of one camera at its processing resolution.
 
     ``plate`` : BGR uint8 empty-scene image at the processing size (``camera.size``).
+    ``unseen`` : optional bool mask (processing size) of plate pixels that are a guess (a plate learned
+    from the clip where the subject always stood); they are labelled by colour in each frame.
     :meth:`foreground` takes a full-resolution (or already reduced) BGR frame
     and returns the uint8 mask (255 = foreground) at the processing size.
     """
 
-    def __init__(self, camera: PinholeCamera, plate: np.ndarray, config: SegmentationConfig | None = None):
+    def __init__(
+        self,
+        camera: PinholeCamera,
+        plate: np.ndarray,
+        config: SegmentationConfig | None = None,
+        unseen: np.ndarray | None = None,
+    ):
         cfg = config or SegmentationConfig()
         self.config = cfg
         self.camera = camera
@@ -105,6 +121,9 @@ class BackgroundModel:
                 f"got {plate.shape} {plate.dtype}"
             )
         self.plate = np.ascontiguousarray(plate)
+        if unseen is not None and unseen.shape != (h, w):
+            raise SequenceError(f"camera {camera.name}: the unseen mask must be {w}x{h}, got {unseen.shape}")
+        self.unseen = None if unseen is None or not unseen.any() or unseen.all() else unseen.astype(bool)
         self._mog = cv2.createBackgroundSubtractorMOG2(
             history=cfg.history, varThreshold=cfg.var_threshold, detectShadows=True
         )
@@ -140,7 +159,9 @@ class BackgroundModel:
         who stands still is not absorbed into the background (MOG2 absorbs a static foreground after about
         0.1 / learning_rate frames: 50 frames, 2.5 s at 20 Hz).
         """
-        small = self._compensate(reduce_image(frame, self.camera))
+        return self._mixture(self._compensate(reduce_image(frame, self.camera)), learn, protect)
+
+    def _mixture(self, small: np.ndarray, learn: bool, protect: np.ndarray | None) -> np.ndarray:
         rate = self.config.learning_rate if learn else 0.0
         if protect is None or not learn or not protect.any():
             return self._mog.apply(small, learningRate=rate)
@@ -152,13 +173,27 @@ class BackgroundModel:
         return fg
 
     def foreground(self, frame: np.ndarray, learn: bool = True, protect: np.ndarray | None = None) -> np.ndarray:
-        """uint8 mask (255 = foreground, shadows excluded) after opening, closing and dilation."""
-        fg = self.raw_foreground(frame, learn, protect)
+        """uint8 mask (255 = foreground, shadows excluded) after opening, closing and dilation.
+
+        Between closing and dilation the plate's unseen pixels, if any, are relabelled by colour
+        (:func:`~mvpose.preprocess.unseen_background.refine_unseen`).
+        """
+        small = self._compensate(reduce_image(frame, self.camera))
+        fg = self._mixture(small, learn, protect)
         mask = np.where(fg == 255, np.uint8(255), np.uint8(0))
         if self._open is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._open)
         if self._close is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._close)
+        if self.unseen is not None and self.config.refine_unseen:
+            from mvpose.preprocess.unseen_background import refine_unseen
+
+            cfg = self.config
+            k = max(self.camera.size) / 640.0
+            scale = min(1.0, cfg.unseen_long_side_px / max(self.camera.size))
+            mask = refine_unseen(
+                small, mask, self.unseen, scale, cfg.unseen_iterations, round(cfg.unseen_margin_px * k)
+            )
         if self._dilate is not None:
             mask = cv2.dilate(mask, self._dilate)
         return mask
@@ -169,7 +204,8 @@ class SequenceBackground:
 
     ``cameras`` are the processing-resolution cameras, ``factors`` the scale
     factors from full resolution, ``mode`` ``"plates"`` or ``"two-pass"``,
-    ``build_seconds`` the time spent building the model.
+    ``build_seconds`` the time spent building the model; ``n_threads`` (settable) the threads over
+    cameras of :meth:`foreground` (results do not depend on it).
     """
 
     def __init__(self, models: list[BackgroundModel], factors: list[float], mode: str, build_seconds: float = 0.0):
@@ -178,6 +214,9 @@ class SequenceBackground:
         self.factors = list(factors)
         self.mode = mode
         self.build_seconds = build_seconds
+        #: Threads over cameras in :meth:`foreground` (each camera's model is used by one thread at a time).
+        self.n_threads = 1
+        self._pool = None
 
     @classmethod
     def from_plates(
@@ -225,8 +264,8 @@ class SequenceBackground:
         start = time.perf_counter()
         factors = [processing_factor(c.size, cfg.max_side) for c in seq.cameras]
         small = [processing_camera(c, f) for c, f in zip(seq.cameras, factors, strict=True)]
-        learned = learn_plates(seq, small, cfg, n_samples=n_samples, grid=grid)
-        models = [BackgroundModel(c, p, cfg) for c, p in zip(small, learned, strict=True)]
+        plates, unseen = learn_plates(seq, small, cfg, n_samples=n_samples, grid=grid)
+        models = [BackgroundModel(c, p, cfg, u) for c, p, u in zip(small, plates, unseen, strict=True)]
         return cls(models, factors, "two-pass", time.perf_counter() - start)
 
     def foreground(
@@ -242,7 +281,17 @@ class SequenceBackground:
         if len(images) != len(self.models):
             raise ValueError(f"expected one image per camera ({len(self.models)}), got {len(images)}")
         protect = protect or [None] * len(self.models)
-        return [
-            None if is_blank(im) else m.foreground(im, learn, pr)
-            for m, im, pr in zip(self.models, images, protect, strict=True)
-        ]
+
+        def one(job):
+            m, im, pr = job
+            return None if is_blank(im) else m.foreground(im, learn, pr)
+
+        jobs = list(zip(self.models, images, protect, strict=True))
+        if self.n_threads <= 1 or len(jobs) <= 1:
+            return [one(j) for j in jobs]
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            # The mixture, morphology and graph cut are OpenCV calls that release the GIL.
+            self._pool = ThreadPoolExecutor(max_workers=min(self.n_threads, len(jobs)))
+        return list(self._pool.map(one, jobs))

@@ -28,7 +28,9 @@ the revealed plate around) it is a ghost candidate; the candidates of all
 cameras are carved strictly, and only candidates that are the image of a
 carved voxel take the fill: the subject stands in 3D, whereas a fill that
 cannot continue a pillar edge is a candidate in one camera only, where the
-pass-1 value (the real background) stays.
+pass-1 value (the real background) stays.  The fill is only a guess, so these
+*unseen* pixels are returned too: per frame they are labelled by colour
+(:mod:`mvpose.preprocess.unseen_background`), not by their difference to it.
 
 Why not MOG2 warmed over the clip: a mixture learns whatever a pixel shows
 most often, so a subject who stays in one place for most of the clip (the
@@ -128,8 +130,11 @@ def learn_plates(
     body_radius_m: float = 0.3,
     person_top_m: float = 1.9,
     max_person_mass_m3: float = 4.0,
-) -> list[np.ndarray]:
-    """Background plates (BGR uint8 at each processing camera's size) learned from ``seq``'s frames.
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Background plates learned from ``seq``'s frames, and the pixels no sample revealed.
+
+    Returns (plates, unseen): per processing camera a BGR uint8 plate at its size and a bool mask of the
+    pixels that fewer than ``min_clear`` samples showed clear of the subject (their plate value is a fill).
 
     ``cameras`` are the processing-resolution cameras; ``config`` a
     :class:`~mvpose.preprocess.background_model.SegmentationConfig`.  Pass 2 excludes, in each sample, a
@@ -187,12 +192,12 @@ def learn_plates(
             _plate(samples[c], clear[c] & stable[c], plates1[c], min_clear, motion_threshold, k)
             for c in range(len(cameras))
         ]
-        plates = _fill_still_subject(parts, cameras, grid)
+        plates = _fill_still_subject([p[:3] for p in parts], cameras, grid)
         foreground = [
             np.abs(samples[c].astype(np.int16) - plates[c][None]).max(axis=-1) >= motion_threshold
             for c in range(len(cameras))
         ]
-    return plates
+    return plates, [p[3] for p in parts]
 
 
 def _clear_of_people(foreground, cameras, carver, grid, criteria, close, radius_m, top_m, max_mass_m3):
@@ -242,26 +247,27 @@ def _clear_of_people(foreground, cameras, carver, grid, criteria, close, radius_
 
 
 def _plate(samples, valid, plate1, min_clear, threshold, k):
-    """One camera's plate parts: (plate, fill, candidates).
+    """One camera's plate parts: (plate, fill, candidates, hidden).
 
     ``plate``: the median of the ``valid`` samples, the pass-1 value ``plate1`` where a pixel was never
     revealed (fewer than ``min_clear`` valid samples); ``fill``: the plate with those pixels inpainted from
     the revealed surroundings; ``candidates``: never-revealed pixels whose pass-1 value differs from the
-    fill, i.e. where the pass-1 value may be the still subject (or where the fill is wrong).
+    fill, i.e. where the pass-1 value may be the still subject (or where the fill is wrong); ``hidden``:
+    the never-revealed pixels.
     """
     import cv2
 
     plate, count = masked_median(samples, valid)
     hidden = count < min_clear
     if hidden.all():
-        return plate1, plate1, np.zeros(hidden.shape, bool)
+        return plate1, plate1, np.zeros(hidden.shape, bool), hidden
     plate = np.where(hidden[..., None], plate1, plate)
     if not hidden.any():
-        return plate, plate, hidden
+        return plate, plate, hidden, hidden
     fill = cv2.inpaint(plate, hidden.astype(np.uint8), max(3.0, 5.0 * k), cv2.INPAINT_TELEA)
     blur = (2 * round(2 * k) + 1,) * 2
     diff = np.abs(cv2.GaussianBlur(plate1, blur, 0).astype(np.int16) - cv2.GaussianBlur(fill, blur, 0)).max(axis=-1)
-    return plate, fill, hidden & (diff >= threshold)
+    return plate, fill, hidden & (diff >= threshold), hidden
 
 
 def _fill_still_subject(parts, cameras, grid):

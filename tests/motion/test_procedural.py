@@ -88,3 +88,13 @@ def test_walking_in_a_small_area_terminates_and_stays_inside():
 
     clip = generate_motion(3, 8.0, 20.0, activities=["walk", "walk", "walk"], area_radius=1.2)
     assert np.linalg.norm(clip.roots[:, :2], axis=1).max() < 1.2 + 0.3
+
+
+def test_balance_leans_the_torso_beyond_table_5_and_spreads_the_arms():
+    for seed in range(4):
+        clip = pm.generate_motion(seed, 3.0, 20.0, [pm.BALANCE])
+        held = clip.poses[30:45]  # the key pose is reached after ~1 s and held ≥ 1.5 s
+        lean = np.degrees(np.abs(held[:, 0] - np.pi / 2))
+        assert lean.min() > 10.0 and lean.max() <= 30.0 + 1e-6, lean
+        elevation = np.degrees(held[:, [6, 10]])
+        assert (elevation > 45.0).all() and (elevation < 135.0).all(), elevation

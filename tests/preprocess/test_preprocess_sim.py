@@ -172,3 +172,16 @@ def test_a_subject_who_never_leaves_their_spot_is_segmented_without_a_plate(gest
     # Without the person cylinders and the multi-view ghost fill, the torso stays in the learned plate: the
     # subject is lost after a few frames.
     assert np.all(np.median(ious, axis=0) > 0.5), np.round(ious, 2)
+
+
+def test_threads_over_cameras_give_the_same_masks(sim_sequence):
+    from mvpose.preprocess.background_model import SequenceBackground
+
+    seq = open_sequence(sim_sequence)
+    frames = [images for _, images in seq.iter_frames()][:3]
+    backgrounds = [SequenceBackground.from_sequence(seq) for _ in range(2)]
+    seq.close()
+    backgrounds[1].n_threads = 2
+    for images in frames:
+        one, two = (bg.foreground(images) for bg in backgrounds)
+        assert all(np.array_equal(a, b) for a, b in zip(one, two, strict=True))
