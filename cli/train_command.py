@@ -35,6 +35,13 @@ from mvpose_cli.progress import StepProgress
     "--frame-rate", type=click.FloatRange(min=0.0, min_open=True), default=None, help="Transition model rate (Hz)."
 )
 @click.option("--max-frames", type=click.IntRange(min=1), default=20, show_default=True, help="Frames per sequence.")
+@click.option(
+    "--max-survivors",
+    type=click.IntRange(min=1),
+    default=30000,
+    show_default=True,
+    help="Candidates kept per tree level while collecting the incorrect detections for the eq. 6 PDFs.",
+)
 @click.option("--plots", type=click.Path(file_okay=False, path_type=Path), default=None, help="Write PNG plots here.")
 @click.option(
     "--out",
@@ -50,6 +57,7 @@ def train_command(
     motion_bvh: Path | None,
     frame_rate: float | None,
     max_frames: int,
+    max_survivors: int,
     plots: Path | None,
     out: Path | None,
 ) -> None:
@@ -79,8 +87,8 @@ def train_command(
     start = time.perf_counter()
     try:
         report = train_models(
-            library, all_seqs, motion_bvh=motion_bvh, frame_rate=frame_rate, max_frames=max_frames, out=out,
-            progress=progress,
+            library, all_seqs, motion_bvh=motion_bvh, frame_rate=frame_rate, max_frames=max_frames,
+            max_survivors=max_survivors, out=out, progress=progress,
         )  # fmt: skip
     finally:
         progress.close()

@@ -53,6 +53,9 @@ class CascadeConfig:
     u_pos_ver_rdr_cm: float = field(default=0.0, metadata=meta(unit="cm", min=0.0, max=100.0))
     k_pos_ver_rdr: int = field(default=800, metadata=meta(min=1, max=100_000))
     k_pos_ver_rdr_opt: int = field(default=50, metadata=meta(min=0, max=100_000))
+    #: Image → rendered half of eq. 9's chamfer: -1 counts every foreground edge pixel of the subject;
+    #: a margin ≥ 0 (px, library scale) only those that close to each rendering's bounding box.
+    rdr_edge_margin_px: int = field(default=-1, metadata=meta(unit="px", min=-1, max=10_000))
     #: Local optimisation (§3.6.3, eqs. 13–15): at most this many iterations, or ‖g‖ < epsilon.
     opt_max_iterations: int = field(default=80, metadata=meta(min=1, max=10_000))
     opt_epsilon: float = field(default=1e-4, metadata=meta(min=0.0, max=1.0))

@@ -6,8 +6,8 @@ the generic model) into every camera that sees the subject, and compared
 with that camera's foreground edges by the bi-directional chamfer distance
 
     O_c = ½ (mean over rendered edge pixels of the image DT
-             + mean over image edge pixels inside the rendered box ± margin
-               of their distance to the nearest rendered edge pixel)      (px)
+             + mean over the image edge pixels of their distance to the
+               nearest rendered edge pixel)                              (px)
 
 in the pixels of the camera the features are given in (the library scale for
 :class:`mvpose.preprocess.foreground_features.CameraFeatures`).  The shape
@@ -22,6 +22,16 @@ p_T is a hook ``texture(poses, roots) -> (N,) log-likelihood``; without a
 texture model (the first frames, §3.8) it is constant (0).  Candidates are
 ranked by log p_S + log p_T; the paper uses no non-maximum suppression here
 (u_PosVerRdr = 0) and keeps the best K_PosVerRdr.
+
+The image edge pixels are those of the features (the subject's upper-body
+silhouette above h_torso), all of them.  Counting only those within a margin
+of each rendering's bounding box (6 px, the first implementation) leaves a
+candidate unpunished for the part of the subject it does not cover: on the
+real trial a torso lying along the spread arms then outscored the upright one.
+Measured on ``configs/sim/no_plate.toml`` (tiny library, fast preset, full
+system, eq. 7 error of the trajectory): box ± 6 px 33.8 / 11.9 cm on the
+"gestures" / "reach" sequences, every edge pixel 20.0 / 10.9 cm, at the same
+time per frame.  ``margin_px`` keeps the old measure.
 
 Speed: each camera renders into a *render region* only, the features' box
 (``roi``) grown by ``render_pad_px`` (a camera with a shifted principal point
@@ -55,6 +65,8 @@ from mvpose.render.rasterize import render_silhouette
 DEFAULT_SIGMA_PX = 2.0
 #: Chamfer distance O_c (px) given to a candidate with no rendered edge pixel in a camera (out of view).
 EMPTY_RENDER_PENALTY_PX = 20.0
+#: A box margin (px) beyond any image: every image edge pixel counts for image → rendered.
+ALL_EDGES_MARGIN = 1 << 30
 #: Default mesh resolution (n_u, n_v samples per part) of the verification renders.
 DEFAULT_MESH_RESOLUTION = (12, 16)
 
@@ -220,7 +232,7 @@ def verify_by_rendering(
     sigma_px: float = DEFAULT_SIGMA_PX,
     mesh: BodyMesh | None = None,
     mesh_resolution: tuple[int, int] = DEFAULT_MESH_RESOLUTION,
-    margin_px: int = 6,
+    margin_px: int | None = None,
     render_pad_px: int = 12,
     n_threads: int = 1,
 ) -> RenderVerification:
@@ -234,7 +246,8 @@ def verify_by_rendering(
     ``texture`` : hook ``texture(poses, roots) -> (N,)`` log p_T; None: constant (§3.8 not yet available).
     ``log_pdf`` : fitted log p(O_c | π, x) applied elementwise to the (N, C') chamfer values; None:
     −O_c / ``sigma_px``.  ``mesh`` : a prebuilt BodyMesh (else one of ``mesh_resolution`` (n_u, n_v)).
-    ``margin_px`` : px around a rendering's box within which image edge pixels count for image → rendered.
+    ``margin_px`` : None (default): every image edge pixel of the features counts for image → rendered;
+    an int: only those within this many px of the rendering's bounding box.
     ``render_pad_px`` : px by which each camera's render region exceeds the features' roi.
     ``n_threads`` : threads over cameras (the render and chamfer kernels release the GIL); results are
     identical for any value.
@@ -250,8 +263,9 @@ def verify_by_rendering(
         raise ValueError(f"k_keep (K_PosVerRdr) must be >= 1, got {k_keep}")
     if not sigma_px > 0:
         raise ValueError(f"sigma_px must be > 0 px, got {sigma_px}")
-    if int(margin_px) < 0 or int(render_pad_px) < 0:
+    if (margin_px is not None and int(margin_px) < 0) or int(render_pad_px) < 0:
         raise ValueError(f"margin_px and render_pad_px must be >= 0, got {margin_px}, {render_pad_px}")
+    margin = ALL_EDGES_MARGIN if margin_px is None else int(margin_px)
     if mesh is None:
         mesh = BodyMesh.from_model(model, *mesh_resolution)
     n_cam = len(feats)
@@ -264,7 +278,7 @@ def verify_by_rendering(
     if n > 0 and have.any():
         transforms = forward_kinematics(model, p, r).part_transforms
         jobs = [(c, s) for c, s in enumerate(setups) if s is not None]
-        args = (mesh, transforms, int(margin_px), chamfer, n_edges)
+        args = (mesh, transforms, margin, chamfer, n_edges)
         if n_threads > 1 and len(jobs) > 1:
             from concurrent.futures import ThreadPoolExecutor
 

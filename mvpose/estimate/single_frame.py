@@ -209,8 +209,17 @@ class SingleFramePipeline:
                 return texture(full_images, full_cameras, p, r)
 
         t = time.perf_counter()
+        margin = None if cas.rdr_edge_margin_px < 0 else cas.rdr_edge_margin_px
         rdr = verify_by_rendering(
-            self.model, cand_pose, cand_root, None, sub, k_keep=cas.k_pos_ver_rdr, texture=tex, n_threads=self.n_jobs
+            self.model,
+            cand_pose,
+            cand_root,
+            None,
+            sub,
+            k_keep=cas.k_pos_ver_rdr,
+            texture=tex,
+            margin_px=margin,
+            n_threads=self.n_jobs,
         )
         timings["rendering_verification"] = time.perf_counter() - t
         counts["rendering_verification"] = len(rdr.order)
@@ -224,7 +233,15 @@ class SingleFramePipeline:
         if k_opt > 0:
             opt_pose, opt_root = self.optimise(pose[:k_opt], root[:k_opt])
             again = verify_by_rendering(
-                self.model, opt_pose, opt_root, None, sub, k_keep=k_opt, texture=tex, n_threads=self.n_jobs
+                self.model,
+                opt_pose,
+                opt_root,
+                None,
+                sub,
+                k_keep=k_opt,
+                texture=tex,
+                margin_px=margin,
+                n_threads=self.n_jobs,
             )
             pose = np.concatenate([again.pose, pose[k_opt:]])
             root = np.concatenate([again.root, root[k_opt:]])

@@ -356,10 +356,16 @@ def train_models(
     frame_rate: float | None = None,
     max_frames: int = 20,
     max_negatives: int = 50,
+    max_survivors: int = 30_000,
     out: str | Path | None = None,
     progress: Progress | None = None,
 ) -> TrainReport:
-    """Train the three models on exactly the sequences ``seqs`` and write them (see the module docstring)."""
+    """Train the three models on exactly the sequences ``seqs`` and write them (see the module docstring).
+
+    ``max_survivors``: candidates kept per tree level (the best by posterior) when the trained matcher
+    collects the s⁻ detections of step 3; only the best ``max_negatives`` are used, and a large library
+    whose trained τ_l let millions through (the lean preset) would otherwise take minutes per image.
+    """
     import numba
     import scipy
 
@@ -407,6 +413,7 @@ def train_models(
 
     t0 = time.perf_counter()
     trained = ctx.matcher.with_likelihoods(matching, matching.tau_trained)
+    trained.max_candidates = min(trained.max_candidates, int(max_survivors))
     leaves = LeafExemplars(ctx.tree, ctx.grid, ctx.renderer)
     parts = []
     for k, im in enumerate(images):
@@ -436,6 +443,7 @@ def train_models(
         "frames_skipped": skipped,
         "labelled_images": len(images),
         "max_frames": int(max_frames),
+        "max_survivors": int(max_survivors),
         "motion_bvh": None if motion_bvh is None else str(Path(motion_bvh).resolve()),
         "takes": takes,
         "frame_rate": float(frame_rate),

@@ -116,11 +116,16 @@ def test_chamfer_kernel_matches_brute_force(seed):
     dt = rng.uniform(0, 30, size=(30, 40)).astype(np.float32)
     image_edges = np.stack([rng.integers(0, 110, 300), rng.integers(0, 90, 300)], axis=1).astype(np.int32)
     buf = np.empty((h * w, 2), np.int32)
-    for cuts in ((False,) * 4, (True,) * 4, (True, False, False, True)):
-        got = rk.rendered_chamfer(mask, *bbox, ox, oy, *cuts, dt, *roi0, image_edges, 5, buf)
-        want = _naive_chamfer(mask, ox, oy, cuts, dt, roi0, image_edges, 5)
-        assert got[1] == want[1] and got[3] == want[3]
-        np.testing.assert_allclose([got[0], got[2]], [want[0], want[2]], rtol=1e-9, atol=1e-9)
+    from mvpose.estimate.rendering_verification import ALL_EDGES_MARGIN
+
+    for margin in (5, ALL_EDGES_MARGIN):
+        for cuts in ((False,) * 4, (True,) * 4, (True, False, False, True)):
+            got = rk.rendered_chamfer(mask, *bbox, ox, oy, *cuts, dt, *roi0, image_edges, margin, buf)
+            want = _naive_chamfer(mask, ox, oy, cuts, dt, roi0, image_edges, margin)
+            assert got[1] == want[1] and got[3] == want[3]
+            np.testing.assert_allclose([got[0], got[2]], [want[0], want[2]], rtol=1e-9, atol=1e-9)
+        if margin != 5:
+            assert got[3] == len(image_edges)  # every image edge pixel counts
 
 
 def test_rendered_edges_equal_silhouette_edges():
