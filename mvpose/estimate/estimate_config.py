@@ -21,6 +21,9 @@ class PreprocessConfig:
     h_torso_cm: float = field(default=70.0, metadata=meta(unit="cm", min=0.0, max=200.0))
     voxel_size_m: float = field(default=0.04, metadata=meta(unit="m", min=0.005, max=0.5))
     processing_long_side_px: int = field(default=640, metadata=meta(unit="px", min=64, max=8192))
+    #: Without plates: label the pixels the clip never revealed by a per-frame graph cut on colour
+    #: (mvpose.preprocess.unseen_background); false keeps their difference to the inpainted fill.
+    refine_unseen: bool = True
 
 
 @dataclass(frozen=True)

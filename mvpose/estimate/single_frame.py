@@ -115,6 +115,7 @@ class SingleFramePipeline:
             self.selection_pdfs = load_models(library_path).selection
         self.leaf_dts = LeafDistanceTransforms(ExemplarRenderer(self.model, self.exemplar_config), self.grid, self.tree)
         self.sampler = ContourSampler.from_model(self.model, 0.01)
+        from mvpose.preprocess.background_model import SegmentationConfig
         from mvpose.preprocess.blobs import BlobCriteria
 
         criteria = BlobCriteria.for_upper_body(config.preprocess.h_torso_cm / 100.0)
@@ -122,6 +123,9 @@ class SingleFramePipeline:
             sequence,
             self.library_scale,
             use_plates=use_plates,
+            segmentation=SegmentationConfig(
+                max_side=config.preprocess.processing_long_side_px, refine_unseen=config.preprocess.refine_unseen
+            ),
             frame_rate=sequence.frame_rate,
             criteria=criteria,
             voxel_size=config.preprocess.voxel_size_m,

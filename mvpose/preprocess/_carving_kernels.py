@@ -30,31 +30,43 @@ def pixel_lookup(uv, in_front, width, height, offset, out):
         out[i] = offset + row * width + col
 
 
+#: Mask value of a *disputed* pixel: foreground by one cue, background by another (see :func:`carve`).
+DISPUTED = 128
+
+
 @njit(cache=True, nogil=True)
 def carve(lookup, active, masks, usable, min_hits, max_misses, occupancy):
     """Set ``occupancy[v] = 1`` for active voxels that are foreground in enough cameras.
 
     A voxel seen by ``s`` usable cameras (its look-up is not -1 and ``usable[c]``)
     with ``h`` foreground hits is occupied when ``h >= min_hits`` and
-    ``s - h <= max_misses``.  ``active`` (M,) lists the voxels to test; the
-    others are left untouched.
+    ``s - h <= max_misses``, and fewer than half of those ``s`` cameras see it
+    in a pixel of value :data:`DISPUTED` (such a pixel is a hit, a doubtful one:
+    one camera's doubt does not carve a voxel that the others confirm, a
+    majority's does).  ``active`` (M,) lists the voxels to test; the others are
+    left untouched.
     """
     n_cams = lookup.shape[0]
     for k in range(active.shape[0]):
         v = active[k]
         misses = 0
         hits = 0
+        disputed = 0
         for c in range(n_cams):
             idx = lookup[c, v]
             if idx < 0 or usable[c] == 0:
                 continue
-            if masks[idx] != 0:
+            m = masks[idx]
+            if m != 0:
                 hits += 1
+                if m == DISPUTED:
+                    disputed += 1
             else:
                 misses += 1
                 if misses > max_misses:
                     break
-        occupancy[v] = 1 if (misses <= max_misses and hits >= min_hits) else 0
+        ok = misses <= max_misses and hits >= min_hits and 2 * disputed < hits + misses
+        occupancy[v] = 1 if ok else 0
 
 
 @njit(cache=True, nogil=True)

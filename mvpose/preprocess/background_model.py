@@ -176,7 +176,9 @@ class BackgroundModel:
         """uint8 mask (255 = foreground, shadows excluded) after opening, closing and dilation.
 
         Between closing and dilation the plate's unseen pixels, if any, are relabelled by colour
-        (:func:`~mvpose.preprocess.unseen_background.refine_unseen`).
+        (:func:`~mvpose.preprocess.unseen_background.refine_unseen`); those it calls background although
+        they differ from the plate get the value ``DISPUTED`` (128, see
+        :func:`mvpose.preprocess._carving_kernels.carve`).
         """
         small = self._compensate(reduce_image(frame, self.camera))
         fg = self._mixture(small, learn, protect)

@@ -130,11 +130,15 @@ def learn_plates(
     body_radius_m: float = 0.3,
     person_top_m: float = 1.9,
     max_person_mass_m3: float = 4.0,
+    min_drift_m: float = 0.2,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Background plates learned from ``seq``'s frames, and the pixels no sample revealed.
 
     Returns (plates, unseen): per processing camera a BGR uint8 plate at its size and a bool mask of the
-    pixels that fewer than ``min_clear`` samples showed clear of the subject (their plate value is a fill).
+    pixels that fewer than ``min_clear`` samples showed clear of the subject (their plate value is a fill),
+    empty unless the subject moved at least ``min_drift_m`` over the clip (:func:`subject_drift_m` of
+    pass 2's first round): a subject in place hides the same pixels all the time, and there the fill is
+    the better guess than a per-frame colour cut.
 
     ``cameras`` are the processing-resolution cameras; ``config`` a
     :class:`~mvpose.preprocess.background_model.SegmentationConfig`.  Pass 2 excludes, in each sample, a
@@ -177,7 +181,7 @@ def learn_plates(
     for whole_bodies in (False, True):
         # Round 2 knows the bodies: cylinders end at the blob's top, not at person_top_m (a fill that reaches
         # above the head is never exact, and what it gets wrong there looks like a raised arm).
-        clear = _clear_of_people(
+        clear, track = _clear_of_people(
             foreground,
             cameras,
             carver,
@@ -193,10 +197,18 @@ def learn_plates(
             for c in range(len(cameras))
         ]
         plates = _fill_still_subject([p[:3] for p in parts], cameras, grid)
+        if not whole_bodies:
+            drift = subject_drift_m(track)
         foreground = [
             np.abs(samples[c].astype(np.int16) - plates[c][None]).max(axis=-1) >= motion_threshold
             for c in range(len(cameras))
         ]
+    # A subject who stays in place hides the same pixels in every frame: their fill is the best guess, and a
+    # colour cut there takes the parts that look like the background nearby (a head against a grey wall) for
+    # background.  One who moved on (the shared real trial: 0.4 m) was elsewhere at times, and the fill where
+    # he stood most of the clip is a ghost beside him then: those pixels are left to the colour cut.
+    if drift < min_drift_m:
+        return plates, [np.zeros(p[3].shape, bool) for p in parts]
     return plates, [p[3] for p in parts]
 
 
@@ -243,7 +255,22 @@ def _clear_of_people(foreground, cameras, carver, grid, criteria, close, radius_
         for xy, top in here:
             for c, cam in enumerate(cameras):
                 clear[c][s] &= cylinder_mask(cam, xy, radius_m, 0.0, top) == 0
-    return clear
+    track = [p[0][0] if p else None for p in people]
+    return clear, track
+
+
+def subject_drift_m(track) -> float:
+    """Ground distance (m) between the subject's median position over the first and the last third of the clip.
+
+    ``track``: per sample the (2,) ground position of the largest moving component, or None.  0 when
+    either third has no position.
+    """
+    n = len(track)
+    first = [p for p in track[: max(1, n // 3)] if p is not None]
+    last = [p for p in track[n - max(1, n // 3) :] if p is not None]
+    if not first or not last:
+        return 0.0
+    return float(np.linalg.norm(np.median(first, axis=0) - np.median(last, axis=0)))
 
 
 def _plate(samples, valid, plate1, min_clear, threshold, k):

@@ -201,9 +201,15 @@ class Preprocessor:
         self.protect: list[np.ndarray] | None = None
 
     @classmethod
-    def from_sequence(cls, seq, library_scale: float, use_plates: bool | None = None, **kwargs) -> Preprocessor:
-        """A pre-processor for an opened sequence (plates when it has them, else the two-pass model)."""
-        background = SequenceBackground.from_sequence(seq, use_plates=use_plates)
+    def from_sequence(
+        cls, seq, library_scale: float, use_plates: bool | None = None, segmentation=None, **kwargs
+    ) -> Preprocessor:
+        """A pre-processor for an opened sequence (plates when it has them, else the two-pass model).
+
+        ``segmentation``: a :class:`~mvpose.preprocess.background_model.SegmentationConfig` (default settings
+        when None).
+        """
+        background = SequenceBackground.from_sequence(seq, segmentation, use_plates=use_plates)
         kwargs.setdefault("frame_rate", seq.frame_rate)
         return cls(background, seq.cameras, library_scale, **kwargs)
 

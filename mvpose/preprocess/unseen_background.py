@@ -21,12 +21,23 @@ tens of pixels wide: on a 320×240 simulation (a subject ~25 px wide) at half
 scale it took the whole torso for background (silhouette IoU 0.24 against 0.75
 at full scale), so the caller picks the scale from the image size
 (:attr:`~mvpose.preprocess.background_model.SegmentationConfig.unseen_long_side_px`).
+
+A colour cut fails where the subject's colours occur in the background
+beside them (a white shirt check on a light floor, skin against a beige wall):
+it takes those parts for background.  So an unseen pixel that the cut calls
+background while its difference to the fill calls it foreground is marked
+*disputed*, not background, and volume carving
+(:func:`mvpose.preprocess._carving_kernels.carve`) keeps a voxel that fewer
+than half of the cameras doubt: a ghost where the subject is not is doubted by
+every camera (it is background in all of them), a shirt check by one or two.
 """
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
+
+from mvpose.preprocess._carving_kernels import DISPUTED
 
 
 def refine_unseen(
@@ -36,11 +47,15 @@ def refine_unseen(
     scale: float = 0.5,
     iterations: int = 2,
     margin_px: int = 12,
+    mark_disputed: bool = True,
 ) -> np.ndarray:
     """``mask`` (uint8, 255 = foreground) with its ``unseen`` (bool) pixels relabelled by GrabCut on ``image``.
 
     ``image`` BGR uint8 of the mask's size; ``margin_px`` the border of seen pixels around the unseen ones
-    that feeds the colour models (pixels of this image).  Returns a new mask; ``mask`` is returned
+    that feeds the colour models (pixels of this image).  An unseen pixel that the cut calls background
+    but ``mask`` called foreground gets :data:`~mvpose.preprocess._carving_kernels.DISPUTED` with
+    ``mark_disputed`` (volume carving then lets the other cameras decide), else 0.  Returns a new mask;
+    ``mask`` is returned
     unchanged when nothing is unseen, or when the box holds no seen background or no foreground at all
     (GrabCut needs a sample of each).
     """
@@ -71,13 +86,17 @@ def refine_unseen(
             return mask
     bgd = np.zeros((1, 65), np.float64)
     fgd = np.zeros((1, 65), np.float64)
+    # GrabCut seeds its colour mixtures by k-means from OpenCV's (per-thread) default generator: reseed it,
+    # so that a frame's labels do not depend on what ran before (and the threads agree with one thread).
+    cv2.setRNGSeed(0)
     cv2.grabCut(crop, labels, None, bgd, fgd, int(iterations), cv2.GC_INIT_WITH_MASK)
     if scale != 1.0:
         labels = cv2.resize(labels, size, interpolation=cv2.INTER_NEAREST)
     cut = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
     out = mask.copy()
     sub = out[y0:y1, x0:x1]
-    sub[un] = np.where(cut[un], np.uint8(255), np.uint8(0))
+    doubt = np.uint8(DISPUTED if mark_disputed else 0)
+    sub[un] = np.where(cut[un], np.uint8(255), np.where(fg[un], doubt, np.uint8(0)))
     return out
 
 

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from mvpose.cameras.pinhole import PinholeCamera
+from mvpose.preprocess._carving_kernels import DISPUTED
 from mvpose.preprocess.background_model import BackgroundModel, SegmentationConfig
 from mvpose.preprocess.unseen_background import refine_unseen
 
@@ -56,9 +57,13 @@ def test_unseen_pixels_are_labelled_by_colour(ghost_case, scale):
     before = _iou(mask > 0, truth)
     out = refine_unseen(frame, mask, unseen, scale=scale, iterations=2, margin_px=12)
     assert before < 0.7
-    assert _iou(out > 0, truth) > 0.9, (before, _iou(out > 0, truth))
-    # Only unseen pixels change.
+    assert _iou(out == 255, truth) > 0.9, (before, _iou(out == 255, truth))
+    # Only unseen pixels change; the ghost is disputed (foreground by the fill, background by colour).
     assert np.array_equal(out[~unseen], mask[~unseen])
+    ghost = unseen & ~truth
+    assert (out[ghost] == DISPUTED).mean() > 0.9
+    plain = refine_unseen(frame, mask, unseen, scale=scale, iterations=2, margin_px=12, mark_disputed=False)
+    assert np.array_equal(plain == 255, out == 255) and not (plain == DISPUTED).any()
 
 
 def test_nothing_unseen_or_no_background_sample_leaves_the_mask(ghost_case):
@@ -80,8 +85,18 @@ def test_background_model_applies_it_to_learned_plates(ghost_case):
     plain = BackgroundModel(cam, plate, SegmentationConfig(dilate_px=0))
     cut = BackgroundModel(cam, plate, SegmentationConfig(dilate_px=0), unseen)
     off = BackgroundModel(cam, plate, SegmentationConfig(dilate_px=0, refine_unseen=False), unseen)
-    a, b, c = (m.foreground(frame, learn=False) > 0 for m in (plain, cut, off))
+    a, b, c = (m.foreground(frame, learn=False) == 255 for m in (plain, cut, off))
     assert _iou(a, truth) < 0.7 and _iou(c, truth) < 0.7  # the fill's ghost
     assert _iou(b, truth) > 0.85
     with pytest.raises(Exception, match="unseen mask"):
         BackgroundModel(cam, plate, None, unseen[:10])
+
+
+def test_subject_drift_compares_the_first_and_last_third_of_the_clip():
+    from mvpose.preprocess.clip_background import subject_drift_m
+
+    walk = [np.array([-1.3 + 0.6 * i / 8, 0.0]) for i in range(9)]
+    assert subject_drift_m(walk) == pytest.approx(0.6 * 6 / 8)  # medians of samples 0-2 and 6-8
+    still = [np.array([0.01 * (-1) ** i, 0.0]) for i in range(9)]
+    assert subject_drift_m(still) < 0.03
+    assert subject_drift_m([None, None, None, np.zeros(2)]) == 0.0

@@ -40,6 +40,33 @@ def test_carving_matches_brute_force_projection_of_every_voxel():
     assert 0 < expected.sum() < len(X)
 
 
+def test_disputed_pixels_carve_only_where_most_cameras_doubt():
+    from mvpose.preprocess._carving_kernels import DISPUTED
+
+    rng = np.random.default_rng(4)
+    cams = _rig()
+    grid = VoxelGrid.from_bounds((-1.0, -1.0, 0.0), (1.0, 1.0, 2.0), 0.08)
+    carver = VolumeCarver(grid, cams, min_views=2, max_misses=1)
+    masks = [
+        rng.choice(np.array([0, DISPUTED, 255], np.uint8), size=(c.height, c.width), p=[0.1, 0.4, 0.5]) for c in cams
+    ]
+    occ = carver.carve(masks, dilate=False)
+    X = grid.centres()
+    hits, seen, doubt = (np.zeros(len(X), int) for _ in range(3))
+    for cam, m in zip(cams, masks, strict=True):
+        uv, _ = cv2.projectPoints(X, cam.rvec, cam.t, cam.K, cam.dist)
+        uv = uv.reshape(-1, 2)
+        col, row = np.floor(uv[:, 0] + 0.5).astype(int), np.floor(uv[:, 1] + 0.5).astype(int)
+        ok = (col >= 0) & (col < cam.width) & (row >= 0) & (row < cam.height) & (cam.depth(X) > 0)
+        seen += ok
+        hits[ok] += m[row[ok], col[ok]] > 0
+        doubt[ok] += m[row[ok], col[ok]] == DISPUTED
+    expected = (seen >= 2) & (hits >= 2) & (seen - hits <= 1) & (2 * doubt < seen)
+    np.testing.assert_array_equal(occ.ravel().astype(bool), expected)
+    # Some voxels confirmed by a camera's doubt alone are kept, others (a majority in doubt) are carved.
+    assert (expected & (doubt == 1)).any() and (~expected & (hits == seen) & (2 * doubt >= seen)).any()
+
+
 def test_grid_from_cameras_covers_their_common_view():
     cams = _rig(3)
     grid = VoxelGrid.from_cameras(cams, voxel_size=0.1)
