@@ -3,8 +3,11 @@
 # Usage: scripts/real_trial.sh [SEQDIR] [OUT]
 #   SEQDIR defaults to ../shared/data/pose2sim-balancing when it exists, else the trial is fetched from PyPI
 #   (`mvpose fetch-demo pose2sim`, the pose2sim wheel, no install) into OUT/balancing.
-#   LIBRARY=FILE picks the exemplar library (default: OUT/tiny.h5, built here in seconds);
-#   CONFIG=FILE the estimate preset (default configs/estimate/fast.toml).
+#   The library is configs/library/lean.toml (torso lean in the grid), trained on simulated sequences of a
+#   subject balancing and leaning (configs/sim/lean_train.toml) and, when ../shared's motion capture is there,
+#   its training takes; built once into OUT/lean.h5 (about 6 minutes) and reused by later runs.
+#   LIBRARY=FILE picks another library (e.g. a tiny one: seconds to build, no lean, worse poses);
+#   CONFIG=FILE the estimate preset (default configs/estimate/lean_fast.toml).
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
 bin="$here/.venv/bin"
@@ -20,10 +23,19 @@ if [ -z "$seq" ]; then
 fi
 mkdir -p "$out"
 "$bin/mvpose" check-sequence "$seq"
-library="${LIBRARY:-$out/tiny.h5}"
-[ -f "$library" ] || "$bin/mvpose" build-library --config "$here/configs/library/tiny.toml" --out "$library"
+library="${LIBRARY:-$out/lean.h5}"
+if [ ! -f "$library" ]; then
+    mocap="$here/../shared/data/mocap-bandai-namco/bvh"
+    motion=()
+    [ -d "$mocap" ] && motion=(--motion-bvh "$mocap")
+    "$bin/mvpose" build-library --config "$here/configs/library/lean.toml" --out "$out/lean.partial.h5"
+    "$bin/mvpose" simulate --config "$here/configs/sim/lean_train.toml" --out "$out/lean_train"
+    "$bin/mvpose" train --library "$out/lean.partial.h5" --seqs "$out"/lean_train/lean_* "${motion[@]}" \
+        --frame-rate 60 --plots "$out/lean_plots"
+    mv "$out/lean.partial.h5" "$library"
+fi
 rm -rf "$out/estimate"
 "$bin/mvpose" estimate --seq "$seq" --library "$library" --out "$out/estimate" \
-    --config "${CONFIG:-$here/configs/estimate/fast.toml}"
+    --config "${CONFIG:-$here/configs/estimate/lean_fast.toml}"
 "$bin/mvpose" render --seq "$seq" --results "$out/estimate" --png-every 10
 echo "results: $out/estimate/ (poses.trc, poses.c3d, poses.bvh, poses.json, poses.csv); overlay: $out/estimate/overlay.mp4"

@@ -55,6 +55,10 @@ class SegmentationConfig:
     unseen_long_side_px: int = 320
     unseen_iterations: int = 1
     unseen_margin_px: int = 12
+    #: Mark what the cut rejects as disputed (carving keeps a voxel fewer than half of the cameras doubt)
+    #: instead of background.  Off: on the real trial a ghost beside the subject, rejected by the cut in
+    #: only some cameras, then survived carving and the model went back to it (frame 0).
+    unseen_disputed: bool = False
 
 
 def processing_factor(size: tuple[int, int], max_side: int = 640) -> float:
@@ -176,8 +180,8 @@ class BackgroundModel:
         """uint8 mask (255 = foreground, shadows excluded) after opening, closing and dilation.
 
         Between closing and dilation the plate's unseen pixels, if any, are relabelled by colour
-        (:func:`~mvpose.preprocess.unseen_background.refine_unseen`); those it calls background although
-        they differ from the plate get the value ``DISPUTED`` (128, see
+        (:func:`~mvpose.preprocess.unseen_background.refine_unseen`); with ``unseen_disputed`` those it
+        calls background although they differ from the plate get the value ``DISPUTED`` (128, see
         :func:`mvpose.preprocess._carving_kernels.carve`).
         """
         small = self._compensate(reduce_image(frame, self.camera))
@@ -194,7 +198,13 @@ class BackgroundModel:
             k = max(self.camera.size) / 640.0
             scale = min(1.0, cfg.unseen_long_side_px / max(self.camera.size))
             mask = refine_unseen(
-                small, mask, self.unseen, scale, cfg.unseen_iterations, round(cfg.unseen_margin_px * k)
+                small,
+                mask,
+                self.unseen,
+                scale,
+                cfg.unseen_iterations,
+                round(cfg.unseen_margin_px * k),
+                mark_disputed=cfg.unseen_disputed,
             )
         if self._dilate is not None:
             mask = cv2.dilate(mask, self._dilate)

@@ -30,6 +30,13 @@ background while its difference to the fill calls it foreground is marked
 (:func:`mvpose.preprocess._carving_kernels.carve`) keeps a voxel that fewer
 than half of the cameras doubt: a ghost where the subject is not is doubted by
 every camera (it is background in all of them), a shirt check by one or two.
+Measured, that is not what happens: on the real trial the cut keeps part of the
+ghost in some cameras, so it survives carving (the model stood beside the
+subject again at frame 0, and lost him at frame 60); on the in-place balance
+simulation it rejected the head in all four cameras (41 cm against 6 cm with
+the fill).  So ``mark_disputed`` is off by default, and the clip background
+hands the cut only the unseen pixels of a subject who moved
+(:func:`mvpose.preprocess.clip_background.learn_plates`).
 """
 
 from __future__ import annotations
@@ -47,14 +54,14 @@ def refine_unseen(
     scale: float = 0.5,
     iterations: int = 2,
     margin_px: int = 12,
-    mark_disputed: bool = True,
+    mark_disputed: bool = False,
 ) -> np.ndarray:
     """``mask`` (uint8, 255 = foreground) with its ``unseen`` (bool) pixels relabelled by GrabCut on ``image``.
 
     ``image`` BGR uint8 of the mask's size; ``margin_px`` the border of seen pixels around the unseen ones
     that feeds the colour models (pixels of this image).  An unseen pixel that the cut calls background
     but ``mask`` called foreground gets :data:`~mvpose.preprocess._carving_kernels.DISPUTED` with
-    ``mark_disputed`` (volume carving then lets the other cameras decide), else 0.  Returns a new mask;
+    ``mark_disputed`` (volume carving then lets the other cameras decide), else 0 (the default).  Returns a new mask;
     ``mask`` is returned
     unchanged when nothing is unseen, or when the box holds no seen background or no foreground at all
     (GrabCut needs a sample of each).

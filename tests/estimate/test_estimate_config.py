@@ -23,3 +23,19 @@ def test_bad_values_are_named():
         estimate_config_from_dict({"mode": "fast"}, "x.toml")
     with pytest.raises(ConfigError, match="one value per tree level"):
         estimate_config_from_dict({"matching": {"grid_px": [6, 3], "tau": [0.1]}}, "x.toml")
+
+
+@pytest.mark.parametrize("name", ["fast.toml", "lean_fast.toml"])
+def test_other_presets_load_and_differ_from_the_paper_only_in_speed_settings(name):
+    cfg = load_estimate_config(PAPER.parent / name)
+    assert cfg.cascade.k_pos_sel < EstimateConfig().cascade.k_pos_sel
+    assert cfg.preprocess == EstimateConfig().preprocess and cfg.matching.tau == EstimateConfig().matching.tau
+    if name == "lean_fast.toml":
+        assert cfg.matching.max_survivors_per_level == 30000
+
+
+def test_preprocess_switches_are_typed():
+    cfg = estimate_config_from_dict({"preprocess": {"refine_unseen": False}}, "x.toml")
+    assert cfg.preprocess.refine_unseen is False
+    with pytest.raises(ConfigError, match="refine_unseen"):
+        estimate_config_from_dict({"preprocess": {"refine_unseen": 3}}, "x.toml")

@@ -55,14 +55,14 @@ def _iou(a, b):
 def test_unseen_pixels_are_labelled_by_colour(ghost_case, scale):
     frame, mask, unseen, truth = ghost_case
     before = _iou(mask > 0, truth)
-    out = refine_unseen(frame, mask, unseen, scale=scale, iterations=2, margin_px=12)
+    out = refine_unseen(frame, mask, unseen, scale=scale, iterations=2, margin_px=12, mark_disputed=True)
     assert before < 0.7
     assert _iou(out == 255, truth) > 0.9, (before, _iou(out == 255, truth))
     # Only unseen pixels change; the ghost is disputed (foreground by the fill, background by colour).
     assert np.array_equal(out[~unseen], mask[~unseen])
     ghost = unseen & ~truth
     assert (out[ghost] == DISPUTED).mean() > 0.9
-    plain = refine_unseen(frame, mask, unseen, scale=scale, iterations=2, margin_px=12, mark_disputed=False)
+    plain = refine_unseen(frame, mask, unseen, scale=scale, iterations=2, margin_px=12)
     assert np.array_equal(plain == 255, out == 255) and not (plain == DISPUTED).any()
 
 
