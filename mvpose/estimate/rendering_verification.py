@@ -31,7 +31,8 @@ real trial a torso lying along the spread arms then outscored the upright one.
 Measured on ``configs/sim/no_plate.toml`` (tiny library, fast preset, full
 system, eq. 7 error of the trajectory, with the colour cut of the unseen
 pixels then on): box ± 6 px 33.8 / 11.9 cm on the "gestures" / "reach"
-sequences, every edge pixel 20.0 / 10.9 cm, at the same time per frame.  ``margin_px`` keeps the old measure.
+sequences, every edge pixel 20.0 / 10.9 cm, at the same time per frame.
+``margin_px`` keeps the old measure.
 
 Speed: each camera renders into a *render region* only, the features' box
 (``roi``) grown by ``render_pad_px`` (a camera with a shifted principal point

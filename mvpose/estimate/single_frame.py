@@ -20,6 +20,7 @@ import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 import numpy as np
 
@@ -213,18 +214,16 @@ class SingleFramePipeline:
                 return texture(full_images, full_cameras, p, r)
 
         t = time.perf_counter()
-        margin = None if cas.rdr_edge_margin_px < 0 else cas.rdr_edge_margin_px
-        rdr = verify_by_rendering(
+        # Eq. 9 with this frame's features, texture hook and edge setting, for the candidates and again after
+        # the local optimisation.
+        verify = partial(
+            verify_by_rendering,
             self.model,
-            cand_pose,
-            cand_root,
-            None,
-            sub,
-            k_keep=cas.k_pos_ver_rdr,
             texture=tex,
-            margin_px=margin,
+            margin_px=None if cas.rdr_edge_margin_px < 0 else cas.rdr_edge_margin_px,
             n_threads=self.n_jobs,
         )
+        rdr = verify(cand_pose, cand_root, None, sub, k_keep=cas.k_pos_ver_rdr)
         timings["rendering_verification"] = time.perf_counter() - t
         counts["rendering_verification"] = len(rdr.order)
         stages["rendering_verification"] = (rdr.pose[:STAGE_KEEP], rdr.root[:STAGE_KEEP])
@@ -236,17 +235,7 @@ class SingleFramePipeline:
         k_opt = min(cas.k_pos_ver_rdr_opt, len(score))
         if k_opt > 0:
             opt_pose, opt_root = self.optimise(pose[:k_opt], root[:k_opt])
-            again = verify_by_rendering(
-                self.model,
-                opt_pose,
-                opt_root,
-                None,
-                sub,
-                k_keep=k_opt,
-                texture=tex,
-                margin_px=margin,
-                n_threads=self.n_jobs,
-            )
+            again = verify(opt_pose, opt_root, None, sub, k_keep=k_opt)
             pose = np.concatenate([again.pose, pose[k_opt:]])
             root = np.concatenate([again.root, root[k_opt:]])
             score = np.concatenate([again.score, score[k_opt:]])

@@ -29,6 +29,7 @@ import numpy as np
 
 from mvpose.cameras.pinhole import PinholeCamera
 from mvpose.errors import ConfigError, SequenceError
+from mvpose.preprocess.unseen_background import refine_unseen
 
 
 @dataclass(frozen=True)
@@ -128,6 +129,8 @@ class BackgroundModel:
         if unseen is not None and unseen.shape != (h, w):
             raise SequenceError(f"camera {camera.name}: the unseen mask must be {w}x{h}, got {unseen.shape}")
         self.unseen = None if unseen is None or not unseen.any() or unseen.all() else unseen.astype(bool)
+        self._unseen_scale = min(1.0, cfg.unseen_long_side_px / max(w, h))
+        self._unseen_margin = round(cfg.unseen_margin_px * max(w, h) / 640.0)
         self._mog = cv2.createBackgroundSubtractorMOG2(
             history=cfg.history, varThreshold=cfg.var_threshold, detectShadows=True
         )
@@ -192,19 +195,14 @@ class BackgroundModel:
         if self._close is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._close)
         if self.unseen is not None and self.config.refine_unseen:
-            from mvpose.preprocess.unseen_background import refine_unseen
-
-            cfg = self.config
-            k = max(self.camera.size) / 640.0
-            scale = min(1.0, cfg.unseen_long_side_px / max(self.camera.size))
             mask = refine_unseen(
                 small,
                 mask,
                 self.unseen,
-                scale,
-                cfg.unseen_iterations,
-                round(cfg.unseen_margin_px * k),
-                mark_disputed=cfg.unseen_disputed,
+                self._unseen_scale,
+                self.config.unseen_iterations,
+                self._unseen_margin,
+                mark_disputed=self.config.unseen_disputed,
             )
         if self._dilate is not None:
             mask = cv2.dilate(mask, self._dilate)

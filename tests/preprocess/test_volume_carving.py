@@ -18,6 +18,21 @@ def _rig(n=4, w=160, h=120):
     return cams
 
 
+def _brute_force_votes(cams, X, masks, value=None):
+    """Per voxel centre X: cameras that see it, their foreground hits, and the hits equal to ``value``."""
+    hits, seen, equal = (np.zeros(len(X), int) for _ in range(3))
+    for cam, m in zip(cams, masks, strict=True):
+        uv, _ = cv2.projectPoints(X, cam.rvec, cam.t, cam.K, cam.dist)
+        uv = uv.reshape(-1, 2)
+        col, row = np.floor(uv[:, 0] + 0.5).astype(int), np.floor(uv[:, 1] + 0.5).astype(int)
+        ok = (col >= 0) & (col < cam.width) & (row >= 0) & (row < cam.height) & (cam.depth(X) > 0)
+        seen += ok
+        hits[ok] += m[row[ok], col[ok]] > 0
+        if value is not None:
+            equal[ok] += m[row[ok], col[ok]] == value
+    return seen, hits, equal
+
+
 def test_carving_matches_brute_force_projection_of_every_voxel():
     rng = np.random.default_rng(3)
     cams = _rig()
@@ -26,15 +41,7 @@ def test_carving_matches_brute_force_projection_of_every_voxel():
     masks = [(rng.random((c.height, c.width)) < 0.8).astype(np.uint8) * 255 for c in cams]
     occ = carver.carve(masks, dilate=False)
     X = grid.centres()
-    hits = np.zeros(len(X), int)
-    seen = np.zeros(len(X), int)
-    for cam, m in zip(cams, masks, strict=True):
-        uv, _ = cv2.projectPoints(X, cam.rvec, cam.t, cam.K, cam.dist)
-        uv = uv.reshape(-1, 2)
-        col, row = np.floor(uv[:, 0] + 0.5).astype(int), np.floor(uv[:, 1] + 0.5).astype(int)
-        ok = (col >= 0) & (col < cam.width) & (row >= 0) & (row < cam.height) & (cam.depth(X) > 0)
-        seen += ok
-        hits[ok] += m[row[ok], col[ok]] > 0
+    seen, hits, _ = _brute_force_votes(cams, X, masks)
     expected = (seen >= 2) & (hits >= 2) & (seen - hits <= 1)
     np.testing.assert_array_equal(occ.ravel().astype(bool), expected)
     assert 0 < expected.sum() < len(X)
@@ -52,15 +59,7 @@ def test_disputed_pixels_carve_only_where_most_cameras_doubt():
     ]
     occ = carver.carve(masks, dilate=False)
     X = grid.centres()
-    hits, seen, doubt = (np.zeros(len(X), int) for _ in range(3))
-    for cam, m in zip(cams, masks, strict=True):
-        uv, _ = cv2.projectPoints(X, cam.rvec, cam.t, cam.K, cam.dist)
-        uv = uv.reshape(-1, 2)
-        col, row = np.floor(uv[:, 0] + 0.5).astype(int), np.floor(uv[:, 1] + 0.5).astype(int)
-        ok = (col >= 0) & (col < cam.width) & (row >= 0) & (row < cam.height) & (cam.depth(X) > 0)
-        seen += ok
-        hits[ok] += m[row[ok], col[ok]] > 0
-        doubt[ok] += m[row[ok], col[ok]] == DISPUTED
+    seen, hits, doubt = _brute_force_votes(cams, X, masks, DISPUTED)
     expected = (seen >= 2) & (hits >= 2) & (seen - hits <= 1) & (2 * doubt < seen)
     np.testing.assert_array_equal(occ.ravel().astype(bool), expected)
     # Some voxels confirmed by a camera's doubt alone are kept, others (a majority in doubt) are carved.
