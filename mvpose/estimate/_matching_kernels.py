@@ -40,6 +40,58 @@ def chamfer_candidates(dt, offsets, points, nodes, xs, ys, penalty, out):
 
 
 @njit(cache=True, nogil=True)
+def pad_distance_transform(dt, pad, stride, penalty, out):
+    """Copy ``dt`` (H, W) into the flat buffer ``out`` ((H + 2 pad) * stride) at (pad, pad); ``penalty`` elsewhere."""
+    h, w = dt.shape
+    out[:] = penalty
+    for y in range(h):
+        row = (y + pad) * stride + pad
+        for x in range(w):
+            out[row + x] = dt[y, x]
+
+
+@njit(cache=True, nogil=True)
+def chamfer_candidates_padded(dt, padded, pad, stride, lin, box, offsets, points, nodes, xs, ys, penalty, out):
+    """The same O as :func:`chamfer_candidates`, read from the padded DT of :func:`pad_distance_transform`.
+
+    ``lin`` (M,) holds each contour offset as dy * stride + dx and ``box`` (n_nodes, 4) each node's
+    (min dx, max dx, min dy, max dy).  A candidate whose exemplar lies inside the buffer sums
+    ``padded[base + lin[p]]`` (the border holds ``penalty``, so the sums are identical); one that
+    reaches past it takes the bounds-checked path.
+    """
+    h, w = dt.shape
+    rows = h + 2 * pad
+    for k in range(nodes.size):
+        n = nodes[k]
+        a = offsets[n]
+        b = offsets[n + 1]
+        if b <= a:
+            out[k] = penalty
+            continue
+        x0 = xs[k]
+        y0 = ys[k]
+        s = 0.0
+        if (
+            x0 + pad + box[n, 0] >= 0
+            and x0 + pad + box[n, 1] < stride
+            and y0 + pad + box[n, 2] >= 0
+            and y0 + pad + box[n, 3] < rows
+        ):
+            base = (y0 + pad) * stride + x0 + pad
+            for p in range(a, b):
+                s += padded[base + lin[p]]
+        else:
+            for p in range(a, b):
+                x = x0 + points[p, 0]
+                y = y0 + points[p, 1]
+                if 0 <= x < w and 0 <= y < h:
+                    s += dt[y, x]
+                else:
+                    s += penalty
+        out[k] = s / (b - a)
+
+
+@njit(cache=True, nogil=True)
 def count_children(parents, n_children, n_shifts):
     """Number of (child, location) candidates of the parent nodes."""
     total = 0
@@ -68,6 +120,59 @@ def expand_children(parents, px, py, first_child, n_children, shift, out_node, o
                     out_y[m] = py[k] + shift[i]
                     out_parent[m] = k
                     m += 1
+
+
+@njit(cache=True, nogil=True)
+def expand_unique_children(
+    nodes, order, group_start, px, py, score, first_child, n_children, shift, x0, y0, wx, wy,
+    out_node, out_x, out_y, out_parent,
+):  # fmt: skip
+    """Children of the parent candidates on the shifted grid, each (child, x, y) once, ordered by (child, y, x).
+
+    Parent candidate k is tree node ``nodes[k]`` at (px[k], py[k]) with ``score[k]``.  Parents are
+    visited by ``order`` (grouped by node, groups in ascending node order and with ascending first
+    children), group g being ``order[group_start[g]:group_start[g+1]]``.  All children of a parent
+    node see the same parent locations, so the locations are deduplicated once per group, keeping the
+    best-scoring parent (the lowest parent index on ties), then written for every child.  Gives exactly
+    the candidates, order and parents of expanding all children and dropping repeated (child, x, y) in
+    favour of the best parent.  (x0, y0, wx, wy) bound every shifted location.  Returns the count.
+    """
+    ns = shift.size
+    stamp = np.full(wy * wx, -1, np.int64)
+    best = np.empty(wy * wx, np.int64)
+    m = 0
+    n_groups = group_start.size - 1
+    for g in range(n_groups):
+        a = group_start[g]
+        b = group_start[g + 1]
+        keys = np.empty((b - a) * ns * ns, np.int64)
+        nk = 0
+        for q in range(a, b):
+            k = order[q]
+            for i in range(ns):
+                for j in range(ns):
+                    cell = (py[k] + shift[i] - y0) * wx + (px[k] + shift[j] - x0)
+                    if stamp[cell] != g:
+                        stamp[cell] = g
+                        best[cell] = k
+                        keys[nk] = cell
+                        nk += 1
+                    else:
+                        o = best[cell]
+                        if score[k] > score[o] or (score[k] == score[o] and k < o):
+                            best[cell] = k
+        cells = np.sort(keys[:nk])
+        n = nodes[order[a]]
+        c0 = first_child[n]
+        for c in range(c0, c0 + n_children[n]):
+            for t in range(nk):
+                cell = cells[t]
+                out_node[m] = c
+                out_x[m] = x0 + cell % wx
+                out_y[m] = y0 + cell // wx
+                out_parent[m] = best[cell]
+                m += 1
+    return m
 
 
 @njit(cache=True, nogil=True)

@@ -7,23 +7,30 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True)
-def best_chamfer_locations(dt, mask, pts, offsets, node, ax, ay, radius, penalty, out_chamfer, out_x, out_y):
+def best_chamfer_locations(
+    dt, mask, padded, pad, stride, lin, box, pts, offsets, node, ax, ay, radius, penalty, out_chamfer, out_x, out_y
+):  # fmt: skip
     """Best uni-directional chamfer location of each candidate's exemplar in one camera.
 
     dt (H, W) float32 distance transform (px) and mask (H, W) uint8 of the
     camera's ROI at library scale; pts (M, 2) int32 contour points of all tree
     nodes relative to the exemplar anchor, node ``n``'s being
-    ``pts[offsets[n]:offsets[n+1]]``; node (K,) the exemplar of each candidate;
-    ax, ay (K, S) float64 anchor positions (ROI px) of the S sampled roots.
-    A sample is searched (anchor ± ``radius`` px) only when the mask is
-    foreground at its rounded anchor.  The chamfer is the mean DT over the
-    contour points (points outside the ROI count ``penalty``).  Writes the
-    minimum (inf when no sample had foreground support) and its anchor.
+    ``pts[offsets[n]:offsets[n+1]]``; ``padded``/``pad``/``stride``/``lin``/``box``
+    the same DT and points laid out by
+    :class:`~mvpose.estimate.padded_contours.PaddedContours` (border = ``penalty``);
+    node (K,) the exemplar of each candidate; ax, ay (K, S) float64 anchor
+    positions (ROI px) of the S sampled roots.  A sample is searched (anchor ±
+    ``radius`` px) only when the mask is foreground at its rounded anchor.  The
+    chamfer is the mean DT over the contour points (points outside the ROI count
+    ``penalty``).  Writes the minimum (inf when no sample had foreground support)
+    and its anchor.
     """
     h, w = dt.shape
+    rows = h + 2 * pad
     for k in range(node.size):
-        a = offsets[node[k]]
-        b = offsets[node[k] + 1]
+        n = node[k]
+        a = offsets[n]
+        b = offsets[n + 1]
         n_pts = max(b - a, 1)
         best = np.inf
         bx = -1
@@ -37,14 +44,30 @@ def best_chamfer_locations(dt, mask, pts, offsets, node, ax, ay, radius, penalty
                 for dx in range(-radius, radius + 1):
                     x = x0 + dx
                     y = y0 + dy
+                    # Terms are >= 0: stop once the sum cannot beat the best location (same minimum).
+                    bound = best * n_pts
                     acc = 0.0
-                    for j in range(a, b):
-                        u = x + pts[j, 0]
-                        v = y + pts[j, 1]
-                        if 0 <= u < w and 0 <= v < h:
-                            acc += dt[v, u]
-                        else:
-                            acc += penalty
+                    if (
+                        x + pad + box[n, 0] >= 0
+                        and x + pad + box[n, 1] < stride
+                        and y + pad + box[n, 2] >= 0
+                        and y + pad + box[n, 3] < rows
+                    ):
+                        base = (y + pad) * stride + x + pad
+                        for j in range(a, b):
+                            acc += padded[base + lin[j]]
+                            if acc > bound:
+                                break
+                    else:
+                        for j in range(a, b):
+                            u = x + pts[j, 0]
+                            v = y + pts[j, 1]
+                            if 0 <= u < w and 0 <= v < h:
+                                acc += dt[v, u]
+                            else:
+                                acc += penalty
+                            if acc > bound:
+                                break
                     m = acc / n_pts
                     if m < best:
                         best = m

@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,6 +59,7 @@ from mvpose.body.kinematics import keypoints as body_keypoints
 from mvpose.cameras.triangulation import triangulate_points
 from mvpose.estimate import _verification_kernels as _k
 from mvpose.estimate.camera_relative import _wrap, camera_azimuth, camera_relative_pose
+from mvpose.estimate.padded_contours import PaddedContours
 from mvpose.estimate.pose_selection import PoseCandidates, nms_pose_distance
 
 #: O (library px) of a camera where no sampled root has foreground support.
@@ -141,6 +143,8 @@ def verify_by_exemplars(
     log_likelihood: Callable[[np.ndarray], np.ndarray] | None = None,
     max_reprojection_px: float = 3.0,
     keep_inconsistent: bool = False,
+    n_threads: int = 1,
+    contours: PaddedContours | None = None,
 ) -> VerifiedPoses:
     """Verify candidate poses with the other cameras' 2D exemplars (§3.6.1); see the module docstring.
 
@@ -149,7 +153,11 @@ def verify_by_exemplars(
     ``candidates.camera``; ``approx_root`` (3,) m: the blob's upper-body centre;
     ``config`` : :class:`~mvpose.estimate.estimate_config.CascadeConfig`
     (u_pos_ver_ex_cm, k_pos_ver_ex); ``exemplar_size`` (w, h) px of the library
-    exemplars (the root is at ((w-1)/2, (h-1)/2)).
+    exemplars (the root is at ((w-1)/2, (h-1)/2)); ``n_threads`` : cameras
+    searched in parallel (results do not depend on it); ``contours`` : the tree's
+    contour points relative to the exemplar anchor as
+    :class:`~mvpose.estimate.padded_contours.PaddedContours` (the matcher's
+    ``contours``; built from ``tree`` when not given).
     """
     feats = list(features)
     n_cam = len(feats)
@@ -174,8 +182,9 @@ def verify_by_exemplars(
     cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
     anchor = np.array([math.floor(cx), math.floor(cy)])
     frac = np.array([cx, cy]) - anchor
-    pts = np.ascontiguousarray(np.asarray(tree.contour_points, dtype=np.int32) - anchor.astype(np.int32))
-    offsets = np.ascontiguousarray(tree.contour_offsets, dtype=np.int64)
+    if contours is None:
+        contours = PaddedContours(np.asarray(tree.contour_points, dtype=np.int32) - anchor.astype(np.int32),
+                                  tree.contour_offsets)  # fmt: skip
     leaf_of_pose = np.asarray(tree.leaf_of_pose)
 
     # (1) Sampled 3D roots along each candidate's ray (library-scale camera of the proposing camera).
@@ -189,8 +198,10 @@ def verify_by_exemplars(
 
     obs = np.full((k, n_cam), EMPTY_CHAMFER_PX)
     loc = np.full((k, n_cam, 2), np.nan)  # library-scale pixels of each camera's scaled camera
-    for c, f in enumerate(feats):
+
+    def search(c: int):
         # (2) The pose as camera c sees it → nearest grid pose → its leaf exemplar.
+        f = feats[c]
         rel = camera_relative_pose(pose, root0, f.camera)
         node = np.ascontiguousarray(leaf_of_pose[grid.nearest(rel)], dtype=np.int64)
         # (3) Local chamfer search at the projections of the sampled roots.
@@ -201,13 +212,24 @@ def verify_by_exemplars(
         best = np.empty(k)
         bx = np.empty(k, np.int64)
         by = np.empty(k, np.int64)
+        dt = np.ascontiguousarray(f.dt, dtype=np.float32)
+        padded, stride, lin = contours.padded(dt, OUTSIDE_ROI_PX)
         _k.best_chamfer_locations(
-            np.ascontiguousarray(f.dt, dtype=np.float32),
-            np.ascontiguousarray(f.mask, dtype=np.uint8),
-            pts, offsets, node,
+            dt, np.ascontiguousarray(f.mask, dtype=np.uint8), padded, contours.pad, stride, lin, contours.box,
+            contours.points, contours.offsets, node,
             np.ascontiguousarray(ax), np.ascontiguousarray(ay),
             int(search_px), OUTSIDE_ROI_PX, best, bx, by,
         )  # fmt: skip
+        return best, bx, by
+
+    if n_threads > 1 and n_cam > 1:
+        # The kernel releases the GIL: cameras run side by side.
+        with ThreadPoolExecutor(max_workers=min(int(n_threads), n_cam)) as pool:
+            found = list(pool.map(search, range(n_cam)))
+    else:
+        found = [search(c) for c in range(n_cam)]
+    for c, (best, bx, by) in enumerate(found):
+        f = feats[c]
         ok = np.isfinite(best)
         obs[ok, c] = best[ok]
         loc[ok, c, 0] = bx[ok] + frac[0] + f.roi[0]

@@ -50,6 +50,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mvpose.estimate import _matching_kernels as _k
+from mvpose.estimate.padded_contours import PaddedContours
 
 if TYPE_CHECKING:
     from mvpose.library.exemplar_tree import ExemplarTree
@@ -178,8 +179,12 @@ class HierarchicalMatcher:
         pts[:, 1] -= ay
         self._points = np.ascontiguousarray(pts)
         self._offsets = np.ascontiguousarray(tree.contour_offsets, dtype=np.int64)
+        self.contours = PaddedContours(self._points, self._offsets)
         self._first_child = np.ascontiguousarray(tree.first_child, dtype=np.int64)
         self._n_children = np.ascontiguousarray(tree.n_children, dtype=np.int64)
+        # Children laid out in parent order (first_child ascending with the node id): the fast de-duplication applies.
+        fc = self._first_child[self._n_children > 0]
+        self._children_ascending = bool(np.all(np.diff(fc) > 0))
         self._shifts = [level_shifts(self.grid_px[lev - 1], self.grid_px[lev]) for lev in range(1, n_levels)]
 
     def with_likelihoods(self, likelihoods: MatchingLikelihoods | None, tau=None) -> HierarchicalMatcher:
@@ -200,12 +205,19 @@ class HierarchicalMatcher:
 
     # -- building blocks (also used by training) ---------------------------------
     def chamfer(self, dt: np.ndarray, nodes, xs, ys) -> np.ndarray:
-        """(K,) float64 O of candidates (nodes, xs, ys) on ``dt`` (validated float32 (H, W))."""
+        """(K,) float64 O of candidates (nodes, xs, ys) on ``dt`` (validated float32 (H, W)).
+
+        Reads a copy of ``dt`` padded by the exemplar extent, with the outside penalty in the
+        border, through precomputed linear contour offsets: no bounds test per point, the same sums.
+        """
         nodes = np.ascontiguousarray(nodes, dtype=np.int64)
         out = np.empty(nodes.size, dtype=np.float64)
-        _k.chamfer_candidates(
-            dt, self._offsets, self._points, nodes, np.ascontiguousarray(xs, dtype=np.int32),
-            np.ascontiguousarray(ys, dtype=np.int32), self.outside_penalty_px, out,
+        c = self.contours
+        padded, stride, lin = c.padded(dt, self.outside_penalty_px)
+        _k.chamfer_candidates_padded(
+            dt, padded, c.pad, stride, lin, c.box, c.offsets, c.points, nodes,
+            np.ascontiguousarray(xs, dtype=np.int32), np.ascontiguousarray(ys, dtype=np.int32),
+            self.outside_penalty_px, out,
         )  # fmt: skip
         return out
 
@@ -230,6 +242,37 @@ class HierarchicalMatcher:
             self._first_child, self._n_children, shift, out_n, out_x, out_y, out_p,
         )  # fmt: skip
         return out_n, out_x, out_y, out_p
+
+    def unique_children(self, level: int, nodes, xs, ys, parent_score):
+        """Children (node, x, y, parent index) of candidates at ``level``, each (child, x, y) once.
+
+        A (child, location) reached from several parents (neighbouring locations of one parent node)
+        keeps the parent with the best ``parent_score``; the candidates come ordered by (child, y, x).
+        """
+        nodes = np.ascontiguousarray(nodes, dtype=np.int64)
+        if nodes.size == 0 or not self._children_ascending:
+            cn, cx, cy, cp = self.children_of(level, nodes, xs, ys)
+            return _unique_candidates(cn, cx, cy, cp, np.asarray(parent_score, np.float64))
+        xs = np.ascontiguousarray(xs, dtype=np.int32)
+        ys = np.ascontiguousarray(ys, dtype=np.int32)
+        shift = self._shifts[level - 1]
+        order = np.ascontiguousarray(np.argsort(nodes, kind="stable"), dtype=np.int64)
+        sorted_nodes = nodes[order]
+        group_start = np.flatnonzero(np.r_[True, sorted_nodes[1:] != sorted_nodes[:-1], True]).astype(np.int64)
+        x0 = int(xs.min()) + int(shift.min())
+        y0 = int(ys.min()) + int(shift.min())
+        wx = int(xs.max()) + int(shift.max()) - x0 + 1
+        wy = int(ys.max()) + int(shift.max()) - y0 + 1
+        m = _k.count_children(nodes, self._n_children, shift.size * shift.size)
+        out_n = np.empty(m, np.int64)
+        out_x = np.empty(m, np.int32)
+        out_y = np.empty(m, np.int32)
+        out_p = np.empty(m, np.int64)
+        n = _k.expand_unique_children(
+            nodes, order, group_start, xs, ys, np.ascontiguousarray(parent_score, dtype=np.float64), self._first_child,
+            self._n_children, shift, x0, y0, wx, wy, out_n, out_x, out_y, out_p,
+        )  # fmt: skip
+        return out_n[:n], out_x[:n], out_y[:n], out_p[:n]
 
     def posterior(self, level: int, obs, parent_obs=None, parent_post=None) -> np.ndarray:
         """Eq. 5 at ``level`` (1-based) for observations ``obs`` (needs a likelihood model)."""
@@ -258,8 +301,7 @@ class HierarchicalMatcher:
             score = cand.post
         idx = np.flatnonzero(keep)
         if idx.size > self.max_candidates:
-            idx = idx[np.argsort(-score[idx], kind="stable")[: self.max_candidates]]
-            idx.sort()
+            idx = idx[_best_k(score[idx], int(self.max_candidates))]
         return idx
 
     def match(self, dt, roi) -> MatchResult:
@@ -281,9 +323,8 @@ class HierarchicalMatcher:
             cand = _Level(cand.node[keep], cand.x[keep], cand.y[keep], cand.obs[keep], cand.post[keep])
             if level == n_levels or keep.size == 0:
                 break
-            cn, cx, cy, cp = self.children_of(level, cand.node, cand.x, cand.y)
             parent_score = cand.post if self.likelihoods is not None else -cand.obs
-            cn, cx, cy, cp = _unique_candidates(cn, cx, cy, cp, parent_score)
+            cn, cx, cy, cp = self.unique_children(level, cand.node, cand.x, cand.y, parent_score)
             obs = self.chamfer(dt, cn, cx, cy)
             if self.likelihoods is not None:
                 post = self.posterior(level + 1, obs, cand.obs[cp], cand.post[cp])
@@ -326,6 +367,23 @@ def _check_roi(roi) -> tuple[int, int, int, int]:
     if r.size != 4 or not np.isfinite(r).all() or r[2] < r[0] or r[3] < r[1]:
         raise ValueError(f"roi must be (x0, y0, x1, y1) px with x1 >= x0 and y1 >= y0, got {roi}")
     return tuple(round(v) for v in r)
+
+
+def _best_k(score: np.ndarray, k: int) -> np.ndarray:
+    """Ascending indices of the ``k`` highest scores, ties going to the lower index (a stable sort's choice).
+
+    Linear time (a partition) instead of sorting every candidate; same set as
+    ``np.sort(np.argsort(-score, kind="stable")[:k])``.
+    """
+    n = score.size
+    if k <= 0:
+        return np.zeros(0, np.int64)
+    if k >= n:
+        return np.arange(n)
+    kth = np.partition(score, n - k)[n - k]  # the k-th highest score
+    above = np.flatnonzero(score > kth)
+    ties = np.flatnonzero(score == kth)[: k - above.size]
+    return np.sort(np.concatenate([above, ties]))
 
 
 def _unique_candidates(nodes, xs, ys, parents, parent_score):

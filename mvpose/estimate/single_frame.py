@@ -292,6 +292,8 @@ class SingleFramePipeline:
             approx_root=approx_root,
             config=cas,
             exemplar_size=self.exemplar_size,
+            n_threads=self.n_jobs,
+            contours=self.matcher.contours,
         )
         timings["exemplar_verification"] = time.perf_counter() - t
         counts["exemplar_verification"] = len(ver)

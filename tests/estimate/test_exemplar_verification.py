@@ -17,6 +17,7 @@ from mvpose.estimate.exemplar_verification import (
     torso_correction_angle,
     verify_by_exemplars,
 )
+from mvpose.estimate.padded_contours import PaddedContours
 from mvpose.estimate.pose_selection import PoseCandidates
 from mvpose.library.build import open_library
 from mvpose.library.exemplar_tree import ExemplarTree
@@ -42,7 +43,12 @@ def test_best_chamfer_kernel_matches_brute_force():
     ax = rng.uniform(-3, 42, size=(3, 4))
     ay = rng.uniform(-3, 32, size=(3, 4))
     best, bx, by = np.empty(3), np.empty(3, np.int64), np.empty(3, np.int64)
-    vk.best_chamfer_locations(dt, mask, pts, offsets, node, ax, ay, 1, OUTSIDE_ROI_PX, best, bx, by)
+    contours = PaddedContours(pts, offsets)
+    padded, stride, lin = contours.padded(dt, OUTSIDE_ROI_PX)
+    vk.best_chamfer_locations(
+        dt, mask, padded, contours.pad, stride, lin, contours.box, pts, offsets, node, ax, ay, 1, OUTSIDE_ROI_PX,
+        best, bx, by,
+    )  # fmt: skip
     for k in range(3):
         p = pts[offsets[node[k]] : offsets[node[k] + 1]]
         want = (np.inf, -1, -1)

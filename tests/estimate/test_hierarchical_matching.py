@@ -9,6 +9,8 @@ from mvpose.estimate import _matching_kernels as K
 from mvpose.estimate.estimate_config import MatchingConfig
 from mvpose.estimate.hierarchical_matching import (
     HierarchicalMatcher,
+    _best_k,
+    _unique_candidates,
     grid_locations,
     level_shifts,
     matcher_from_library,
@@ -76,6 +78,59 @@ def test_chamfer_kernel_against_brute_force():
         inside = (p[:, 0] >= 0) & (p[:, 0] < 50) & (p[:, 1] >= 0) & (p[:, 1] < 40)
         vals = np.where(inside, dt[np.clip(p[:, 1], 0, 39), np.clip(p[:, 0], 0, 49)], 7.5)
         assert out[k] == pytest.approx(vals.mean(), rel=1e-6)
+
+
+def test_padded_chamfer_matches_brute_force_also_past_the_border(tiny):
+    """The matcher's padded-DT chamfer (linear offsets, penalty border) against a per-point brute force."""
+    _, _, m = tiny
+    rng = np.random.default_rng(10)
+    dt = rng.uniform(0, 10, (70, 90)).astype(np.float32)
+    nodes = rng.integers(0, m.tree.n_nodes, 2000)
+    # Anchors inside, near the border and far outside (past the pad: the bounds-checked path).
+    xs = rng.integers(-m.contours.pad - 60, 90 + m.contours.pad + 60, 2000)
+    ys = rng.integers(-m.contours.pad - 60, 70 + m.contours.pad + 60, 2000)
+    got = m.chamfer(dt, nodes, xs, ys)
+    pen = m.outside_penalty_px
+    for k in range(2000):
+        c = m.contours
+        p = c.points[c.offsets[nodes[k]] : c.offsets[nodes[k] + 1]] + np.array([xs[k], ys[k]])
+        inside = (p[:, 0] >= 0) & (p[:, 0] < 90) & (p[:, 1] >= 0) & (p[:, 1] < 70)
+        vals = np.where(inside, dt[np.clip(p[:, 1], 0, 69), np.clip(p[:, 0], 0, 89)].astype(np.float64), pen)
+        assert got[k] == pytest.approx(vals.mean() if len(p) else pen, rel=1e-12)
+    # A wider image later re-lays the offsets (a new stride); the same image gives the same sums.
+    stride = m.contours.stride
+    m.chamfer(np.zeros((70, stride + 50), np.float32), nodes[:5], xs[:5], ys[:5])
+    assert m.contours.stride > stride
+    np.testing.assert_array_equal(m.chamfer(dt, nodes, xs, ys), got)
+
+
+def test_unique_children_equal_expanding_then_deduplicating(tiny):
+    """The one-pass de-duplication gives the candidates, order and parents of expand + sort-based de-dup."""
+    _, _, m = tiny
+    assert m._children_ascending
+    rng = np.random.default_rng(11)
+    for level in range(1, m.tree.n_levels):
+        lo, hi = int(m.tree.level_offsets[level - 1]), int(m.tree.level_offsets[level])
+        n = 400
+        nodes = rng.integers(lo, min(hi, lo + 6), n)  # few nodes: many parents share one
+        step = m.grid_px[level - 1]
+        xs = (rng.integers(0, 8, n) * step).astype(np.int32)
+        ys = (rng.integers(0, 8, n) * step).astype(np.int32)
+        score = rng.integers(0, 4, n).astype(np.float64)  # many ties: the lower parent index must win
+        got = m.unique_children(level, nodes, xs, ys, score)
+        cn, cx, cy, cp = m.children_of(level, nodes, xs, ys)
+        want = _unique_candidates(cn, cx, cy, cp, score)
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_array_equal(g, w)
+        assert got[0].size < cn.size  # there were repeats to drop
+
+
+def test_best_k_equals_a_stable_sort_with_ties():
+    rng = np.random.default_rng(12)
+    for n, k in ((1000, 10), (1000, 999), (50, 50), (50, 80), (30, 0)):
+        score = rng.integers(0, 5, n).astype(np.float64)
+        want = np.sort(np.argsort(-score, kind="stable")[:k])
+        np.testing.assert_array_equal(_best_k(score, k), want)
 
 
 def test_grids_shifts_and_child_expansion():
