@@ -68,25 +68,54 @@ class LeafDistanceTransforms:
             w, h = (int(s) for s in renderer.image_size)
             capacity = max(256, int(max_bytes) // max(1, w * h * np.dtype(renderer.dt_dtype).itemsize))
         self.capacity = int(capacity)
-        self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._slot_of: OrderedDict[int, int] = OrderedDict()  # leaf -> slab row, least recently used first
+        self._free: list[int] = []
+        self._slab = np.zeros((0, 1, 1), np.float32)
+        self._used = 0
         self.dt_scale = 1.0
 
     def stack(self, leaves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(DTs (U, h, w), slot (K,)) for the leaf nodes ``leaves`` (K,)."""
-        uniq, slot = np.unique(leaves, return_inverse=True)
-        missing = [int(u) for u in uniq if int(u) not in self._cache]
+        """(DTs (U', h, w), slot (K,)) for the leaf nodes ``leaves`` (K,): ``DTs[slot[k]]`` is leaf k's DT.
+
+        The DTs live in one slab that the cache reuses across calls (no copy per call); a leaf's slot
+        stays valid until a later call evicts it.
+        """
+        leaves = np.asarray(leaves, dtype=np.int64)
+        uniq, inv = np.unique(leaves, return_inverse=True)
+        slot_of = self._slot_of
+        for u in uniq.tolist():
+            if u in slot_of:
+                slot_of.move_to_end(u)
+        missing = [u for u in uniq.tolist() if u not in slot_of]
         if missing:
+            # Evict least recently used leaves (never the ones of this call) to make room.
+            wanted = set(uniq.tolist())
+            limit = max(self.capacity, uniq.size)
+            while slot_of and len(slot_of) + len(missing) > limit:
+                old = next(iter(slot_of))
+                if old in wanted:
+                    break
+                self._free.append(slot_of.pop(old))
             ex = self.renderer.exemplars(self.grid.poses(self.tree.prototype[np.asarray(missing)]))
             self.dt_scale = float(ex.dt_scale)
             for leaf, dt in zip(missing, ex.dts, strict=True):
-                self._cache[leaf] = np.ascontiguousarray(dt)
-        stacked = np.ascontiguousarray(np.stack([self._cache[int(u)] for u in uniq]))
-        for u in uniq:
-            self._cache.move_to_end(int(u))
-        # Evict least recently used leaves, never the ones of this call.
-        while len(self._cache) > max(self.capacity, uniq.size):
-            self._cache.popitem(last=False)
-        return stacked, slot.astype(np.int64)
+                slot_of[leaf] = slot = self._take_slot(dt)
+                self._slab[slot] = dt
+        slots = np.fromiter((slot_of[u] for u in uniq.tolist()), np.int64, uniq.size)
+        return self._slab, slots[inv]
+
+    def _take_slot(self, dt: np.ndarray) -> int:
+        if self._free:
+            return self._free.pop()
+        n = self._used
+        if n >= self._slab.shape[0]:
+            # Grow by doubling (amortised copies), to at most the capacity unless one call needs more.
+            size = max(16, min(2 * n, max(self.capacity, n + 1)), n + 1)
+            slab = np.empty((size, *dt.shape), dtype=dt.dtype)
+            slab[:n] = self._slab[:n]
+            self._slab = slab
+        self._used = n + 1
+        return n
 
 
 def first_level_ancestor(tree) -> np.ndarray:

@@ -149,9 +149,20 @@ def test_first_level_ancestors(tiny):
 
 def test_leaf_dt_cache_serves_more_leaves_than_its_capacity(tiny):
     config, _, model, grid, tree = tiny
-    cache = LeafDistanceTransforms(ExemplarRenderer(model, config.exemplars), grid, tree, capacity=5)
-    leaves = np.arange(int(tree.level_offsets[-2]), int(tree.level_offsets[-2]) + 12)
-    dts, slot = cache.stack(leaves)
-    assert dts.shape[0] == 12 and np.array_equal(np.sort(slot), np.arange(12))
-    dts2, _ = cache.stack(leaves[:3])
-    np.testing.assert_array_equal(dts2, dts[slot[:3]])
+    renderer = ExemplarRenderer(model, config.exemplars)
+    cache = LeafDistanceTransforms(renderer, grid, tree, capacity=5)
+    leaf0 = int(tree.level_offsets[-2])
+    leaves = np.arange(leaf0, leaf0 + 12)
+    direct = renderer.exemplars(grid.poses(tree.prototype[leaves])).dts
+
+    def check(asked):
+        dts, slot = cache.stack(asked)
+        assert slot.shape == asked.shape and len(set(slot[np.unique(asked, return_index=True)[1]])) == len(set(asked))
+        for a, sl in zip(asked, slot, strict=True):
+            np.testing.assert_array_equal(dts[sl], direct[a - leaf0])
+
+    check(leaves)  # more than the capacity in one call
+    check(leaves[[2, 0, 2, 1]])  # repeats, served from the cache
+    check(leaves[5:10])  # evicts the least recently used
+    check(leaves[[0, 11, 3]])  # evicted ones come back right
+    assert len(cache._slot_of) <= 12
