@@ -55,9 +55,10 @@ class PoseCandidates:
 class LeafDistanceTransforms:
     """Distance transforms of leaf exemplars, rendered on demand and kept in an LRU cache across frames.
 
-    The cache holds as many DTs as fit in ``max_bytes`` (default 1 GiB: about 29 000 leaves of 96×96 float32),
-    at least 256 (or exactly ``capacity``).  Consecutive frames match mostly the same leaves, so a cache that holds a frame's leaves
-    avoids re-rendering them (real trial, 14 777 leaves: selection 0.66 → 0.23 s per frame against 4 096 slots).
+    The cache holds as many DTs as fit in ``max_bytes`` (default 1 GiB: about 29 000 leaves of 96×96
+    float32), at least 256 (or exactly ``capacity``).  Consecutive frames match mostly the same leaves,
+    so a cache that holds a frame's leaves avoids re-rendering them (real trial, 14 777 leaves:
+    selection 0.66 → 0.23 s per frame against 4 096 slots).
     """
 
     def __init__(self, renderer, grid, tree, max_bytes: int = 1 << 30, capacity: int | None = None):
