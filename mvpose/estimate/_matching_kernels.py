@@ -209,6 +209,29 @@ def posterior_level(obs, parent_obs, parent_post, q_pp, pp, mp, mm, width, out):
 
 
 @njit(cache=True, nogil=True)
+def order_within_nodes(nodes, score, out):
+    """For candidates already grouped by ascending node: each group's indices by decreasing score.
+
+    Stable (equal scores keep their index order), i.e. the order ``np.lexsort((-score, nodes))``
+    gives, at the cost of sorting each group instead of all candidates.  Returns False (and leaves
+    ``out`` partial) when ``nodes`` is not non-decreasing.
+    """
+    n = nodes.size
+    start = 0
+    while start < n:
+        stop = start + 1
+        while stop < n and nodes[stop] == nodes[start]:
+            stop += 1
+        if stop < n and nodes[stop] < nodes[start]:
+            return False
+        idx = np.argsort(-score[start:stop], kind="mergesort")
+        for i in range(stop - start):
+            out[start + i] = start + idx[i]
+        start = stop
+    return True
+
+
+@njit(cache=True, nogil=True)
 def suppress_per_node(order, nodes, xs, ys, radius, keep):
     """Greedy non-maximum suppression within each node.
 

@@ -38,6 +38,10 @@ class MatchingConfig:
     #: ``tau`` when the library holds trained likelihoods; the paper's τ_l prune everything with our
     #: priors (docs/matching.md).
     use_trained_tau: bool = True
+    #: With trained τ: the share of training paths a level threshold may lose, over all levels (τ_l =
+    #: the training paths' (q / L)-quantile posterior at level l).  0 keeps the target the library was
+    #: trained with (0.01); a larger q prunes harder: faster, fewer correct leaves (docs/matching.md).
+    survival_quantile: float = field(default=0.0, metadata=meta(min=0.0, max=0.9))
     #: Beam: at most this many survivors per tree level and camera (the best by posterior); the paper bounds the
     #: search by τ_l alone (K_PosHyp ≈ 300 000 over its cameras).  A speed/recall trade-off (docs/matching.md).
     max_survivors_per_level: int = field(default=2_000_000, metadata=meta(min=1, max=100_000_000))

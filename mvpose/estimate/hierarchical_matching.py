@@ -407,8 +407,11 @@ def non_maximum_suppression(nodes, xs, ys, score, radius_px: float) -> np.ndarra
     nodes = np.ascontiguousarray(nodes, dtype=np.int64)
     if nodes.size == 0:
         return np.zeros(0, np.int64)
-    score = np.asarray(score, dtype=np.float64)
-    order = np.ascontiguousarray(np.lexsort((-score, nodes)), dtype=np.int64)
+    score = np.ascontiguousarray(score, dtype=np.float64)
+    order = np.empty(nodes.size, np.int64)
+    # The traversal's candidates come grouped by node: sorting within groups is enough (same order).
+    if not _k.order_within_nodes(nodes, score, order):
+        order = np.ascontiguousarray(np.lexsort((-score, nodes)), dtype=np.int64)
     keep = np.zeros(nodes.size, dtype=np.bool_)
     _k.suppress_per_node(
         order, nodes, np.ascontiguousarray(xs, dtype=np.int64), np.ascontiguousarray(ys, dtype=np.int64),
@@ -438,7 +441,9 @@ def matcher_from_library(lib, config, *, likelihoods=None, **options) -> Hierarc
                 likelihoods = MatchingLikelihoods.from_arrays(sub)
     tau = config.tau
     if likelihoods is not None and config.use_trained_tau:
-        tau = tuple(float(t) for t in likelihoods.tau_trained)
+        q = float(getattr(config, "survival_quantile", 0.0))
+        trained = likelihoods.tau_for(q) if q > 0.0 else likelihoods.tau_trained
+        tau = tuple(float(t) for t in trained)
     options.setdefault("max_candidates", config.max_survivors_per_level)
     return HierarchicalMatcher(
         tree, (int(ex["width_px"]), int(ex["height_px"])), config.grid_px, tau, config.u_pos_hyp_px,

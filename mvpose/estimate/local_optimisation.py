@@ -239,20 +239,29 @@ def optimise_candidates(
     *,
     initial_step=None,
     rim_every: int = 5,
+    n_threads: int = 1,
 ) -> list[OptimisationResult]:
     """Optimise the ``config.k_pos_ver_rdr_opt`` best hypotheses (§3.6.3).
 
     ``poses`` (N, 13) rad and ``roots`` (N, 3) m are ranked best first (as the
     render verification stage leaves them); the first min(N, K_PosVerRdrOpt)
-    are refined one after another.  Re-ranking by the likelihood of eq. 9 is
-    the caller's job.
+    are refined independently, on ``n_threads`` threads (the results do not
+    depend on it).  Re-ranking by the likelihood of eq. 9 is the caller's job.
     """
     p = np.atleast_2d(np.asarray(poses, dtype=np.float64))
     r = np.atleast_2d(np.asarray(roots, dtype=np.float64))
     if p.ndim != 2 or p.shape[1] != 13 or r.shape != (p.shape[0], 3):
         raise ValueError(f"poses must have shape (N, 13) and roots (N, 3); got {p.shape} and {r.shape}")
     k = min(p.shape[0], int(config.k_pos_ver_rdr_opt))
-    return [
-        optimise_pose(model, p[j], r[j], cameras, dts, sampler, config, initial_step=initial_step, rim_every=rim_every)
-        for j in range(k)
-    ]
+
+    def one(j: int) -> OptimisationResult:
+        return optimise_pose(
+            model, p[j], r[j], cameras, dts, sampler, config, initial_step=initial_step, rim_every=rim_every
+        )
+
+    if int(n_threads) > 1 and k > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=min(int(n_threads), k)) as pool:
+            return list(pool.map(one, range(k)))
+    return [one(j) for j in range(k)]

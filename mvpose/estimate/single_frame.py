@@ -311,7 +311,7 @@ class SingleFramePipeline:
         cams = [cf.camera for cf in sub]
         dts = [_full_dt(cf) for cf in sub]
         cas = replace(self.config.cascade, k_pos_ver_rdr_opt=len(pose))
-        results = optimise_candidates(self.model, pose, root, cams, dts, self.sampler, cas)
+        results = optimise_candidates(self.model, pose, root, cams, dts, self.sampler, cas, n_threads=self.n_jobs)
         return np.array([r.pose for r in results]).reshape(-1, 13), np.array([r.root for r in results]).reshape(-1, 3)
 
     def detection_signature(self) -> str:

@@ -36,7 +36,7 @@ the optimal paths' posteriors at level l, so that (union bound) at least
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -64,6 +64,8 @@ class MatchingLikelihoods:
     prior_level1 : p(s_1+).  p_plus_given_plus : (L,) p(s_l+ | s_{l-1}+) (entry 0 = p(s_1+)).
     tau_trained : (L,) level thresholds for the survival target.  counts : (L, 3) observations
         (s+ or s+s+, s- or s-s+, s-s-) per level.  survival_quantile : the target of ``tau_trained``.
+    path_posterior : (P, L) the training paths' posteriors per level (kept so that :meth:`tau_for`
+        can set another survival target at estimate time; empty in libraries trained before).
     """
 
     bin_width_px: float
@@ -77,6 +79,7 @@ class MatchingLikelihoods:
     tau_trained: np.ndarray
     counts: np.ndarray
     survival_quantile: float = 0.01
+    path_posterior: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -100,6 +103,24 @@ class MatchingLikelihoods:
     def n_levels(self) -> int:
         return int(self.p_plus_given_plus.size)
 
+    def tau_for(self, survival_quantile: float) -> np.ndarray:
+        """(L,) level thresholds that let at least 1 - ``survival_quantile`` of the training paths survive.
+
+        τ_l is the (``survival_quantile`` / L)-quantile of the training paths' posteriors at level l
+        (union bound over the levels), as ``tau_trained`` is for the training target.
+        """
+        q = float(survival_quantile)
+        if not 0.0 < q < 1.0:
+            raise ValueError(f"matching.survival_quantile must lie in (0, 1), got {q}")
+        post = self.path_posterior
+        if post.ndim != 2 or post.shape[0] == 0 or post.shape[1] != self.n_levels:
+            raise ValueError(
+                "this library's matching model does not keep its training paths' posteriors (trained by an "
+                "older mvpose), so matching.survival_quantile cannot set the thresholds; retrain it with "
+                "`mvpose train`, or remove survival_quantile from the estimate config to use the trained tau"
+            )
+        return np.quantile(post, q / self.n_levels, axis=0, method="lower")
+
     @property
     def n_bins(self) -> int:
         return int(self.level1_pos.size)
@@ -114,11 +135,14 @@ class MatchingLikelihoods:
 
     @classmethod
     def from_arrays(cls, arrays) -> MatchingLikelihoods:
-        missing = [f.name for f in fields(cls) if f.name not in arrays]
+        optional = ("path_posterior",)  # absent in libraries trained before it was kept
+        missing = [f.name for f in fields(cls) if f.name not in arrays and f.name not in optional]
         if missing:
             raise ValueError(f"MatchingLikelihoods.from_arrays: missing arrays {missing}; retrain with `mvpose train`")
         kw = {}
         for f in fields(cls):
+            if f.name not in arrays:
+                continue
             a = np.asarray(arrays[f.name], dtype=np.float64)
             kw[f.name] = (
                 float(a.reshape(-1)[0]) if f.name in ("bin_width_px", "prior_level1", "survival_quantile") else a
@@ -307,7 +331,7 @@ def train_matching_likelihoods(
     post = path_posteriors(trained, paths)
     tau = np.quantile(post, survival_quantile / L, axis=0, method="lower")
     model = MatchingLikelihoods(
-        bin_width_px, level1_pos, level1_neg, tpp, tmp_, tmm, q[0], q, tau, counts, survival_quantile
+        bin_width_px, level1_pos, level1_neg, tpp, tmp_, tmm, q[0], q, tau, counts, survival_quantile, post
     )
     neg_mean = [float(np.mean(np.concatenate([mp[k][:, 1], mm[k][:, 1]]))) for k in range(L)]
     report = {

@@ -125,6 +125,24 @@ def test_unique_children_equal_expanding_then_deduplicating(tiny):
         assert got[0].size < cn.size  # there were repeats to drop
 
 
+def test_order_within_nodes_equals_lexsort_and_detects_ungrouped_input():
+    rng = np.random.default_rng(13)
+    nodes = np.sort(rng.integers(0, 40, 3000))
+    score = rng.integers(0, 6, 3000).astype(np.float64)  # ties: stable
+    out = np.empty(3000, np.int64)
+    assert K.order_within_nodes(nodes, score, out)
+    np.testing.assert_array_equal(out, np.lexsort((-score, nodes)))
+    assert not K.order_within_nodes(nodes[::-1].copy(), score, out)
+    # NMS keeps the same candidates on grouped and on shuffled input (the lexsort fallback); distinct scores.
+    xs, ys = rng.integers(0, 30, 3000), rng.integers(0, 30, 3000)
+    score = rng.permutation(3000).astype(np.float64)
+    keep = non_maximum_suppression(nodes, xs, ys, score, 2.0)
+    perm = rng.permutation(3000)
+    keep_shuffled = non_maximum_suppression(nodes[perm], xs[perm], ys[perm], score[perm], 2.0)
+    assert 40 <= keep.size < 3000
+    np.testing.assert_array_equal(np.sort(perm[keep_shuffled]), keep)
+
+
 def test_best_k_equals_a_stable_sort_with_ties():
     rng = np.random.default_rng(12)
     for n, k in ((1000, 10), (1000, 999), (50, 50), (50, 80), (30, 0)):

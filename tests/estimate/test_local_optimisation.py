@@ -160,6 +160,13 @@ def test_optimise_candidates_takes_the_k_best(scene):
         one = optimise_pose(model, poses[j], roots[j], cams, dts, sampler, config)
         np.testing.assert_array_equal(res.pose, one.pose)
         np.testing.assert_array_equal(res.history, one.history)
+    # On threads: the same results, in rank order.
+    config3 = replace(config, k_pos_ver_rdr_opt=3)
+    serial = optimise_candidates(model, poses, roots, cams, dts, sampler, config3)
+    threaded = optimise_candidates(model, poses, roots, cams, dts, sampler, config3, n_threads=2)
+    for a, b in zip(serial, threaded, strict=True):
+        np.testing.assert_array_equal(a.pose, b.pose)
+        np.testing.assert_array_equal(a.root, b.root)
 
 
 def test_input_errors(scene):

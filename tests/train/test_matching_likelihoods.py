@@ -98,6 +98,31 @@ def test_round_trip_through_library_file(trained, tmp_path):
         MatchingLikelihoods.from_arrays({"bin_width_px": arrays["bin_width_px"]})
 
 
+def test_survival_quantile_sets_thresholds_from_the_kept_training_paths(trained, tiny_library_path):
+    _, _, _, _, lk, report = trained
+    post = report["optimal_path_posterior"]
+    np.testing.assert_array_equal(lk.path_posterior, post)
+    # The training target reproduces the trained tau; a larger target prunes harder and keeps fewer paths.
+    np.testing.assert_array_equal(lk.tau_for(lk.survival_quantile), lk.tau_trained)
+    loose, tight = lk.tau_for(0.01), lk.tau_for(0.5)
+    assert np.all(tight >= loose) and np.any(tight > loose)
+    kept = np.all(post >= tight[None, :], axis=1).mean()
+    assert 0.5 <= kept < 1.0
+    with pytest.raises(ValueError, match="must lie in"):
+        lk.tau_for(1.5)
+    # The estimate config's matching.survival_quantile picks the thresholds (0 = as trained).
+    lib = open_library(tiny_library_path)
+    assert matcher_from_library(lib, MatchingConfig(), likelihoods=lk).tau == tuple(lk.tau_trained)
+    m = matcher_from_library(lib, MatchingConfig(survival_quantile=0.5), likelihoods=lk)
+    assert m.tau == tuple(float(t) for t in tight)
+    # A model trained before the paths were kept still loads, and says what to do when asked for a target.
+    arrays = {k: v for k, v in lk.to_arrays().items() if k != "path_posterior"}
+    old = MatchingLikelihoods.from_arrays(arrays)
+    np.testing.assert_array_equal(old.tau_trained, lk.tau_trained)
+    with pytest.raises(ValueError, match="retrain it with `mvpose train`"):
+        old.tau_for(0.1)
+
+
 def test_planted_leaf_ranks_high_with_trained_model(trained):
     config, matcher, grid, _, lk, _ = trained
     from mvpose.library.exemplars import ExemplarRenderer
