@@ -224,9 +224,18 @@ def order_within_nodes(nodes, score, out):
             stop += 1
         if stop < n and nodes[stop] < nodes[start]:
             return False
-        idx = np.argsort(-score[start:stop], kind="mergesort")
-        for i in range(stop - start):
-            out[start + i] = start + idx[i]
+        if stop - start <= 32:
+            # Small group: stable insertion sort by decreasing score, in place (no allocation).
+            for i in range(start, stop):
+                j = i
+                while j > start and score[out[j - 1]] < score[i]:
+                    out[j] = out[j - 1]
+                    j -= 1
+                out[j] = i
+        else:
+            idx = np.argsort(-score[start:stop], kind="mergesort")
+            for i in range(stop - start):
+                out[start + i] = start + idx[i]
         start = stop
     return True
 

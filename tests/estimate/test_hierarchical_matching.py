@@ -127,11 +127,12 @@ def test_unique_children_equal_expanding_then_deduplicating(tiny):
 
 def test_order_within_nodes_equals_lexsort_and_detects_ungrouped_input():
     rng = np.random.default_rng(13)
-    nodes = np.sort(rng.integers(0, 40, 3000))
-    score = rng.integers(0, 6, 3000).astype(np.float64)  # ties: stable
     out = np.empty(3000, np.int64)
-    assert K.order_within_nodes(nodes, score, out)
-    np.testing.assert_array_equal(out, np.lexsort((-score, nodes)))
+    for n_nodes in (40, 1500):  # large groups (merge sort) and small ones (insertion sort)
+        nodes = np.sort(rng.integers(0, n_nodes, 3000))
+        score = rng.integers(0, 6, 3000).astype(np.float64)  # ties: stable
+        assert K.order_within_nodes(nodes, score, out)
+        np.testing.assert_array_equal(out, np.lexsort((-score, nodes)))
     assert not K.order_within_nodes(nodes[::-1].copy(), score, out)
     # NMS keeps the same candidates on grouped and on shuffled input (the lexsort fallback); distinct scores.
     xs, ys = rng.integers(0, 30, 3000), rng.integers(0, 30, 3000)
