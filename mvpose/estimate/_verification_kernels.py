@@ -27,6 +27,9 @@ def best_chamfer_locations(
     """
     h, w = dt.shape
     rows = h + 2 * pad
+    # Sampled roots of one candidate often project to the same or neighbouring pixels (all of them in the
+    # proposing camera): a location already scored for this candidate is skipped (same minimum).
+    seen = np.full((h, w), -1, np.int64)
     for k in range(node.size):
         n = node[k]
         a = offsets[n]
@@ -44,6 +47,10 @@ def best_chamfer_locations(
                 for dx in range(-radius, radius + 1):
                     x = x0 + dx
                     y = y0 + dy
+                    if 0 <= x < w and 0 <= y < h:
+                        if seen[y, x] == k:
+                            continue
+                        seen[y, x] = k
                     # Terms are >= 0: stop once the sum cannot beat the best location (same minimum).
                     bound = best * n_pts
                     acc = 0.0

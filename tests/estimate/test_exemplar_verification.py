@@ -42,6 +42,9 @@ def test_best_chamfer_kernel_matches_brute_force():
     node = np.array([0, 1, 1])
     ax = rng.uniform(-3, 42, size=(3, 4))
     ay = rng.uniform(-3, 32, size=(3, 4))
+    # Samples on the same and on a neighbouring pixel (overlapping windows, skipped once scored).
+    ax[:, 1], ay[:, 1] = ax[:, 0], ay[:, 0]
+    ax[:, 2], ay[:, 2] = ax[:, 0] + 1.0, ay[:, 0]
     best, bx, by = np.empty(3), np.empty(3, np.int64), np.empty(3, np.int64)
     contours = PaddedContours(pts, offsets)
     padded, stride, lin = contours.padded(dt, OUTSIDE_ROI_PX)
