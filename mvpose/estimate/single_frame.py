@@ -91,10 +91,12 @@ class SingleFramePipeline:
     ):
         from mvpose.estimate.hierarchical_matching import matcher_from_library
         from mvpose.estimate.pose_selection import LeafDistanceTransforms
+        from mvpose.estimate.rendering_verification import DEFAULT_MESH_RESOLUTION
         from mvpose.library.build import open_library
         from mvpose.library.exemplars import ExemplarRenderer
         from mvpose.library.library_config import ExemplarConfig
         from mvpose.preprocess.foreground_features import Preprocessor
+        from mvpose.render.body_mesh import BodyMesh
         from mvpose.render.rim_vertices import ContourSampler
 
         self.config = config
@@ -116,6 +118,8 @@ class SingleFramePipeline:
             self.selection_pdfs = load_models(library_path).selection
         self.leaf_dts = LeafDistanceTransforms(ExemplarRenderer(self.model, self.exemplar_config), self.grid, self.tree)
         self.sampler = ContourSampler.from_model(self.model, 0.01)
+        # Eq. 9's rendering mesh, tessellated once (not per call).
+        self.render_mesh = BodyMesh.from_model(self.model, *DEFAULT_MESH_RESOLUTION)
         from mvpose.preprocess.background_model import SegmentationConfig
         from mvpose.preprocess.blobs import BlobCriteria
 
@@ -219,6 +223,7 @@ class SingleFramePipeline:
         verify = partial(
             verify_by_rendering,
             self.model,
+            mesh=self.render_mesh,
             texture=tex,
             margin_px=None if cas.rdr_edge_margin_px < 0 else cas.rdr_edge_margin_px,
             n_threads=self.n_jobs,
