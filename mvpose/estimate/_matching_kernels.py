@@ -13,30 +13,24 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True)
-def chamfer_candidates(dt, offsets, points, nodes, xs, ys, penalty, out):
-    """out[k] = mean over node k's contour offsets of dt[ys[k] + dy, xs[k] + dx] (px).
+def sum_checked(dt, points, a, b, x0, y0, penalty, bound):
+    """Sum of dt under contour points a..b-1 anchored at (x0, y0), off-image points adding ``penalty``.
 
-    A point off the image adds ``penalty``; a node without contour points gets ``penalty``.
+    The bounds-checked path of the padded kernels; stops as soon as the sum exceeds ``bound``
+    (terms are >= 0; inf for the full sum).
     """
     h, w = dt.shape
-    for k in range(nodes.size):
-        n = nodes[k]
-        a = offsets[n]
-        b = offsets[n + 1]
-        if b <= a:
-            out[k] = penalty
-            continue
-        x0 = xs[k]
-        y0 = ys[k]
-        s = 0.0
-        for p in range(a, b):
-            x = x0 + points[p, 0]
-            y = y0 + points[p, 1]
-            if 0 <= x < w and 0 <= y < h:
-                s += dt[y, x]
-            else:
-                s += penalty
-        out[k] = s / (b - a)
+    s = 0.0
+    for p in range(a, b):
+        x = x0 + points[p, 0]
+        y = y0 + points[p, 1]
+        if 0 <= x < w and 0 <= y < h:
+            s += dt[y, x]
+        else:
+            s += penalty
+        if s > bound:
+            break
+    return s
 
 
 @njit(cache=True, nogil=True)
@@ -52,15 +46,17 @@ def pad_distance_transform(dt, pad, stride, penalty, out):
 
 @njit(cache=True, nogil=True)
 def chamfer_candidates_padded(dt, padded, pad, stride, lin, box, offsets, points, nodes, xs, ys, penalty, out):
-    """The same O as :func:`chamfer_candidates`, read from the padded DT of :func:`pad_distance_transform`.
+    """out[k] = mean over node k's contour offsets of dt[ys[k] + dy, xs[k] + dx] (px), via a padded DT.
+
+    A point off the image adds ``penalty``; a node without contour points gets ``penalty``.  The DT is
+    read from the buffer of :func:`pad_distance_transform`.
 
     ``lin`` (M,) holds each contour offset as dy * stride + dx and ``box`` (n_nodes, 4) each node's
     (min dx, max dx, min dy, max dy).  A candidate whose exemplar lies inside the buffer sums
     ``padded[base + lin[p]]`` (the border holds ``penalty``, so the sums are identical); one that
-    reaches past it takes the bounds-checked path.
+    reaches past it takes the bounds-checked :func:`sum_checked`.
     """
-    h, w = dt.shape
-    rows = h + 2 * pad
+    rows = dt.shape[0] + 2 * pad
     for k in range(nodes.size):
         n = nodes[k]
         a = offsets[n]
@@ -81,13 +77,7 @@ def chamfer_candidates_padded(dt, padded, pad, stride, lin, box, offsets, points
             for p in range(a, b):
                 s += padded[base + lin[p]]
         else:
-            for p in range(a, b):
-                x = x0 + points[p, 0]
-                y = y0 + points[p, 1]
-                if 0 <= x < w and 0 <= y < h:
-                    s += dt[y, x]
-                else:
-                    s += penalty
+            s = sum_checked(dt, points, a, b, x0, y0, penalty, np.inf)
         out[k] = s / (b - a)
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from mvpose.estimate._matching_kernels import sum_checked
+
 
 @njit(cache=True, nogil=True)
 def best_chamfer_locations(
@@ -54,6 +56,8 @@ def best_chamfer_locations(
                     # Terms are >= 0: stop once the sum cannot beat the best location (same minimum).
                     bound = best * n_pts
                     acc = 0.0
+                    # The padded fast path, written out as in chamfer_candidates_padded (a shared helper
+                    # measured 40 % slower in the matching kernel).
                     if (
                         x + pad + box[n, 0] >= 0
                         and x + pad + box[n, 1] < stride
@@ -66,15 +70,7 @@ def best_chamfer_locations(
                             if acc > bound:
                                 break
                     else:
-                        for j in range(a, b):
-                            u = x + pts[j, 0]
-                            v = y + pts[j, 1]
-                            if 0 <= u < w and 0 <= v < h:
-                                acc += dt[v, u]
-                            else:
-                                acc += penalty
-                            if acc > bound:
-                                break
+                        acc = sum_checked(dt, pts, a, b, x, y, penalty, bound)
                     m = acc / n_pts
                     if m < best:
                         best = m

@@ -16,6 +16,7 @@ from mvpose.estimate.hierarchical_matching import (
     matcher_from_library,
     non_maximum_suppression,
 )
+from mvpose.estimate.padded_contours import PaddedContours
 from mvpose.library.build import open_library
 from mvpose.library.exemplar_tree import ExemplarTree
 from mvpose.library.exemplars import ExemplarRenderer, chamfer_matrix
@@ -66,10 +67,14 @@ def test_chamfer_kernel_against_brute_force():
     offsets = np.r_[0, np.cumsum(counts)].astype(np.int64)
     points = rng.integers(-15, 15, (offsets[-1], 2)).astype(np.int32)
     nodes = rng.integers(0, 6, 300).astype(np.int64)
-    xs = rng.integers(-5, 55, 300).astype(np.int32)
-    ys = rng.integers(-5, 45, 300).astype(np.int32)
+    xs = rng.integers(-40, 90, 300).astype(np.int32)  # inside, near and past the padded border
+    ys = rng.integers(-40, 80, 300).astype(np.int32)
     out = np.empty(300)
-    K.chamfer_candidates(dt, offsets, points, nodes, xs, ys, 7.5, out)
+    contours = PaddedContours(points, offsets)
+    padded, stride, lin = contours.padded(dt, 7.5)
+    K.chamfer_candidates_padded(
+        dt, padded, contours.pad, stride, lin, contours.box, offsets, points, nodes, xs, ys, 7.5, out
+    )  # fmt: skip
     for k in range(300):
         p = np.add(points[offsets[nodes[k]] : offsets[nodes[k] + 1]], [xs[k], ys[k]])
         if len(p) == 0:
