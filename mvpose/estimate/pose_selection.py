@@ -130,11 +130,15 @@ def first_level_ancestor(tree) -> np.ndarray:
     return anc - int(tree.level_offsets[0])
 
 
-def bidirectional_chamfer(match, features, leaf_dts: LeafDistanceTransforms, exemplar_size) -> np.ndarray:
-    """(K,) O of §3.5 for the matches of one camera: mean of exemplar→image (O_L) and image→exemplar chamfer."""
+def bidirectional_chamfer(match, features, leaf_dts: LeafDistanceTransforms, exemplar_size, stacked=None) -> np.ndarray:
+    """(K,) O of §3.5 for the matches of one camera: mean of exemplar→image (O_L) and image→exemplar chamfer.
+
+    ``stacked`` : (DTs, slot per match) from ``leaf_dts.stack`` when the caller has stacked already (the
+    image→exemplar kernel then only reads the cache, so several cameras may run on threads).
+    """
     if len(match) == 0:
         return np.zeros(0)
-    dts, slot = leaf_dts.stack(match.node)
+    dts, slot = leaf_dts.stack(match.node) if stacked is None else stacked
     ys, xs = np.nonzero(features.edges)
     edge_xy = np.ascontiguousarray(np.stack([xs, ys], axis=1).astype(np.int32))
     w, h = (int(s) for s in exemplar_size)
@@ -177,22 +181,45 @@ def select_poses(
     k_pos_sel: int = 30000,
     u_pos_sel_cm: float = 1.25,
     max_candidates: int | None = None,
+    n_threads: int = 1,
 ) -> PoseCandidates:
     """Rank the poses of all cameras' matches by eq. 6 and keep the K_PosSel best after eq. 7 NMS.
 
     ``matches`` / ``features`` : per camera MatchResult and CameraFeatures;
     ``approx_root`` (3,) m: the blob's upper-body centre (sets each camera's
     azimuth for the camera-relative → world conversion); ``pdfs`` : trained
-    SelectionPdfs, or None to rank by −O.
+    SelectionPdfs, or None to rank by −O; ``n_threads`` : cameras scored side
+    by side (results do not depend on it).
     """
     ancestor = first_level_ancestor(tree)
     leaf0 = int(tree.level_offsets[-2])  # leaves are the last level's nodes
     leaf_offsets = np.asarray(tree.leaf_offsets)
+    active = [c for c, m in enumerate(matches) if len(m)]
+    if len(features) != len(matches):
+        raise ValueError(f"got {len(matches)} match results but {len(features)} camera features (one per camera)")
+    # One cache call for every camera's leaves, then the cameras' chamfer kernels side by side.
+    obs_of = {}
+    if active:
+        dts, slot = leaf_dts.stack(np.concatenate([matches[c].node for c in active]))
+        ends = np.cumsum([len(matches[c]) for c in active])
+        slots = np.split(slot, ends[:-1])
+
+        def one(i: int) -> np.ndarray:
+            c = active[i]
+            return bidirectional_chamfer(matches[c], features[c], leaf_dts, exemplar_size, (dts, slots[i]))
+
+        if n_threads > 1 and len(active) > 1:
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(max_workers=min(int(n_threads), len(active))) as pool:
+                obs_of = dict(zip(active, pool.map(one, range(len(active))), strict=True))
+        else:
+            obs_of = {c: one(i) for i, c in enumerate(active)}
     rows = []
     for c, (m, f) in enumerate(zip(matches, features, strict=True)):
         if len(m) == 0:
             continue
-        obs = bidirectional_chamfer(m, f, leaf_dts, exemplar_size)
+        obs = obs_of[c]
         k = m.node - leaf0
         n_s = leaf_offsets[k + 1] - leaf_offsets[k]
         if pdfs is None:

@@ -282,6 +282,7 @@ class SingleFramePipeline:
             pdfs=self.selection_pdfs,
             k_pos_sel=cas.k_pos_sel,
             u_pos_sel_cm=cas.u_pos_sel_cm,
+            n_threads=self.n_jobs,
         )
         timings["selection"] = time.perf_counter() - t
         counts["selection"] = len(cands)

@@ -132,6 +132,22 @@ def test_true_pose_is_among_the_selected_candidates(tiny):
         if sel.any():
             err = np.linalg.norm(cands.root_px[sel][:5] - cam.project(root[None])[0], axis=1)
             assert np.median(err) < 15.0
+    # Cameras scored on threads give the same candidates.
+    threaded = select_poses(
+        matches,
+        feats,
+        tree=tree,
+        grid=grid,
+        model=model,
+        leaf_dts=leaf_dts,
+        exemplar_size=(config.exemplars.width_px, config.exemplars.height_px),
+        approx_root=root,
+        k_pos_sel=300,
+        u_pos_sel_cm=1.25,
+        n_threads=2,
+    )
+    np.testing.assert_array_equal(threaded.pose_id, cands.pose_id)
+    np.testing.assert_array_equal(threaded.score, cands.score)
 
 
 def test_first_level_ancestors(tiny):
