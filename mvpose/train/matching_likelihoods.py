@@ -40,6 +40,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from mvpose.errors import ConfigError, LibraryError
 from mvpose.estimate.hierarchical_matching import HierarchicalMatcher
 
 
@@ -111,10 +112,10 @@ class MatchingLikelihoods:
         """
         q = float(survival_quantile)
         if not 0.0 < q < 1.0:
-            raise ValueError(f"matching.survival_quantile must lie in (0, 1), got {q}")
+            raise ConfigError(f"matching.survival_quantile must lie in (0, 1), got {q}")
         post = self.path_posterior
         if post.ndim != 2 or post.shape[0] == 0 or post.shape[1] != self.n_levels:
-            raise ValueError(
+            raise LibraryError(
                 "this library's matching model does not keep its training paths' posteriors (trained by an "
                 "older mvpose), so matching.survival_quantile cannot set the thresholds; retrain it with "
                 "`mvpose train`, or remove survival_quantile from the estimate config to use the trained tau"
