@@ -183,8 +183,7 @@ def verify_by_exemplars(
     anchor = np.array([math.floor(cx), math.floor(cy)])
     frac = np.array([cx, cy]) - anchor
     if contours is None:
-        contours = PaddedContours(np.asarray(tree.contour_points, dtype=np.int32) - anchor.astype(np.int32),
-                                  tree.contour_offsets)  # fmt: skip
+        contours = PaddedContours.from_tree(tree, (w, h))
     leaf_of_pose = np.asarray(tree.leaf_of_pose)
 
     # (1) Sampled 3D roots along each candidate's ray (library-scale camera of the proposing camera).

@@ -174,12 +174,7 @@ class HierarchicalMatcher:
         cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
         ax, ay = math.floor(cx), math.floor(cy)
         self.root_frac = np.array([cx - ax, cy - ay])
-        pts = tree.contour_points.astype(np.int32)
-        pts[:, 0] -= ax
-        pts[:, 1] -= ay
-        self._points = np.ascontiguousarray(pts)
-        self._offsets = np.ascontiguousarray(tree.contour_offsets, dtype=np.int64)
-        self.contours = PaddedContours(self._points, self._offsets)
+        self.contours = PaddedContours.from_tree(tree, (w, h))
         self._first_child = np.ascontiguousarray(tree.first_child, dtype=np.int64)
         self._n_children = np.ascontiguousarray(tree.n_children, dtype=np.int64)
         # Children laid out in parent order (first_child ascending with the node id): the fast de-duplication applies.
@@ -204,16 +199,18 @@ class HierarchicalMatcher:
         return other
 
     # -- building blocks (also used by training) ---------------------------------
-    def chamfer(self, dt: np.ndarray, nodes, xs, ys) -> np.ndarray:
+    def chamfer(self, dt: np.ndarray, nodes, xs, ys, padded=None) -> np.ndarray:
         """(K,) float64 O of candidates (nodes, xs, ys) on ``dt`` (validated float32 (H, W)).
 
         Reads a copy of ``dt`` padded by the exemplar extent, with the outside penalty in the
         border, through precomputed linear contour offsets: no bounds test per point, the same sums.
+        ``padded`` : that copy, ``self.contours.padded(dt, self.outside_penalty_px)``, when the caller
+        scores several candidate lists on one ``dt`` (made here otherwise).
         """
         nodes = np.ascontiguousarray(nodes, dtype=np.int64)
         out = np.empty(nodes.size, dtype=np.float64)
         c = self.contours
-        padded, stride, lin = c.padded(dt, self.outside_penalty_px)
+        padded, stride, lin = c.padded(dt, self.outside_penalty_px) if padded is None else padded
         _k.chamfer_candidates_padded(
             dt, padded, c.pad, stride, lin, c.box, c.offsets, c.points, nodes,
             np.ascontiguousarray(xs, dtype=np.int32), np.ascontiguousarray(ys, dtype=np.int32),
@@ -313,7 +310,8 @@ class HierarchicalMatcher:
         n_cand = np.zeros(n_levels, np.int64)
         n_surv = np.zeros(n_levels, np.int64)
         nodes, xs, ys = self.level1_candidates(roi)
-        obs = self.chamfer(dt, nodes, xs, ys)
+        padded = self.contours.padded(dt, self.outside_penalty_px)  # once for all levels
+        obs = self.chamfer(dt, nodes, xs, ys, padded)
         post = self.posterior(1, obs) if self.likelihoods is not None else np.full(obs.size, np.nan)
         cand = _Level(nodes, xs, ys, obs, post)
         for level in range(1, n_levels + 1):
@@ -325,7 +323,7 @@ class HierarchicalMatcher:
                 break
             parent_score = cand.post if self.likelihoods is not None else -cand.obs
             cn, cx, cy, cp = self.unique_children(level, cand.node, cand.x, cand.y, parent_score)
-            obs = self.chamfer(dt, cn, cx, cy)
+            obs = self.chamfer(dt, cn, cx, cy, padded)
             if self.likelihoods is not None:
                 post = self.posterior(level + 1, obs, cand.obs[cp], cand.post[cp])
             else:

@@ -47,6 +47,14 @@ class PaddedContours:
         self._lin = (0, np.zeros(0, np.int32))  # (stride, dy * stride + dx per point)
         self._lock = threading.Lock()
 
+    @classmethod
+    def from_tree(cls, tree, exemplar_size: tuple[int, int]) -> PaddedContours:
+        """The contours of every node of ``tree`` relative to the anchor pixel (floor((w-1)/2), floor((h-1)/2))
+        of its (w, h) px exemplars."""
+        w, h = (int(s) for s in exemplar_size)
+        anchor = np.array([math.floor((w - 1) / 2.0), math.floor((h - 1) / 2.0)], dtype=np.int32)
+        return cls(np.asarray(tree.contour_points, dtype=np.int32) - anchor, tree.contour_offsets)
+
     @property
     def stride(self) -> int:
         """Row stride (px) of the current linear offsets (0 before the first image)."""

@@ -194,9 +194,9 @@ def select_poses(
     ancestor = first_level_ancestor(tree)
     leaf0 = int(tree.level_offsets[-2])  # leaves are the last level's nodes
     leaf_offsets = np.asarray(tree.leaf_offsets)
-    active = [c for c, m in enumerate(matches) if len(m)]
     if len(features) != len(matches):
         raise ValueError(f"got {len(matches)} match results but {len(features)} camera features (one per camera)")
+    active = [c for c, m in enumerate(matches) if len(m)]
     # One cache call for every camera's leaves, then the cameras' chamfer kernels side by side.
     obs_of = {}
     if active:

@@ -158,17 +158,14 @@ class BackgroundModel:
             return frame
         return cv2.convertScaleAbs(frame, alpha=1.0 / gain)
 
-    def raw_foreground(self, frame: np.ndarray, learn: bool = True, protect: np.ndarray | None = None) -> np.ndarray:
-        """MOG2 label image (0 background, 127 shadow, 255 foreground) at the processing size.
+    def _mixture(self, small: np.ndarray, learn: bool, protect: np.ndarray | None) -> np.ndarray:
+        """MOG2 label image (0 background, 127 shadow, 255 foreground) of the reduced, gain-compensated frame.
 
         ``protect`` : uint8 mask at the processing size of pixels the model must not learn (where the subject
         is): they are labelled from the frame but learned from the model's own background image, so a subject
         who stands still is not absorbed into the background (MOG2 absorbs a static foreground after about
         0.1 / learning_rate frames: 50 frames, 2.5 s at 20 Hz).
         """
-        return self._mixture(self._compensate(reduce_image(frame, self.camera)), learn, protect)
-
-    def _mixture(self, small: np.ndarray, learn: bool, protect: np.ndarray | None) -> np.ndarray:
         rate = self.config.learning_rate if learn else 0.0
         if protect is None or not learn or not protect.any():
             return self._mog.apply(small, learningRate=rate)
@@ -181,6 +178,8 @@ class BackgroundModel:
 
     def foreground(self, frame: np.ndarray, learn: bool = True, protect: np.ndarray | None = None) -> np.ndarray:
         """uint8 mask (255 = foreground, shadows excluded) after opening, closing and dilation.
+
+        ``protect`` : pixels the mixture must not learn this frame (the subject; see :meth:`_mixture`).
 
         Between closing and dilation the plate's unseen pixels, if any, are relabelled by colour
         (:func:`~mvpose.preprocess.unseen_background.refine_unseen`); with ``unseen_disputed`` those it
@@ -283,7 +282,7 @@ class SequenceBackground:
     ) -> list[np.ndarray | None]:
         """One processing-size mask per camera for one frame set (full-resolution BGR images).
 
-        ``protect`` : per camera a mask of pixels not to learn (see :meth:`BackgroundModel.raw_foreground`).
+        ``protect`` : per camera a mask of pixels not to learn (see :meth:`BackgroundModel.foreground`).
         A camera whose frame has no signal (:func:`is_blank`: a black, white or frozen-grey frame from a
         dropped connection) gets None and its background model does not learn from it, so it is sound
         again as soon as the signal returns.

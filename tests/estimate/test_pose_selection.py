@@ -109,9 +109,7 @@ def test_true_pose_is_among_the_selected_candidates(tiny):
         cams.append(cam)
         feats.append(_Features(silhouette_edges(mask), cam, offset, factor))
         matches.append(m)
-    cands = select_poses(
-        matches,
-        feats,
+    selection = dict(
         tree=tree,
         grid=grid,
         model=model,
@@ -121,6 +119,7 @@ def test_true_pose_is_among_the_selected_candidates(tiny):
         k_pos_sel=300,
         u_pos_sel_cm=1.25,
     )
+    cands = select_poses(matches, feats, **selection)
     assert 0 < len(cands) <= 300
     assert np.all(np.diff(cands.score) <= 1e-12)  # ranked
     kp_true = keypoints(model, truth_world, np.zeros(3))[0]
@@ -133,19 +132,7 @@ def test_true_pose_is_among_the_selected_candidates(tiny):
             err = np.linalg.norm(cands.root_px[sel][:5] - cam.project(root[None])[0], axis=1)
             assert np.median(err) < 15.0
     # Cameras scored on threads give the same candidates.
-    threaded = select_poses(
-        matches,
-        feats,
-        tree=tree,
-        grid=grid,
-        model=model,
-        leaf_dts=leaf_dts,
-        exemplar_size=(config.exemplars.width_px, config.exemplars.height_px),
-        approx_root=root,
-        k_pos_sel=300,
-        u_pos_sel_cm=1.25,
-        n_threads=2,
-    )
+    threaded = select_poses(matches, feats, **selection, n_threads=2)
     np.testing.assert_array_equal(threaded.pose_id, cands.pose_id)
     np.testing.assert_array_equal(threaded.score, cands.score)
 
