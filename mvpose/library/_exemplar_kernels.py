@@ -19,44 +19,6 @@ from numba import njit
 
 from mvpose.render._raster_kernels import render_orthographic
 
-_INF = 1e20
-
-
-@njit(cache=True, nogil=True)
-def _edt_1d(f, n, d, v, z):
-    """d[q] = min_p (q - p)^2 + f[p] over the finite f[p] (lower envelope of parabolas,
-    Felzenszwalb & Huttenlocher); d = _INF where every f is _INF."""
-    k = -1
-    for q in range(n):
-        if f[q] >= _INF:
-            continue
-        if k < 0:
-            k = 0
-            v[0] = q
-            z[0] = -_INF
-            z[1] = _INF
-            continue
-        p = v[k]
-        s = ((f[q] + q * q) - (f[p] + p * p)) / (2.0 * (q - p))
-        while s <= z[k]:
-            k -= 1
-            p = v[k]
-            s = ((f[q] + q * q) - (f[p] + p * p)) / (2.0 * (q - p))
-        k += 1
-        v[k] = q
-        z[k] = s
-        z[k + 1] = _INF
-    if k < 0:
-        for q in range(n):
-            d[q] = _INF
-        return
-    k = 0
-    for q in range(n):
-        while z[k + 1] < q:
-            k += 1
-        p = v[k]
-        d[q] = (q - p) * (q - p) + f[p]
-
 
 @njit(cache=True, nogil=True)
 def quantised_sqrt_table(n, q_per_px):
@@ -68,70 +30,93 @@ def quantised_sqrt_table(n, q_per_px):
 
 
 @njit(cache=True, nogil=True)
-def edge_distance_transform(edges, sq, out, q_per_px, empty_value, lut):
+def edge_distance_transform(edges, g, out, q_per_px, empty_value, lut):
     """Exact Euclidean distance (px) of every pixel to the nearest nonzero of ``edges`` (H, W).
 
-    ``sq`` is an (H, W) float64 scratch.  ``q_per_px > 0`` stores
+    ``g`` is an (H, W) int64 scratch.  ``q_per_px > 0`` stores
     ``min(255, round(d * q_per_px))`` (a uint8 ``out``), otherwise d itself.
     Without any edge pixel ``out`` is ``empty_value`` (quantised likewise).
-    The column pass of a binary image is two linear scans (squared distance to
-    the nearest edge pixel of the column); the row pass is the lower envelope
-    of parabolas.  Squared distances are integers, so with ``q_per_px > 0`` the
-    quantised value is looked up in ``lut`` (:func:`quantised_sqrt_table`, at
-    least (H-1)^2 + (W-1)^2 + 1 entries; identical to rounding sqrt).
+    Felzenszwalb & Huttenlocher's two 1-D passes: the column pass of a binary
+    image is two row-major sweeps (distance to the nearest edge pixel of each
+    column); the row pass is the lower envelope of the parabolas
+    (q - p)^2 + g(p)^2.  Everything is integer: the envelope's breakpoints are
+    kept as fractions and compared by cross-multiplication (no division), and
+    with ``q_per_px > 0`` the quantised value of the integer squared distance is
+    looked up in ``lut`` (:func:`quantised_sqrt_table`, at least
+    (H-1)^2 + (W-1)^2 + 1 entries; identical to rounding sqrt).
     """
     h, w = edges.shape
-    n = max(h, w)
-    f = np.empty(n)
-    d = np.empty(n)
-    v = np.empty(n, dtype=np.int64)
-    z = np.empty(n + 1)
+    none = 2 * (h + w)  # a column distance beyond any real one: "no edge pixel in this column"
+    last = np.empty(w, dtype=np.int64)
+    v = np.empty(w, dtype=np.int64)
+    fv = np.empty(w, dtype=np.int64)
+    zn = np.empty(w + 1, dtype=np.int64)
+    zd = np.empty(w + 1, dtype=np.int64)
     c_lo = w
     c_hi = -1
-    for c in range(w):  # columns without any edge pixel stay at _INF after the column pass
-        for r in range(h):
+    last[:] = -none
+    for r in range(h):  # downward sweep: distance to the nearest edge pixel above (or at) r
+        for c in range(w):
             if edges[r, c] != 0:
-                c_lo = min(c_lo, c)
-                c_hi = max(c_hi, c)
-                break
+                last[c] = r
+            g[r, c] = r - last[c]
+    for c in range(w):
+        if last[c] >= 0:
+            c_lo = min(c_lo, c)
+            c_hi = max(c_hi, c)
     if c_hi < 0:
         e = min(255.0, np.floor(empty_value * q_per_px + 0.5)) if q_per_px > 0.0 else empty_value
         for r in range(h):
             for c in range(w):
                 out[r, c] = e
         return
-    for c in range(w):
-        if c < c_lo or c > c_hi:
-            for r in range(h):
-                sq[r, c] = _INF
-            continue
-        last = -1
-        for r in range(h):
-            if edges[r, c] != 0:
-                last = r
-                sq[r, c] = 0.0
-            elif last >= 0:
-                sq[r, c] = (r - last) * (r - last)
-            else:
-                sq[r, c] = _INF
-        last = -1
-        for r in range(h - 1, -1, -1):
-            if edges[r, c] != 0:
-                last = r
-            elif last >= 0:
-                t = (last - r) * (last - r)
-                if t < sq[r, c]:
-                    sq[r, c] = t
-    for r in range(h):
+    last[:] = h + none
+    for r in range(h - 1, -1, -1):  # upward sweep: or below
         for c in range(w):
-            f[c] = sq[r, c]
-        _edt_1d(f, w, d, v, z)
-        if q_per_px > 0.0:
-            for c in range(w):
-                out[r, c] = lut[np.int64(d[c])]
-        else:
-            for c in range(w):
-                out[r, c] = np.sqrt(d[c])
+            if edges[r, c] != 0:
+                last[c] = r
+            t = last[c] - r
+            if t < g[r, c]:
+                g[r, c] = t
+    for r in range(h):
+        # lower envelope over the columns that hold an edge pixel; breakpoint k is zn[k] / zd[k]
+        k = -1
+        for q in range(c_lo, c_hi + 1):
+            gq = g[r, q]
+            if gq >= none:
+                continue
+            fq = gq * gq + q * q
+            if k < 0:
+                k = 0
+                v[0] = q
+                fv[0] = fq
+                continue
+            while True:
+                p = v[k]
+                num = fq - fv[k]
+                den = 2 * (q - p)
+                if k > 0 and num * zd[k] <= zn[k] * den:  # the new parabola hides v[k]
+                    k -= 1
+                else:
+                    break
+            k += 1
+            v[k] = q
+            fv[k] = fq
+            zn[k] = num
+            zd[k] = den
+        # parabola j is the lowest for z_j < q <= z_(j+1): one run of columns per parabola
+        q0 = 0
+        for j in range(k + 1):
+            q1 = w - 1 if j == k else min(w - 1, zn[j + 1] // zd[j + 1])  # floor(z_(j+1))
+            p = v[j]
+            base = fv[j] - p * p
+            if q_per_px > 0.0:
+                for q in range(q0, q1 + 1):
+                    out[r, q] = lut[base + (q - p) * (q - p)]
+            else:
+                for q in range(q0, q1 + 1):
+                    out[r, q] = np.sqrt(base + (q - p) * (q - p))
+            q0 = max(q0, q1 + 1)
 
 
 @njit(cache=True, nogil=True)
@@ -238,7 +223,7 @@ def render_exemplars(
     labels = np.full((h, w), -1, dtype=np.int8)
     depth = np.full((h, w), np.inf, dtype=np.float32)
     edges = np.zeros((h, w), dtype=np.uint8)
-    sq = np.empty((h, w))
+    g = np.empty((h, w), dtype=np.int64)
     old = np.zeros(4, dtype=np.int64)
     bbox = np.zeros(4, dtype=np.int64)
     xs = np.empty(h * w, dtype=np.int64)
@@ -270,7 +255,7 @@ def render_exemplars(
         if want_masks:
             masks_out[i] = mask
         if want_dts:
-            edge_distance_transform(edges, sq, dts_out[i], q_per_px, empty_value, lut)
+            edge_distance_transform(edges, g, dts_out[i], q_per_px, empty_value, lut)
         old[:] = bbox
 
 
@@ -288,6 +273,65 @@ def _mean_under(offsets, points, a, dt, scale, empty_value):
         y = min(max(np.int64(points[k, 1]), 0), h - 1)
         s += dt[y, x]
     return s * scale / (hi - lo)
+
+
+@njit(cache=True, nogil=True)
+def linear_points(points, width, height, out):
+    """out[k] = y * width + x of contour point k, clamped into the image (the element _mean_under reads)."""
+    for k in range(points.shape[0]):
+        x = min(max(np.int64(points[k, 0]), 0), width - 1)
+        y = min(max(np.int64(points[k, 1]), 0), height - 1)
+        out[k] = y * width + x
+
+
+_CHECK_EVERY = 16  # contour points summed between two bound checks
+
+
+@njit(cache=True, nogil=True)
+def _half_bounded(offsets, lin, a, dt_flat, scale, empty_value, base, bound):
+    """D(a -> b) of :func:`_mean_under` from linear points, with an early stop.
+
+    ``dt_flat`` is DT_b flattened; ``base`` the other direction's distance
+    already known (0 for the first).  Returns (D, stopped): when
+    ``0.5 * (base + partial mean) > bound`` for a partial sum the sum stops
+    and D is that partial mean.  Partial sums of non-negative values and
+    correctly rounded products are monotone, so a stop implies that the
+    finished bi-directional distance 0.5 * (base + D) would exceed ``bound``
+    too; without a stop D is bit-identical to :func:`_mean_under`.
+    """
+    lo = offsets[a]
+    hi = offsets[a + 1]
+    if hi <= lo:
+        return empty_value, False
+    n = hi - lo
+    s = 0.0
+    k = lo
+    while k < hi:
+        e = min(k + _CHECK_EVERY, hi)
+        for t in range(k, e):
+            s += dt_flat[lin[t]]
+        k = e
+        if k < hi:
+            part = s * scale / n
+            if 0.5 * (base + part) > bound:
+                return part, True
+    return s * scale / n, False
+
+
+@njit(cache=True, nogil=True)
+def symmetric_bounded(off_a, lin_a, dts_a, scale_a, a, off_b, lin_b, dts_b, scale_b, b, empty_value, bound):
+    """(D(a -> b) + D(b -> a)) / 2 from linear points and flattened DTs (N, H*W).
+
+    Bit-identical to the bi-directional distance of :func:`symmetric_pairs`
+    whenever that is <= ``bound``; otherwise some value > ``bound`` (the sums
+    stop as soon as the result cannot come back under it).  ``bound = inf``
+    always finishes.
+    """
+    d1, stop = _half_bounded(off_a, lin_a, a, dts_b[b], scale_b, empty_value, 0.0, bound)
+    if stop or 0.5 * d1 > bound:
+        return 0.5 * d1
+    d2, stop = _half_bounded(off_b, lin_b, b, dts_a[a], scale_a, empty_value, d1, bound)
+    return 0.5 * (d1 + d2)
 
 
 @njit(cache=True, nogil=True)

@@ -112,7 +112,7 @@ def cluster_exemplars(
     if k >= n:
         return Clustering(np.arange(n, dtype=np.int64), np.arange(n, dtype=np.int64), np.zeros(n, np.float32), 0)
     c = ex.contours
-    args = (c.offsets, c.points, ex.dts, ex.dt_scale, ex.empty_distance, m)
+    args = (c.offsets, ex.linear_points(), ex.flat_dts(), ex.dt_scale, ex.empty_distance, m)
     rng = np.random.default_rng(seed)
     medoids = np.empty(k, dtype=np.int64)
     labels = np.empty(n, dtype=np.int64)
@@ -126,7 +126,7 @@ def cluster_exemplars(
     for _ in range(max_iter):
         n_iter += 1
         order, starts = _csr(labels, k)
-        _k.update_medoids(*args, order, starts, int(medoid_sample), prototype == "minimax", medoids, radius)
+        _k.update_medoids(*args, order, starts, dist, int(medoid_sample), prototype == "minimax", medoids, radius)
         cand = _candidates(ex, m[medoids], n_candidates)
         moved = _k.reassign(*args, medoids, labels, cand, new_labels, dist)
         labels, new_labels = new_labels, labels

@@ -323,7 +323,8 @@ def beam_assign(top: TopTree, coarse: ExemplarSet, queries: ExemplarSet, beam: i
     out_node = np.empty(nq, dtype=np.int64)
     out_dist = np.empty(nq, dtype=np.float64)
     _k.beam_assign(
-        q.offsets, q.points, queries.dts, queries.dt_scale, p.offsets, p.points, coarse.dts, coarse.dt_scale,
+        q.offsets, queries.linear_points(), queries.flat_dts(), queries.dt_scale,
+        p.offsets, coarse.linear_points(), coarse.flat_dts(), coarse.dt_scale,
         coarse.empty_distance, top.proto, top.first_child, top.n_children, top.n_first, top.n_levels,
         max(1, int(beam)), np.ascontiguousarray(h), out_node, out_dist,
     )  # fmt: skip

@@ -130,6 +130,17 @@ class ExemplarSet:
         w, h = self.image_size
         return math.hypot(w, h)
 
+    def flat_dts(self) -> np.ndarray:
+        """(N, H*W) view of the distance transforms (row-major), for the linear-point kernels."""
+        return self.dts.reshape(self.dts.shape[0], -1)
+
+    def linear_points(self) -> np.ndarray:
+        """(M,) int32 y * W + x of every contour point (clamped into the image), row-aligned with the contours."""
+        w, h = self.image_size
+        out = np.empty(len(self.contours.points), dtype=np.int32)
+        _k.linear_points(self.contours.points, w, h, out)
+        return out
+
     def subset(self, indices) -> ExemplarSet:
         idx = np.asarray(indices, dtype=np.int64).reshape(-1)
         return ExemplarSet(self.contours.subset(idx), self.dts[idx], self.dt_scale)
