@@ -1,30 +1,63 @@
-"""Progress bars on stderr for long library calls that report ``progress(step, done, total)``."""
+"""Progress on stderr for long library calls that report ``progress(step, done, total)``.
+
+On a terminal: one click progress bar per step, with an ETA.  Otherwise (a log
+file, a pipe, CI): a plain line per step when it starts and then at most every
+``interval_s`` seconds and when it ends, with the count, the elapsed time and the ETA.
+"""
 
 from __future__ import annotations
 
 import sys
+import time
 
 import click
 
 
-class StepProgress:
-    """One click progress bar per step, with an ETA; a new step name closes the previous bar."""
+def _hms(seconds: float) -> str:
+    s = round(seconds)
+    return f"{s // 3600:d}:{s // 60 % 60:02d}:{s % 60:02d}"
 
-    def __init__(self) -> None:
+
+class StepProgress:
+    """Reports each step's progress; a new step name closes the previous one."""
+
+    def __init__(self, stream=None, *, interval_s: float = 30.0) -> None:
+        self.stream = sys.stderr if stream is None else stream
+        isatty = getattr(self.stream, "isatty", None)
+        self.tty = bool(isatty and isatty())
+        self.interval_s = float(interval_s)
         self.bar = None
         self.step = None
         self.done = 0
+        self.t0 = 0.0
+        self.last_line = 0.0
 
     def __call__(self, step: str, done: int, total: int) -> None:
         if step != self.step:
             self.close()
             self.step = step
             self.done = 0
-            self.bar = click.progressbar(
-                length=max(total, 1), label=f"{step:<24}", show_eta=True, show_pos=True, file=sys.stderr
-            )
-            self.bar.__enter__()
-        self.bar.update(done - self.done)
+            self.t0 = self.last_line = time.monotonic()
+            if self.tty:
+                self.bar = click.progressbar(
+                    length=max(total, 1), label=f"{step:<24}", show_eta=True, show_pos=True, file=self.stream
+                )
+                self.bar.__enter__()
+            else:
+                click.echo(f"{step}: {done}/{total}", file=self.stream)
+        if self.bar is not None:
+            self.bar.update(done - self.done)
+        elif done != self.done:
+            now = time.monotonic()
+            if done >= total or now - self.last_line >= self.interval_s:
+                elapsed = now - self.t0
+                eta = elapsed / done * (total - done) if done > 0 else float("nan")
+                pct = 100.0 * done / max(total, 1)
+                eta_s = _hms(eta) if eta == eta else "?"
+                click.echo(
+                    f"{step}: {done}/{total} ({pct:.0f} %), {_hms(elapsed)} elapsed, ETA {eta_s}", file=self.stream
+                )
+                self.last_line = now
         self.done = done
 
     def close(self) -> None:

@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 
 from mvpose.body.body_model import load_body_model
-from mvpose.library.appearance_clustering import cluster_exemplars, cluster_levels
+from mvpose.library.appearance_clustering import _candidates, cluster_exemplars, cluster_levels
 from mvpose.library.exemplars import ExemplarRenderer, chamfer_matrix
 from mvpose.library.library_config import ExemplarConfig
-from tests.library.naive_exemplars import random_poses
+from tests.library.naive_exemplars import exact_chamfer, random_poses, reference_kmedoids
 
 
 @pytest.fixture(scope="module")
@@ -83,3 +83,18 @@ def test_cluster_levels_nests(planted):
     assert l0.size == 60 and p0.size == 8 and l1.size == 8 and p1.size == 2
     assert np.all(np.isin(p1, p0))  # prototypes of the level above are members below
     assert _purity(l0, truth)
+
+
+@pytest.mark.parametrize(("k", "seed", "sample"), [(6, 0, 256), (14, 1, 5)])
+def test_bounded_kernels_equal_the_plain_algorithm(k, seed, sample):
+    """The kernels' early stops (bounded sums, the current medoid's cost as a bound, far members first)
+    give exactly the labels, prototypes and distances of plain k-medoids on the full distance matrix."""
+    rng = np.random.default_rng(4)
+    ex = ExemplarRenderer(load_body_model(), ExemplarConfig()).exemplars(random_poses(rng, 110))
+    D = exact_chamfer(ex, ex)
+    cl = cluster_exemplars(ex, k, seed=seed, medoid_sample=sample)
+    uniforms = np.random.default_rng(seed).random(k)
+    lab, med, dist = reference_kmedoids(D, k, uniforms, lambda m: _candidates(ex, m, 24), sample=sample)
+    np.testing.assert_array_equal(cl.labels, lab)
+    np.testing.assert_array_equal(cl.prototypes, med)
+    np.testing.assert_array_equal(cl.distances, dist.astype(np.float32))

@@ -7,7 +7,7 @@ from mvpose.body.body_model import load_body_model
 from mvpose.library.exemplar_tree import ExemplarTree, beam_assign, build_hybrid_tree, build_top_tree
 from mvpose.library.exemplars import ExemplarRenderer, PoseArraySource, chamfer_matrix
 from mvpose.library.library_config import ExemplarConfig, TreeConfig
-from tests.library.naive_exemplars import random_poses, refine
+from tests.library.naive_exemplars import exact_chamfer, random_poses, reference_beam, refine
 
 CFG = TreeConfig(n_star=80, branching=4, l_star=2, levels=3, seed=0)
 
@@ -92,6 +92,20 @@ def test_beam_assignment_agrees_with_brute_force(library):
     # hints: the true nearest as hint makes the search exact
     pos_h, _ = beam_assign(top, ce, queries, beam=1, hints=brute[:, None])
     assert np.array_equal(D[np.arange(640), pos_h], D.min(1))
+
+
+def test_bounded_beam_search_equals_the_plain_one(library):
+    """Bounded sums and the previous query's beam visited first change no node and no distance."""
+    src, coarse = library
+    ce = src.render(coarse)
+    _, top = build_top_tree(ce, CFG)
+    queries = src.render(np.arange(640))
+    D = exact_chamfer(queries, ce)
+    for beam in (1, 3, 8):
+        pos, dist = beam_assign(top, ce, queries, beam=beam)
+        ref_pos, ref_dist = reference_beam(D, top, beam)
+        np.testing.assert_array_equal(pos, ref_pos)
+        np.testing.assert_array_equal(dist, ref_dist)
 
 
 def test_arrays_round_trip_and_rejects_broken(tree):

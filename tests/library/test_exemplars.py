@@ -1,3 +1,4 @@
+import itertools
 import math
 from dataclasses import replace
 
@@ -7,6 +8,7 @@ from scipy.spatial import cKDTree
 
 from mvpose.body.body_model import load_body_model
 from mvpose.body.kinematics import forward_kinematics
+from mvpose.library import _exemplar_kernels as _k
 from mvpose.library.exemplars import (
     ContourSet,
     ExemplarRenderer,
@@ -18,7 +20,7 @@ from mvpose.library.exemplars import (
 from mvpose.library.library_config import ExemplarConfig
 from mvpose.render.edges import silhouette_edges
 from mvpose.render.rasterize import render_silhouette
-from tests.library.naive_exemplars import directed, edt, random_poses
+from tests.library.naive_exemplars import directed, edt, exact_chamfer, random_poses
 
 
 @pytest.fixture(scope="module")
@@ -148,3 +150,46 @@ def test_source_and_input_checks(renderer, poses):
         PoseArraySource(renderer, lambda ids: poses[ids])
     with pytest.raises(ValueError, match="ia must lie"):
         chamfer_matrix(ex, ex, [5], [0])
+
+
+def test_edt_kernel_matches_scipy_on_random_images():
+    """Binary images of many shapes and densities (a single pixel, lines, none): float output equals
+    scipy's exact EDT, uint8 output equals its quantised value exactly."""
+    rng = np.random.default_rng(8)
+    images = [np.zeros((5, 7), np.uint8), np.eye(9, 13, dtype=np.uint8), np.ones((1, 1), np.uint8)]
+    for _ in range(150):
+        h, w = rng.integers(1, 48, 2)
+        images.append((rng.random((h, w)) < rng.choice([0.002, 0.02, 0.2, 0.7])).astype(np.uint8))
+    for e in images:
+        h, w = e.shape
+        lut = _k.quantised_sqrt_table((h - 1) ** 2 + (w - 1) ** 2 + 1, 4.0)
+        g = np.empty((h, w), np.int64)
+        f = np.empty((h, w), np.float32)
+        q = np.empty((h, w), np.uint8)
+        _k.edge_distance_transform(e, g, f, 0.0, 99.0, lut)
+        _k.edge_distance_transform(e, g, q, 4.0, 99.0, lut)
+        if not e.any():
+            assert np.all(f == 99.0) and np.all(q == 255)
+            continue
+        ref = edt(e)
+        np.testing.assert_allclose(f, ref, rtol=1e-6, atol=1e-6)
+        np.testing.assert_array_equal(q, np.minimum(255, np.floor(ref * 4.0 + 0.5)).astype(np.uint8))
+
+
+def test_bounded_chamfer_is_exact_up_to_its_bound(model, poses):
+    """symmetric_bounded: the exact bi-directional distance whenever it is <= the bound, else a value > it."""
+    ex = ExemplarRenderer(model, ExemplarConfig()).exemplars(poses)
+    D = exact_chamfer(ex, ex)
+    off, lin, flat = ex.contours.offsets, ex.linear_points(), ex.flat_dts()
+    np.testing.assert_allclose(D, chamfer_matrix(ex), rtol=1e-6)  # the reference is the library's distance
+    stops = 0
+    for a, b in itertools.product(range(len(poses)), repeat=2):
+        d = D[a, b]
+        for bound in (0.0, 0.3 * d, np.nextafter(d, 0.0), d, d + 1.0, np.inf):
+            v = _k.symmetric_bounded(off, lin, flat, ex.dt_scale, a, off, lin, flat, ex.dt_scale, b, 99.0, bound)
+            if d <= bound:
+                assert v == d
+            else:
+                assert v > bound
+                stops += v != d
+    assert stops > 0  # some sums really stopped early
