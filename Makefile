@@ -64,3 +64,4 @@ real:  ## real footage end to end: the Pose2Sim trial -> $(OUT)/real (estimate, 
 
 clean:
 	rm -rf $(OUT) .pytest_cache .ruff_cache .coverage htmlcov
+	find mvpose cli -name '*.nbi' -delete -o -name '*.nbc' -delete  # numba caches (stale across modules)

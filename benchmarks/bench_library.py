@@ -1,11 +1,14 @@
-"""Exemplar-library build rates (docs/exemplar_tree.md) and the paper preset's extrapolated build.
+"""Exemplar-library build rates (docs/exemplar_tree.md) and the extrapolated build time of a preset.
 
-Measures, on a sample of the standard preset's poses (configs/library/standard.toml):
-rendering (contours only, contours + DT), the beam assignment of phase (b),
-the sub-tree clustering of phase (c) and the top tree of phase (a); then
-extrapolates the build time of the paper preset from its grid size.
+Measured on the preset's own grid and top tree (configs/library/<preset>.toml):
+rendering (contours only, contours + DT), the beam assignment of phase (b) on
+runs of consecutive pose ids (a build's chunks are runs of consecutive ids),
+the sub-tree clustering of phase (c) on groups of the preset's mean S_L* node
+size, and the top tree of phase (a).  Then: µs per pose per thread and the
+build time on ``--jobs`` threads.  The paper preset's top tree takes about a
+minute; everything else a few seconds.
 
-    .venv/bin/python benchmarks/bench_library.py [--sample 20000] [--jobs 2] [--paper-poses 3.74e7]
+    .venv/bin/python benchmarks/bench_library.py [--preset standard|paper] [--sample 6000] [--jobs 2]
 """
 
 from __future__ import annotations
@@ -19,20 +22,17 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _rate(fn, n: int, repeat: int = 1) -> float:
-    fn()  # warm-up (JIT, caches)
+def _seconds(fn) -> float:
     t0 = time.perf_counter()
-    for _ in range(repeat):
-        fn()
-    return n * repeat / (time.perf_counter() - t0)
+    fn()
+    return time.perf_counter() - t0
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--sample", type=int, default=20000, help="poses of the standard grid to time")
-    ap.add_argument("--paper-poses", type=float, default=3.74e7, help="allowable poses of the paper grid")
-    ap.add_argument("--paper-nstar", type=int, default=20000)
-    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--preset", default="standard", help="a configs/library preset: standard (default) or paper")
+    ap.add_argument("--sample", type=int, default=6000, help="poses to time (in runs of consecutive ids)")
+    ap.add_argument("--jobs", type=int, default=2, help="threads the extrapolation assumes")
     args = ap.parse_args()
 
     from mvpose.body.body_model import load_body_model
@@ -42,21 +42,26 @@ def main() -> None:
     from mvpose.library.library_config import load_library_config
     from mvpose.library.pose_grid import PoseGrid
 
-    cfg = load_library_config(ROOT / "configs" / "library" / "standard.toml")
+    cfg = load_library_config(ROOT / "configs" / "library" / f"{args.preset}.toml")
     model = load_body_model()
     t0 = time.perf_counter()
     grid = PoseGrid.build(cfg.grid, model)
     t_grid = time.perf_counter() - t0
-    print(f"standard grid: {grid.n_poses} poses in {t_grid:.1f} s")
+    print(f"{args.preset} grid: {grid.n_poses:,} poses in {t_grid:.1f} s")
     renderer = ExemplarRenderer(model, cfg.exemplars)
     src = PoseArraySource(renderer, grid.poses, grid.n_poses)
     rng = np.random.default_rng(0)
-    ids = np.sort(rng.choice(grid.n_poses, min(args.sample, grid.n_poses), replace=False))
+    run = 1500
+    n_runs = max(1, args.sample // run)
+    starts = rng.choice(max(1, grid.n_poses - run), n_runs, replace=False)
+    ids = np.unique(np.concatenate([np.arange(s, min(s + run, grid.n_poses)) for s in starts]))
     poses = grid.poses(ids)
 
-    r_c = _rate(lambda: renderer.contours(poses), ids.size)
-    r_e = _rate(lambda: renderer.exemplars(poses), ids.size)
-    print(f"render, 1 thread: contours only {r_c:,.0f} /s, contours + DT {r_e:,.0f} /s")
+    renderer.exemplars(poses[:8])  # JIT / cache load
+    renderer.contours(poses[:8])
+    us_c = _seconds(lambda: renderer.contours(poses)) / ids.size * 1e6
+    us_e = _seconds(lambda: renderer.exemplars(poses)) / ids.size * 1e6
+    print(f"render, 1 thread: contours only {us_c:.0f} us, contours + DT {us_e:.0f} us per exemplar")
 
     coarse = grid.coarse(cfg.tree.coarse_factor)
     cids = grid.encode_poses(coarse.poses(np.arange(coarse.n_poses)))
@@ -67,54 +72,31 @@ def main() -> None:
     t0 = time.perf_counter()
     _, top = build_top_tree(ce, cfg.tree)
     t_top = time.perf_counter() - t0
-    print(f"top tree N* = {cids.size}: {t_top:.2f} s")
+    print(f"top tree N* = {cids.size:,} (|S_1| = {top.n_first}): {t_top:.1f} s")
 
-    qe = renderer.exemplars(poses)
-    r_b = _rate(lambda: beam_assign(top, ce, qe, 8), ids.size)
-    print(f"beam assignment (beam 8, |S_1| = {top.n_first}), 1 thread: {r_b:,.0f} /s")
+    qe = src.render(ids)
+    beam_assign(top, ce, qe.subset(np.arange(8)), 8)
+    us_b = _seconds(lambda: beam_assign(top, ce, qe, 8)) / ids.size * 1e6
+    print(f"beam assignment (beam 8), 1 thread: {us_b:.0f} us per exemplar")
 
-    # phase (c) clustering: groups of ~n/N* members as in the build (pose-id neighbours stand in for a node)
+    # phase (c): groups of the mean S_L* node size; consecutive ids stand in for a node's members
     sub_sizes = [cfg.tree.branching ** (lev - cfg.tree.l_star) for lev in range(cfg.tree.levels, cfg.tree.l_star, -1)]
+    per_node = max(2, round(grid.n_poses / cids.size))
+    n_nodes = max(1, min(4, args.sample // per_node))
+    node_starts = rng.choice(max(1, grid.n_poses - per_node), n_nodes, replace=False)
+    groups = [src.render(np.arange(s, min(s + per_node, grid.n_poses))) for s in node_starts]
+    cluster_levels(groups[0], sub_sizes, np.arange(min(64, len(groups[0]))), seed=0)  # JIT / cache load
+    t_c = sum(_seconds(lambda ex=ex, p=p: cluster_levels(ex, sub_sizes, None, seed=p)) for p, ex in enumerate(groups))
+    us_s = t_c / sum(len(ex) for ex in groups) * 1e6
+    print(f"sub-tree clustering (sizes {sub_sizes}, {per_node} poses per node), 1 thread: {us_s:.0f} us per pose")
 
-    def cluster_rate(per_node: int) -> float:
-        n_nodes = max(1, ids.size // per_node)
-        block = np.arange(n_nodes * per_node)
-        ne = renderer.exemplars(grid.poses(np.minimum(block + ids[0], grid.n_poses - 1)))
-
-        def run():
-            for p in range(n_nodes):
-                cluster_levels(ne, sub_sizes, block[p * per_node : (p + 1) * per_node], seed=p)
-
-        return _rate(run, n_nodes * per_node)
-
-    std_node = max(2, round(grid.n_poses / cids.size))
-    paper_node = max(2, round(args.paper_poses / args.paper_nstar))
-    r_s = cluster_rate(std_node)
-    r_sp = cluster_rate(paper_node)
+    per_pose = 2 * us_e + us_b + us_s  # render + DT in (b) and again in (c), beam (b), clustering (c)
+    eff = 0.9  # two nogil threads on two cores, measured 0.9-0.95 in full builds
+    t = grid.n_poses * per_pose * 1e-6 / (args.jobs * eff) + t_top + t_grid
     print(
-        f"sub-tree clustering (sizes {sub_sizes}), 1 thread: {r_s:,.0f} poses/s at {std_node} poses/node, "
-        f"{r_sp:,.0f} poses/s at {paper_node} poses/node (paper)"
-    )
-
-    # beam comparisons per query: |S_1| + beam * B * (L* - 1)
-    comps_std = top.n_first + 8 * cfg.tree.branching * (cfg.tree.l_star - 1)
-    comps_paper = args.paper_nstar // cfg.tree.branching ** (cfg.tree.l_star - 1) + 8 * cfg.tree.branching * 2
-    r_bp = r_b * comps_std / comps_paper
-    eff = args.jobs * 0.85  # two threads on a shared 2-core machine
-    for name, n, rb, rs in (("standard", grid.n_poses, r_b, r_s), ("paper", args.paper_poses, r_bp, r_sp)):
-        per_pose = 2 / r_e + 1 / rb + 1 / rs  # render+DT twice (b, c), beam (b), clustering (c)
-        t = n * per_pose / eff
-        print(
-            f"extrapolated {name} ({n:,.0f} poses): {per_pose * 1e6:.0f} us/pose/thread "
-            f"(render {2e6 / r_e:.0f}, beam {1e6 / rb:.0f}, cluster {1e6 / rs:.0f}) -> {t / 60:.1f} min on "
-            f"{args.jobs} threads (+ grid, top tree)"
-        )
-    n = args.paper_poses
-    leaves = args.paper_nstar * cfg.tree.branching ** (cfg.tree.levels - cfg.tree.l_star)
-    tree_bytes = n * (8 + 8 + 4) + leaves * 1.2 * (5 * 8 + 4 + 2 * 2 * 128)
-    print(
-        f"paper file estimate: {tree_bytes / 1e9:.2f} GB (per pose: leaf_pose_ids, leaf_of_pose int64, "
-        f"pose_distance f32; per node: links + <=128 int16 contour points; + the grid, < 0.1 GB)"
+        f"extrapolated {args.preset} build ({grid.n_poses:,} poses): {per_pose:.0f} us/pose/thread "
+        f"(render+DT 2 x {us_e:.0f}, beam {us_b:.0f}, clustering {us_s:.0f}) -> {t / 60:.1f} min on "
+        f"{args.jobs} threads, top tree and grid included"
     )
 
 

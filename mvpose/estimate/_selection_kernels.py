@@ -8,27 +8,75 @@ from numba.typed import Dict
 
 
 @njit(cache=True, nogil=True)
-def image_to_exemplar_chamfer(edge_xy, dts, dt_scale, slot, xs, ys, ax, ay, penalty, out):
+def _lower_bound(a, lo, hi, x):
+    """First index in [lo, hi) with a[i] >= x (a sorted ascending there), hi if none."""
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if a[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, nogil=True)
+def image_to_exemplar_chamfer(edge_x, row_start, dts, dt_scale, slot, xs, ys, ax, ay, penalty, order, out):
     """out[k] = mean over image edge points inside exemplar k's window of its DT (px).
 
-    edge_xy (E, 2) int32 image edge pixels (x, y); dts (U, h, w) uint8/float32
-    exemplar distance transforms in units of ``dt_scale`` px; slot (K,) the DT of
-    match k; (xs[k], ys[k]) the image position of exemplar pixel (ax, ay).
-    Matches whose window holds no edge point get ``penalty``.
+    The image edge pixels are given by rows (CSR): row y holds the columns
+    ``edge_x[row_start[y]:row_start[y + 1]]``, ascending (``np.nonzero`` order);
+    dts (U, h, w) uint8/float32 exemplar distance transforms in units of
+    ``dt_scale`` px; slot (K,) the DT of match k; (xs[k], ys[k]) the image
+    position of exemplar pixel (ax, ay).  Matches whose window holds no edge
+    point get ``penalty``.  ``order`` (K,) is the visiting order (matches of one
+    DT together keep that DT in cache; any permutation gives the same ``out``).
+
+    A window that holds every edge point (the usual case: the window is the
+    person's size, the edges are the person's) sums them through precomputed
+    linear offsets; otherwise only the window's rows are visited and, in each,
+    the run of columns found by binary search.  Either way the points are summed
+    in row-major order, as a scan over all edge points would, so the sums are the same.
     """
     h, w = dts.shape[1], dts.shape[2]
-    for k in range(xs.size):
+    n_rows = row_start.size - 1
+    n_e = edge_x.size
+    lin = np.empty(n_e, dtype=np.int64)  # y * w + x of every edge point
+    x_lo = 1 << 40
+    x_hi = -(1 << 40)
+    y_lo = n_rows
+    y_hi = -1
+    for y in range(n_rows):
+        for e in range(row_start[y], row_start[y + 1]):
+            lin[e] = y * w + edge_x[e]
+            x_lo = min(x_lo, edge_x[e])
+            x_hi = max(x_hi, edge_x[e])
+            y_lo = min(y_lo, y)
+            y_hi = max(y_hi, y)
+    for i in range(order.size):
+        k = order[i]
         s = 0.0
         n = 0
         dt = dts[slot[k]]
         ox = xs[k] - ax
         oy = ys[k] - ay
-        for e in range(edge_xy.shape[0]):
-            u = edge_xy[e, 0] - ox
-            v = edge_xy[e, 1] - oy
-            if 0 <= u < w and 0 <= v < h:
-                s += dt[v, u] * dt_scale
-                n += 1
+        if n_e > 0 and ox <= x_lo and x_hi < ox + w and oy <= y_lo and y_hi < oy + h:
+            flat = dt.ravel()
+            base = oy * w + ox
+            for e in range(n_e):
+                s += flat[lin[e] - base] * dt_scale
+            n = n_e
+        else:
+            for y in range(max(oy, 0), min(oy + h, n_rows)):
+                lo = row_start[y]
+                hi = row_start[y + 1]
+                if lo == hi:
+                    continue
+                a = _lower_bound(edge_x, lo, hi, ox)
+                b = _lower_bound(edge_x, a, hi, ox + w)
+                v = y - oy
+                for e in range(a, b):
+                    s += dt[v, edge_x[e] - ox] * dt_scale
+                n += b - a
         out[k] = s / n if n > 0 else penalty
 
 

@@ -130,6 +130,14 @@ def first_level_ancestor(tree) -> np.ndarray:
     return anc - int(tree.level_offsets[0])
 
 
+def edge_rows(edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The nonzero pixels of a 2D edge image by rows: (columns int32 in row-major order, row_start (H + 1,))."""
+    ys, xs = np.nonzero(edges)
+    row_start = np.zeros(edges.shape[0] + 1, dtype=np.int64)
+    np.cumsum(np.bincount(ys, minlength=edges.shape[0]), out=row_start[1:])
+    return np.ascontiguousarray(xs, dtype=np.int32), row_start
+
+
 def bidirectional_chamfer(match, features, leaf_dts: LeafDistanceTransforms, exemplar_size, stacked=None) -> np.ndarray:
     """(K,) O of §3.5 for the matches of one camera: mean of exemplar→image (O_L) and image→exemplar chamfer.
 
@@ -139,13 +147,13 @@ def bidirectional_chamfer(match, features, leaf_dts: LeafDistanceTransforms, exe
     if len(match) == 0:
         return np.zeros(0)
     dts, slot = leaf_dts.stack(match.node) if stacked is None else stacked
-    ys, xs = np.nonzero(features.edges)
-    edge_xy = np.ascontiguousarray(np.stack([xs, ys], axis=1).astype(np.int32))
+    edge_x, row_start = edge_rows(features.edges)
     w, h = (int(s) for s in exemplar_size)
     ax, ay = int(np.floor((w - 1) / 2.0)), int(np.floor((h - 1) / 2.0))
     back = np.empty(len(match))
     _k.image_to_exemplar_chamfer(
-        edge_xy,
+        edge_x,
+        row_start,
         dts,
         float(leaf_dts.dt_scale),
         slot,
@@ -154,6 +162,7 @@ def bidirectional_chamfer(match, features, leaf_dts: LeafDistanceTransforms, exe
         ax,
         ay,
         EMPTY_WINDOW_PENALTY_PX,
+        np.argsort(slot, kind="stable"),  # matches of one leaf together: its DT stays in cache
         back,
     )
     return 0.5 * (np.asarray(match.chamfer, np.float64) + back)

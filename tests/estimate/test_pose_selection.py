@@ -12,6 +12,7 @@ from mvpose.estimate.estimate_config import MatchingConfig
 from mvpose.estimate.hierarchical_matching import matcher_from_library
 from mvpose.estimate.pose_selection import (
     LeafDistanceTransforms,
+    edge_rows,
     first_level_ancestor,
     nms_pose_distance,
     select_poses,
@@ -47,18 +48,44 @@ def test_eq7_nms_equals_brute_force_greedy():
         np.testing.assert_array_equal(nms_pose_distance(kp, thr_cm, k), _greedy_nms(kp, thr_cm / 100, k))
 
 
-def test_image_to_exemplar_chamfer_matches_numpy():
+def _scan_chamfer(image, d, scale, slot, xs, ys, ax, ay, penalty):
+    """The plain form: every edge point of the image, row-major, tested against each window."""
+    ey, ex = np.nonzero(image)
+    h, w = d.shape[1:]
+    out = np.empty(xs.size)
+    for k in range(xs.size):
+        acc, n = 0.0, 0
+        for x, y in zip(ex, ey, strict=True):
+            u, v = x - (xs[k] - ax), y - (ys[k] - ay)
+            if 0 <= u < w and 0 <= v < h:
+                acc += float(d[slot[k]][v, u]) * scale
+                n += 1
+        out[k] = acc / n if n else penalty
+    return out
+
+
+def test_image_to_exemplar_chamfer_matches_a_scan_over_all_edges():
+    """The kernel equals the plain scan bit for bit, in any visiting order: windows past every image
+    border, empty windows, and windows holding every edge point (its linear-offset path)."""
     rng = np.random.default_rng(1)
     dts = rng.integers(0, 255, size=(3, 20, 24)).astype(np.uint8)
-    edges = rng.integers(0, 60, size=(50, 2)).astype(np.int32)
-    xs, ys, slot = np.array([10, 30, 200]), np.array([15, 5, 200]), np.array([0, 2, 1])
-    out = np.empty(3)
-    sk.image_to_exemplar_chamfer(edges, dts, 0.25, slot, xs, ys, 11, 9, 20.0, out)
-    for k in range(3):
-        u, v = edges[:, 0] - (xs[k] - 11), edges[:, 1] - (ys[k] - 9)
-        inside = (u >= 0) & (u < 24) & (v >= 0) & (v < 20)
-        want = dts[slot[k]][v[inside], u[inside]].mean() * 0.25 if inside.any() else 20.0
-        assert out[k] == pytest.approx(want)
+    scattered = np.zeros((60, 70), np.uint8)
+    scattered[rng.integers(0, 60, 400), rng.integers(0, 70, 400)] = 1
+    scattered[:, 69] = 1  # a full last column and row: windows cut by the border
+    scattered[59, :] = 1
+    compact = np.zeros((60, 70), np.uint8)  # a 10 x 10 patch: many 24 x 20 windows hold all of it
+    compact[20:30, 30:40] = rng.random((10, 10)) < 0.3
+    xs = np.concatenate([rng.integers(-30, 100, 300), [10, 200, 80], rng.integers(25, 45, 60)])
+    ys = np.concatenate([rng.integers(-30, 90, 300), [15, 200, 70], rng.integers(25, 40, 60)])
+    slot = rng.integers(0, 3, xs.size)
+    out = np.empty(xs.size)
+    for image in (scattered, compact):
+        edge_x, row_start = edge_rows(image)
+        for scale, d in ((0.25, dts), (0.3, dts.astype(np.float32) / 7)):
+            order = rng.permutation(xs.size)
+            sk.image_to_exemplar_chamfer(edge_x, row_start, d, scale, slot, xs, ys, 11, 9, 20.0, order, out)
+            np.testing.assert_array_equal(out, _scan_chamfer(image, d, scale, slot, xs, ys, 11, 9, 20.0))
+            assert np.sum(out == 20.0) >= 1  # some window is empty
 
 
 class _Features:
