@@ -91,7 +91,7 @@ def main() -> None:
     print(f"sub-tree clustering (sizes {sub_sizes}, {per_node} poses per node), 1 thread: {us_s:.0f} us per pose")
 
     per_pose = 2 * us_e + us_b + us_s  # render + DT in (b) and again in (c), beam (b), clustering (c)
-    eff = 0.9  # two nogil threads on two cores, measured 0.9-0.95 in full builds
+    eff = 0.9  # two nogil threads on two cores: the paper build reached 0.98 in phase (b), 190 % CPU overall
     t = grid.n_poses * per_pose * 1e-6 / (args.jobs * eff) + t_top + t_grid
     print(
         f"extrapolated {args.preset} build ({grid.n_poses:,} poses): {per_pose:.0f} us/pose/thread "
