@@ -109,14 +109,14 @@ def reassign(off, lin, dts, scale, empty, members, medoids, labels, candidates, 
 
 
 @njit(cache=True, nogil=True)
-def _minimax_cost(off, lin, dts, scale, empty, members, order, lo, hi, cand, stop_at, stop_above):
-    """max over the cluster's members of the distance to ``cand``, abandoned (returns a value >= the
-    limit) once it reaches ``stop_at`` or exceeds ``stop_above``."""
+def _minimax_cost(off, lin, dts, scale, empty, members, cluster, cand, stop_at, stop_above):
+    """max over the ``cluster`` members (positions into members) of the distance to ``cand``, abandoned
+    (returns a value >= the limit) once it reaches ``stop_at`` or exceeds ``stop_above``."""
     cost = 0.0
     bound = min(stop_at, stop_above)
-    for j in range(lo, hi):
+    for j in range(cluster.shape[0]):
         # member's points in the candidate's DT first (read once for all members)
-        d = _sym(off, lin, dts, scale, empty, members[order[j]], members[cand], bound)
+        d = _sym(off, lin, dts, scale, empty, members[cluster[j]], members[cand], bound)
         if d > cost:
             cost = d
             if cost >= stop_at or cost > stop_above:
@@ -125,15 +125,15 @@ def _minimax_cost(off, lin, dts, scale, empty, members, order, lo, hi, cand, sto
 
 
 @njit(cache=True, nogil=True)
-def _minimax_search(off, lin, dts, scale, empty, members, order, lo, hi, candidates, n_try, limit):
-    """First of the n_try evenly spaced ``candidates`` with the least minimax cost not above ``limit``
-    (-1, inf when none): (position into members, cost)."""
-    m = hi - lo
+def _minimax_search(off, lin, dts, scale, empty, members, cluster, candidates, n_try, limit):
+    """First of the n_try evenly spaced ``candidates`` with the least minimax cost over ``cluster``
+    not above ``limit`` (-1, inf when none): (position into members, cost)."""
+    m = candidates.shape[0]
     best = -1
     best_cost = np.inf
     for t in range(n_try):
         cand = candidates[(t * m) // n_try]
-        cost = _minimax_cost(off, lin, dts, scale, empty, members, order, lo, hi, cand, best_cost, limit)
+        cost = _minimax_cost(off, lin, dts, scale, empty, members, cluster, cand, best_cost, limit)
         if cost < best_cost and cost <= limit:
             best_cost = cost
             best = cand
@@ -168,19 +168,15 @@ def update_medoids(
         best = -1
         best_cost = np.inf
         if minimax:
-            seg = order[lo:hi].copy()
-            far = seg[np.argsort(-dist[seg], kind="mergesort")]
-            order[lo:hi] = far
+            seg = order[lo:hi]
+            far = seg[np.argsort(-dist[seg], kind="mergesort")]  # the members, farthest first
             cur = medoids_out[c]
             # the current medoid's own cost: no candidate above it can win (when it is not among the
             # candidates, none may reach it: then the plain search below runs)
-            limit = _minimax_cost(off, lin, dts, scale, empty, members, order, lo, hi, cur, np.inf, np.inf)
-            best, best_cost = _minimax_search(off, lin, dts, scale, empty, members, order, lo, hi, seg, n_try, limit)
+            limit = _minimax_cost(off, lin, dts, scale, empty, members, far, cur, np.inf, np.inf)
+            best, best_cost = _minimax_search(off, lin, dts, scale, empty, members, far, seg, n_try, limit)
             if best < 0:
-                best, best_cost = _minimax_search(
-                    off, lin, dts, scale, empty, members, order, lo, hi, seg, n_try, np.inf
-                )
-            order[lo:hi] = seg
+                best, best_cost = _minimax_search(off, lin, dts, scale, empty, members, far, seg, n_try, np.inf)
         else:
             for t in range(n_try):
                 cand = order[lo + (t * m) // n_try]
