@@ -12,43 +12,67 @@ from numba import njit, prange
 HALF_PI = 0.5 * np.pi
 
 
-@njit(cache=True, nogil=True)
-def _rx(a):
+# The 3×3 algebra is written out with scalar loops into caller-owned scratch: numba's ``@`` on tiny
+# matrices calls BLAS and every helper used to allocate, which made one pose cost about 5 µs.
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _rot(axis, a, out):
+    """out (3,3) = rotation by ``a`` rad about the x (0), y (1) or z (2) axis."""
     c, s = np.cos(a), np.sin(a)
-    r = np.zeros((3, 3))
-    r[0, 0] = 1.0
-    r[1, 1] = c
-    r[1, 2] = -s
-    r[2, 1] = s
-    r[2, 2] = c
-    return r
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = 0.0
+    if axis == 0:
+        out[0, 0] = 1.0
+        out[1, 1] = c
+        out[1, 2] = -s
+        out[2, 1] = s
+        out[2, 2] = c
+    elif axis == 1:
+        out[1, 1] = 1.0
+        out[0, 0] = c
+        out[0, 2] = s
+        out[2, 0] = -s
+        out[2, 2] = c
+    else:
+        out[2, 2] = 1.0
+        out[0, 0] = c
+        out[0, 1] = -s
+        out[1, 0] = s
+        out[1, 1] = c
 
 
-@njit(cache=True, nogil=True)
-def _ry(a):
-    c, s = np.cos(a), np.sin(a)
-    r = np.zeros((3, 3))
-    r[1, 1] = 1.0
-    r[0, 0] = c
-    r[0, 2] = s
-    r[2, 0] = -s
-    r[2, 2] = c
-    return r
+@njit(cache=True, nogil=True, inline="always")
+def _matmul(a, b, out):
+    """out (3,3) = a @ b (``out`` must not alias ``a`` or ``b``)."""
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
 
 
-@njit(cache=True, nogil=True)
-def _rz(a):
-    c, s = np.cos(a), np.sin(a)
-    r = np.zeros((3, 3))
-    r[2, 2] = 1.0
-    r[0, 0] = c
-    r[0, 1] = -s
-    r[1, 0] = s
-    r[1, 1] = c
-    return r
+@njit(cache=True, nogil=True, inline="always")
+def _rotate_into(a, axis, angle, tmp, out):
+    """out = a @ R_axis(angle)."""
+    _rot(axis, angle, tmp)
+    _matmul(a, tmp, out)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
+def _column(m, j, scale, out):
+    """out (3,) = scale · m[:, j] (m @ e_j)."""
+    for i in range(3):
+        out[i] = scale * m[i, j]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _affine(origin, m, v, out):
+    """out (3,) = origin + m @ v."""
+    for i in range(3):
+        out[i] = origin[i] + m[i, 0] * v[0] + m[i, 1] * v[1] + m[i, 2] * v[2]
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _set_transform(out, rot, origin, centre):
     """out (4,4) = [rot | origin + rot @ centre]."""
     for i in range(3):
@@ -62,38 +86,80 @@ def _set_transform(out, rot, origin, centre):
 
 
 @njit(cache=True, nogil=True)
-def _arm(pose, side, rt, origin, centres, limb_lengths, part0, dof0, transforms, keypoints, kp0, axes, pivots):
-    """One arm. side = +1 (left) or -1 (right, the mirror image y -> -y)."""
-    phi = pose[dof0]
-    theta = pose[dof0 + 1]
-    psi = pose[dof0 + 2]
-    elbow = pose[dof0 + 3]
+def _arm(pose, side, rt, origin, centres, limb_lengths, part0, dof0, transforms, keypoints, kp0, axes, pivots, m3):
+    """One arm. side = +1 (left) or -1 (right, the mirror image y -> -y); ``m3`` (5,3,3) scratch."""
+    tmp, a, b, rs, re = m3[0], m3[1], m3[2], m3[3], m3[4]
     # Left: R_s = Rz(-phi) Rx(theta) Rz(psi); right: mirrored, Rz(phi) Rx(-theta) Rz(-psi).
-    a = rt @ _rz(-side * phi)
-    b = a @ _rx(side * theta)
-    rs = b @ _rz(side * psi)
-    ez = np.array([0.0, 0.0, 1.0])
-    ex = np.array([1.0, 0.0, 0.0])
-    ey = np.array([0.0, 1.0, 0.0])
-    axes[dof0] = -side * (rt @ ez)
-    axes[dof0 + 1] = side * (a @ ex)
-    axes[dof0 + 2] = side * (b @ ez)
+    _rotate_into(rt, 2, -side * pose[dof0], tmp, a)
+    _rotate_into(a, 0, side * pose[dof0 + 1], tmp, b)
+    _rotate_into(b, 2, side * pose[dof0 + 2], tmp, rs)
+    _column(rt, 2, -side, axes[dof0])
+    _column(a, 0, side, axes[dof0 + 1])
+    _column(b, 2, side, axes[dof0 + 2])
     for j in range(3):
         pivots[dof0 + j] = origin
     keypoints[kp0] = origin
     _set_transform(transforms[part0], rs, origin, centres[part0])
     # Elbow: flexion about the upper arm's -y axis bends the forearm towards +x.
-    down_upper = np.array([0.0, 0.0, -limb_lengths[0]])
-    elbow_pos = origin + rs @ down_upper
-    re = rs @ _ry(-elbow)
-    axes[dof0 + 3] = -(rs @ ey)
+    elbow_pos = keypoints[kp0 + 1]
+    for i in range(3):
+        elbow_pos[i] = origin[i] - rs[i, 2] * limb_lengths[0]
+    _rotate_into(rs, 1, -pose[dof0 + 3], tmp, re)
+    _column(rs, 1, -1.0, axes[dof0 + 3])
     pivots[dof0 + 3] = elbow_pos
-    keypoints[kp0 + 1] = elbow_pos
     _set_transform(transforms[part0 + 1], re, elbow_pos, centres[part0 + 1])
-    down_lower = np.array([0.0, 0.0, -limb_lengths[1]])
-    wrist = elbow_pos + re @ down_lower
-    keypoints[kp0 + 2] = wrist
+    wrist = keypoints[kp0 + 2]
+    for i in range(3):
+        wrist[i] = elbow_pos[i] - re[i, 2] * limb_lengths[1]
     _set_transform(transforms[part0 + 2], re, wrist, centres[part0 + 2])
+
+
+@njit(cache=True, nogil=True)
+def forward_kinematics_into(
+    pose, root, centres, joint_offsets, limb_lengths, transforms, keypoints, axes, pivots, m3, v3
+):
+    """:func:`forward_kinematics_one` with caller-owned scratch ``m3`` (5,3,3) and ``v3`` (3,3): no allocation."""
+    tmp, a, b, rt = m3[0], m3[1], m3[2], m3[3]
+    # Torso: R_t = Rz(psi_t) Ry(theta_t - 90deg) Rx(phi_t - 90deg); upright at (90, 90).
+    _rot(2, pose[2], a)
+    _rotate_into(a, 1, pose[1] - HALF_PI, tmp, b)
+    _rotate_into(b, 0, pose[0] - HALF_PI, tmp, rt)
+    for i in range(3):
+        axes[2, i] = 0.0
+    axes[2, 2] = 1.0
+    _column(a, 1, 1.0, axes[1])
+    _column(b, 0, 1.0, axes[0])
+    for j in range(3):
+        pivots[j] = root
+    _set_transform(transforms[0], rt, root, centres[0])
+    keypoints[0] = root
+    # Neck: rigid on the torso.
+    neck_base = v3[0]
+    _affine(root, rt, joint_offsets[0], neck_base)
+    _set_transform(transforms[1], rt, neck_base, centres[1])
+    # Head: R_h = R_t Rz(psi_h) Ry(-phi_h) about the head pivot (phi_h < 0 looks down).
+    head_pivot = pivots[3]
+    _affine(root, rt, joint_offsets[1], head_pivot)
+    pivots[4] = head_pivot
+    ha, rh = m3[1], m3[2]  # a and b are no longer needed
+    _rotate_into(rt, 2, pose[4], tmp, ha)
+    _rotate_into(ha, 1, -pose[3], tmp, rh)
+    _column(rt, 2, 1.0, axes[4])
+    _column(ha, 1, -1.0, axes[3])
+    _set_transform(transforms[2], rh, head_pivot, centres[2])
+    for i in range(3):
+        keypoints[1, i] = transforms[2, i, 3]
+    # Arms (the torso rotation moves out of the scratch the arms use).
+    rt_keep = v3  # (3,3): v3 rows are free again once the neck is placed
+    for i in range(3):
+        for j in range(3):
+            rt_keep[i, j] = rt[i, j]
+    l_sh = keypoints[2]
+    r_sh = keypoints[5]
+    _affine(root, rt_keep, joint_offsets[2], l_sh)
+    _affine(root, rt_keep, joint_offsets[3], r_sh)
+    _arm(pose, 1.0, rt_keep, l_sh, centres, limb_lengths, 3, 5, transforms, keypoints, 2, axes, pivots, m3)
+    _arm(pose, -1.0, rt_keep, r_sh, centres, limb_lengths, 6, 9, transforms, keypoints, 5, axes, pivots, m3)
 
 
 @njit(cache=True, nogil=True)
@@ -102,73 +168,56 @@ def forward_kinematics_one(pose, root, centres, joint_offsets, limb_lengths, tra
 
     transforms (P,4,4): superquadric-local -> world; keypoints (8,3); axes/pivots (13,3).
     """
-    # Torso: R_t = Rz(psi_t) Ry(theta_t - 90deg) Rx(phi_t - 90deg); upright at (90, 90).
-    a = _rz(pose[2])
-    b = a @ _ry(pose[1] - HALF_PI)
-    rt = b @ _rx(pose[0] - HALF_PI)
-    ez = np.array([0.0, 0.0, 1.0])
-    ex = np.array([1.0, 0.0, 0.0])
-    ey = np.array([0.0, 1.0, 0.0])
-    axes[2] = ez
-    axes[1] = a @ ey
-    axes[0] = b @ ex
-    for j in range(3):
-        pivots[j] = root
-    _set_transform(transforms[0], rt, root, centres[0])
-    keypoints[0] = root
-    # Neck: rigid on the torso.
-    neck_base = root + rt @ joint_offsets[0]
-    _set_transform(transforms[1], rt, neck_base, centres[1])
-    # Head: R_h = R_t Rz(psi_h) Ry(-phi_h) about the head pivot (phi_h < 0 looks down).
-    head_pivot = root + rt @ joint_offsets[1]
-    ha = rt @ _rz(pose[4])
-    rh = ha @ _ry(-pose[3])
-    axes[4] = rt @ ez
-    axes[3] = -(ha @ ey)
-    pivots[3] = head_pivot
-    pivots[4] = head_pivot
-    _set_transform(transforms[2], rh, head_pivot, centres[2])
-    for i in range(3):
-        keypoints[1, i] = transforms[2, i, 3]
-    # Arms.
-    l_sh = root + rt @ joint_offsets[2]
-    r_sh = root + rt @ joint_offsets[3]
-    _arm(pose, 1.0, rt, l_sh, centres, limb_lengths, 3, 5, transforms, keypoints, 2, axes, pivots)
-    _arm(pose, -1.0, rt, r_sh, centres, limb_lengths, 6, 9, transforms, keypoints, 5, axes, pivots)
+    forward_kinematics_into(
+        pose, root, centres, joint_offsets, limb_lengths, transforms, keypoints, axes, pivots,
+        np.empty((5, 3, 3)), np.empty((3, 3)),
+    )  # fmt: skip
+
+
+#: Poses per task of the parallel batch kernels (the scratch is allocated once per task).
+_CHUNK = 256
 
 
 @njit(cache=True, nogil=True, parallel=True)
 def forward_kinematics_batch(poses, roots, centres, joint_offsets, limb_lengths, transforms, keypoints, axes, pivots):
     """Batch of N poses; each iteration writes only its own slice."""
-    for n in prange(poses.shape[0]):
-        forward_kinematics_one(
-            poses[n],
-            roots[n],
-            centres,
-            joint_offsets,
-            limb_lengths,
-            transforms[n],
-            keypoints[n],
-            axes[n],
-            pivots[n],
-        )
+    n = poses.shape[0]
+    for c in prange((n + _CHUNK - 1) // _CHUNK):
+        m3 = np.empty((5, 3, 3))
+        v3 = np.empty((3, 3))
+        for k in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
+            forward_kinematics_into(
+                poses[k], roots[k], centres, joint_offsets, limb_lengths,
+                transforms[k], keypoints[k], axes[k], pivots[k], m3, v3,
+            )  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
 def forward_kinematics_serial(poses, roots, centres, joint_offsets, limb_lengths, transforms, keypoints, axes, pivots):
     """As :func:`forward_kinematics_batch` on one thread (no thread-pool start-up for small N)."""
+    m3 = np.empty((5, 3, 3))
+    v3 = np.empty((3, 3))
     for n in range(poses.shape[0]):
-        forward_kinematics_one(
-            poses[n],
-            roots[n],
-            centres,
-            joint_offsets,
-            limb_lengths,
-            transforms[n],
-            keypoints[n],
-            axes[n],
-            pivots[n],
-        )
+        forward_kinematics_into(
+            poses[n], roots[n], centres, joint_offsets, limb_lengths,
+            transforms[n], keypoints[n], axes[n], pivots[n], m3, v3,
+        )  # fmt: skip
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def keypoints_batch(poses, roots, centres, joint_offsets, limb_lengths, n_parts, keypoints):
+    """Only the keypoints (N, 8, 3) of N poses: the transforms and joint axes stay in per-task scratch."""
+    n = poses.shape[0]
+    for c in prange((n + _CHUNK - 1) // _CHUNK):
+        m3 = np.empty((5, 3, 3))
+        v3 = np.empty((3, 3))
+        transforms = np.empty((n_parts, 4, 4))
+        axes = np.empty((13, 3))
+        pivots = np.empty((13, 3))
+        for k in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
+            forward_kinematics_into(
+                poses[k], roots[k], centres, joint_offsets, limb_lengths, transforms, keypoints[k], axes, pivots, m3, v3
+            )
 
 
 @njit(cache=True, nogil=True)

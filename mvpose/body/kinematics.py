@@ -90,7 +90,13 @@ def forward_kinematics(model: BodyModel, poses, roots) -> ForwardKinematics:
 
 def keypoints(model: BodyModel, poses, roots) -> np.ndarray:
     """(N, 8, 3) keypoints B (torso centre, head centre, shoulders, elbows, wrists), metres."""
-    return forward_kinematics(model, poses, roots).keypoints
+    p, r = as_pose_batch(poses, roots)
+    if p.shape[0] < PARALLEL_MIN_POSES:
+        return forward_kinematics(model, p, r).keypoints
+    out = np.empty((p.shape[0], 8, 3))
+    # Same arithmetic as forward_kinematics, without writing the (N, P, 4, 4) transforms out.
+    _k.keypoints_batch(p, r, model.part_centres, model.joint_offsets, model.limb_lengths, model.n_parts, out)
+    return out
 
 
 def transform_points(part_transforms: np.ndarray, parts, local_points) -> np.ndarray:

@@ -44,6 +44,26 @@ def pad_distance_transform(dt, pad, stride, penalty, out):
             out[row + x] = dt[y, x]
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _inside(x0, y0, n, pad, box, stride, rows):
+    """True when node n anchored at (x0, y0) lies inside the padded buffer (no bounds test needed)."""
+    return (
+        x0 + pad + box[n, 0] >= 0
+        and x0 + pad + box[n, 1] < stride
+        and y0 + pad + box[n, 2] >= 0
+        and y0 + pad + box[n, 3] < rows
+    )
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _run_inside(nodes, xs, ys, k, count, n, pad, box, stride, rows):
+    """True when candidates k … k + count - 1 are all node n and inside the padded buffer."""
+    for i in range(count):
+        if nodes[k + i] != n or not _inside(xs[k + i], ys[k + i], n, pad, box, stride, rows):
+            return False
+    return True
+
+
 @njit(cache=True, nogil=True)
 def chamfer_candidates_padded(dt, padded, pad, stride, lin, box, offsets, points, nodes, xs, ys, penalty, out):
     """out[k] = mean over node k's contour offsets of dt[ys[k] + dy, xs[k] + dx] (px), via a padded DT.
@@ -55,30 +75,93 @@ def chamfer_candidates_padded(dt, padded, pad, stride, lin, box, offsets, points
     (min dx, max dx, min dy, max dy).  A candidate whose exemplar lies inside the buffer sums
     ``padded[base + lin[p]]`` (the border holds ``penalty``, so the sums are identical); one that
     reaches past it takes the bounds-checked :func:`sum_checked`.
+
+    Runs of eight (then four) candidates of one node are summed side by side: each sum still adds its
+    points in contour order (the same float result), but independent additions hide the latency of
+    one chain and the DT reads overlap (the candidates come grouped by node from the traversal).
     """
     rows = dt.shape[0] + 2 * pad
-    for k in range(nodes.size):
+    n_cand = nodes.size
+    k = 0
+    while k < n_cand:
         n = nodes[k]
         a = offsets[n]
         b = offsets[n + 1]
         if b <= a:
             out[k] = penalty
+            k += 1
+            continue
+        if k + 7 < n_cand and nodes[k + 7] == n and _run_inside(nodes, xs, ys, k, 8, n, pad, box, stride, rows):
+            b0 = (ys[k] + pad) * stride + xs[k] + pad
+            b1 = (ys[k + 1] + pad) * stride + xs[k + 1] + pad
+            b2 = (ys[k + 2] + pad) * stride + xs[k + 2] + pad
+            b3 = (ys[k + 3] + pad) * stride + xs[k + 3] + pad
+            b4 = (ys[k + 4] + pad) * stride + xs[k + 4] + pad
+            b5 = (ys[k + 5] + pad) * stride + xs[k + 5] + pad
+            b6 = (ys[k + 6] + pad) * stride + xs[k + 6] + pad
+            b7 = (ys[k + 7] + pad) * stride + xs[k + 7] + pad
+            s0 = 0.0
+            s1 = 0.0
+            s2 = 0.0
+            s3 = 0.0
+            s4 = 0.0
+            s5 = 0.0
+            s6 = 0.0
+            s7 = 0.0
+            for p in range(a, b):
+                q = lin[p]
+                s0 += padded[b0 + q]
+                s1 += padded[b1 + q]
+                s2 += padded[b2 + q]
+                s3 += padded[b3 + q]
+                s4 += padded[b4 + q]
+                s5 += padded[b5 + q]
+                s6 += padded[b6 + q]
+                s7 += padded[b7 + q]
+            m = b - a
+            out[k] = s0 / m
+            out[k + 1] = s1 / m
+            out[k + 2] = s2 / m
+            out[k + 3] = s3 / m
+            out[k + 4] = s4 / m
+            out[k + 5] = s5 / m
+            out[k + 6] = s6 / m
+            out[k + 7] = s7 / m
+            k += 8
+            continue
+        if k + 3 < n_cand and nodes[k + 3] == n and _run_inside(nodes, xs, ys, k, 4, n, pad, box, stride, rows):
+            b0 = (ys[k] + pad) * stride + xs[k] + pad
+            b1 = (ys[k + 1] + pad) * stride + xs[k + 1] + pad
+            b2 = (ys[k + 2] + pad) * stride + xs[k + 2] + pad
+            b3 = (ys[k + 3] + pad) * stride + xs[k + 3] + pad
+            s0 = 0.0
+            s1 = 0.0
+            s2 = 0.0
+            s3 = 0.0
+            for p in range(a, b):
+                q = lin[p]
+                s0 += padded[b0 + q]
+                s1 += padded[b1 + q]
+                s2 += padded[b2 + q]
+                s3 += padded[b3 + q]
+            m = b - a
+            out[k] = s0 / m
+            out[k + 1] = s1 / m
+            out[k + 2] = s2 / m
+            out[k + 3] = s3 / m
+            k += 4
             continue
         x0 = xs[k]
         y0 = ys[k]
         s = 0.0
-        if (
-            x0 + pad + box[n, 0] >= 0
-            and x0 + pad + box[n, 1] < stride
-            and y0 + pad + box[n, 2] >= 0
-            and y0 + pad + box[n, 3] < rows
-        ):
+        if _inside(x0, y0, n, pad, box, stride, rows):
             base = (y0 + pad) * stride + x0 + pad
             for p in range(a, b):
                 s += padded[base + lin[p]]
         else:
             s = sum_checked(dt, points, a, b, x0, y0, penalty, np.inf)
         out[k] = s / (b - a)
+        k += 1
 
 
 @njit(cache=True, nogil=True)
@@ -259,4 +342,56 @@ def suppress_per_node(order, nodes, xs, ys, radius, keep):
             if ok:
                 kept[n_kept] = k
                 n_kept += 1
+        start = stop
+
+
+@njit(cache=True, nogil=True)
+def suppress_per_node_stamped(order, nodes, xs, ys, radius, keep):
+    """:func:`suppress_per_node` for integer locations, in time linear in the candidates.
+
+    Each kept candidate stamps the (2r + 1)² pixels around it (r = floor(radius)) with its node
+    group's number in an image of the candidates' extent; a later candidate of the group is dropped
+    when its own pixel carries the stamp.  For integer x, y, |dx| <= radius exactly when the pixel lies
+    in that square, so the decisions are those of the pairwise test.
+    """
+    n = order.size
+    if n == 0:
+        return
+    if radius < 0.0:
+        for k in range(n):
+            keep[k] = True
+        return
+    r = int(np.floor(radius))
+    x_lo = xs[0]
+    x_hi = xs[0]
+    y_lo = ys[0]
+    y_hi = ys[0]
+    for k in range(n):
+        x_lo = min(x_lo, xs[k])
+        x_hi = max(x_hi, xs[k])
+        y_lo = min(y_lo, ys[k])
+        y_hi = max(y_hi, ys[k])
+    # Squares are clipped to the extent: pixels outside it hold no candidate.
+    w = x_hi - x_lo + 1
+    h = y_hi - y_lo + 1
+    stamp = np.zeros((h, w), np.int64)
+    group = 0
+    start = 0
+    while start < n:
+        node = nodes[order[start]]
+        group += 1
+        stop = start
+        while stop < n and nodes[order[stop]] == node:
+            stop += 1
+        for a in range(start, stop):
+            k = order[a]
+            x = xs[k] - x_lo
+            y = ys[k] - y_lo
+            if stamp[y, x] == group:
+                keep[k] = False
+                continue
+            keep[k] = True
+            for yy in range(max(0, y - r), min(h, y + r + 1)):
+                for xx in range(max(0, x - r), min(w, x + r + 1)):
+                    stamp[yy, xx] = group
         start = stop

@@ -411,7 +411,8 @@ def non_maximum_suppression(nodes, xs, ys, score, radius_px: float) -> np.ndarra
     if not _k.order_within_nodes(nodes, score, order):
         order = np.ascontiguousarray(np.lexsort((-score, nodes)), dtype=np.int64)
     keep = np.zeros(nodes.size, dtype=np.bool_)
-    _k.suppress_per_node(
+    # Pixel locations: stamping the suppressed squares is linear in the candidates (same decisions).
+    _k.suppress_per_node_stamped(
         order, nodes, np.ascontiguousarray(xs, dtype=np.int64), np.ascontiguousarray(ys, dtype=np.int64),
         float(radius_px), keep,
     )  # fmt: skip

@@ -68,6 +68,25 @@ def _arm_cost(arm_vals, q, out):
         out[a] = s
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _next_smallest(dl, used):
+    """Index of the smallest ``dl`` not yet used (the lowest index on ties), marked used; -1 when none is left."""
+    best = np.inf
+    k = -1
+    for a in range(dl.size):
+        if not used[a] and dl[a] < best:
+            best = dl[a]
+            k = a
+    if k < 0:
+        for a in range(dl.size):  # only inf costs are left
+            if not used[a]:
+                k = a
+                break
+    if k >= 0:
+        used[k] = True
+    return k
+
+
 @njit(cache=True, nogil=True, parallel=True)
 def nearest_pair_kernel(arm_vals, head_vals, q_head, q_left, q_right, pair_key, head_offset, row_ptr, out):
     """Nearest allowable (head, left, right) triple per query, by squared angle distance.
@@ -77,29 +96,41 @@ def nearest_pair_kernel(arm_vals, head_vals, q_head, q_left, q_right, pair_key, 
     head_offset[h]:head_offset[h+1]; row_ptr (H, A + 1) start of left combo l
     inside head h's segment.  out (M,) int64: the pair index p (global over
     all heads), -1 when the grid is empty.  Branch and bound over left combos
-    in increasing cost: cost >= d_head + d_left + min_r d_right.
+    in increasing cost: cost >= d_head + d_left + min_r d_right.  The left
+    combos are put in that order lazily (the bound usually stops after a few),
+    equal costs in index order; of equal total costs the first one found wins.
     """
     n_arm = arm_vals.shape[0]
     n_head = head_vals.shape[0]
     for m in prange(q_head.shape[0]):
         dl = np.empty(n_arm)
         dr = np.empty(n_arm)
+        order = np.empty(n_arm, np.int64)
+        used = np.zeros(n_arm, np.bool_)
         _arm_cost(arm_vals, q_left[m], dl)
         _arm_cost(arm_vals, q_right[m], dr)
-        order = np.argsort(dl)
+        n_sorted = 0
         dr_min = np.inf
         for a in range(n_arm):
             if dr[a] < dr_min:
                 dr_min = dr[a]
         best = np.inf
         best_p = -1
+        if n_arm > 0:
+            order[0] = _next_smallest(dl, used)
+            n_sorted = 1
         for h in range(n_head):
+            if n_arm == 0:
+                break
             d0 = head_vals[h, 0] - q_head[m, 0]
             d1 = head_vals[h, 1] - q_head[m, 1]
             dh = d0 * d0 + d1 * d1
             if dh + dl[order[0]] + dr_min >= best:
                 continue
             for oi in range(n_arm):
+                if oi == n_sorted:
+                    order[oi] = _next_smallest(dl, used)
+                    n_sorted += 1
                 ll = order[oi]
                 base = dh + dl[ll]
                 if base + dr_min >= best:

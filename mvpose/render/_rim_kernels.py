@@ -8,14 +8,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from mvpose.body._superquadric_kernels import inside_outside_scalar
+from mvpose.body._superquadric_kernels import inside_outside_fast
 
 _INV_PHI = 0.6180339887498949
 
 
 @njit(cache=True, nogil=True)
 def _F(params, q, x, y, z):
-    return inside_outside_scalar(
+    return inside_outside_fast(
         params[q, 0],
         params[q, 1],
         params[q, 2],
@@ -202,6 +202,9 @@ def rim_vertices_kernel(
     d = np.empty(3)
     w = np.empty(3)
     count = 0
+    # Neighbouring rim vertices are mostly hidden by the same part: test the last occluder first.
+    # Whether a vertex is hidden does not depend on the order the parts are tested in.
+    last = -1
     for p in range(n_parts):
         for k in range(offsets[p], offsets[p + 1]):
             if not keep_out[k]:
@@ -216,7 +219,15 @@ def rim_vertices_kernel(
                 for j in range(3):
                     w[j] = view_dir[j]
             hidden = False
-            for q in range(n_parts):
+            for qi in range(-1, n_parts):
+                if qi < 0:
+                    q = last
+                    if q < 0:
+                        continue
+                else:
+                    q = qi
+                    if q == last:
+                        continue
                 if q == p:
                     continue
                 # bounding sphere of q (radius of its box corner) against the point and the line
@@ -244,9 +255,11 @@ def rim_vertices_kernel(
                     and _F(params, q, o[0], o[1], o[2]) < 1.0
                 ):
                     hidden = True
+                    last = q
                     break
                 if silhouette_only and line_enters_part(params, q, o, d, box_lo[q], box_hi[q], n_samples, n_refine):
                     hidden = True
+                    last = q
                     break
             if hidden:
                 keep_out[k] = False

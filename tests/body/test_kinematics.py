@@ -5,6 +5,7 @@ from mvpose.body.body_model import KEYPOINT_PART
 from mvpose.body.kinematics import (
     forward_kinematics,
     keypoint_jacobians,
+    keypoints,
     point_jacobians,
     transform_points,
 )
@@ -18,6 +19,19 @@ def test_forward_kinematics_matches_scipy_rotation_chains(body, random_poses):
         parts, kps = naive_forward_kinematics(body, poses[n], roots[n])
         assert_allclose(fk.part_transforms[n], parts, atol=1e-12)
         assert_allclose(fk.keypoints[n], kps, atol=1e-12)
+
+
+def test_keypoints_of_large_batches_equal_the_full_forward_kinematics(body):
+    """keypoints() of many poses runs a kernel that keeps the transforms in scratch: the same numbers,
+    on the serial and the parallel path, and against the independent rotation chains."""
+    rng = np.random.default_rng(3)
+    poses = rng.uniform(-np.pi, np.pi, (1000, 13))
+    roots = rng.uniform(-2, 2, (1000, 3))
+    fk = forward_kinematics(body, poses, roots)
+    np.testing.assert_array_equal(keypoints(body, poses, roots), fk.keypoints)
+    np.testing.assert_array_equal(keypoints(body, poses[:7], roots[:7]), fk.keypoints[:7])
+    for n in range(0, 1000, 97):
+        assert_allclose(fk.keypoints[n], naive_forward_kinematics(body, poses[n], roots[n])[1], atol=1e-12)
 
 
 def test_rotations_are_proper(body, random_poses):

@@ -51,6 +51,18 @@ def test_surface_points_satisfy_inside_outside(params):
     assert_allclose(inside_outside_naive(params, pts), f, rtol=1e-12)
 
 
+@pytest.mark.parametrize("params", [*PARAMS, (0.05, 0.05, 0.16, 0.6, 1.0, 0.15, 0.15), (0.05, 0.055, 0.06, 1, 1, 0, 0)])
+def test_fast_inside_outside_equals_the_plain_one_to_rounding(params):
+    """The rim's F (x**2 as x*x, x**1 as x) against the plain kernel (itself tested against the naive formula)."""
+    from mvpose.body._superquadric_kernels import inside_outside_fast, inside_outside_scalar
+
+    rng = np.random.default_rng(4)
+    pts = rng.uniform(-0.4, 0.4, (3000, 3))
+    fast = np.array([inside_outside_fast(*params, *p) for p in pts])
+    plain = np.array([inside_outside_scalar(*params, *p) for p in pts])
+    assert_allclose(fast, plain, rtol=1e-14)
+
+
 def test_ellipsoid_closed_form():
     a1, a2, a3 = 0.1, 0.2, 0.3
     rng = np.random.default_rng(2)

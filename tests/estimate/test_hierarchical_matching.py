@@ -130,6 +130,30 @@ def test_unique_children_equal_expanding_then_deduplicating(tiny):
         assert got[0].size < cn.size  # there were repeats to drop
 
 
+def test_padded_chamfer_on_runs_of_one_node_is_bit_identical_to_a_sequential_sum(tiny):
+    """Candidates grouped by node (as the traversal gives them) take the side-by-side sums of 8 and 4;
+    each must equal its own in-order float64 sum exactly, also where a run mixes anchors past the border."""
+    _, _, m = tiny
+    rng = np.random.default_rng(21)
+    dt = rng.uniform(0, 10, (70, 90)).astype(np.float32)
+    has = np.flatnonzero(np.diff(m.contours.offsets) > 0)
+    runs = rng.integers(1, 20, 60)  # run lengths 1 … 19: the 8-, 4- and 1-wide paths and their tails
+    nodes = np.repeat(rng.choice(has, runs.size), runs)
+    n = nodes.size
+    xs = rng.integers(-20, 110, n)
+    ys = rng.integers(-20, 90, n)
+    far = rng.random(n) < 0.05  # a few anchors past the pad break runs into the checked path
+    xs[far] += 500
+    got = m.chamfer(dt, nodes, xs, ys)
+    c, pen = m.contours, m.outside_penalty_px
+    for k in range(n):
+        p = c.points[c.offsets[nodes[k]] : c.offsets[nodes[k] + 1]] + np.array([xs[k], ys[k]])
+        s = 0.0
+        for x, y in p.tolist():
+            s += float(dt[y, x]) if 0 <= x < 90 and 0 <= y < 70 else pen
+        assert got[k] == s / len(p), k
+
+
 def test_order_within_nodes_equals_lexsort_and_detects_ungrouped_input():
     rng = np.random.default_rng(13)
     out = np.empty(3000, np.int64)
@@ -204,12 +228,21 @@ def test_nms_against_brute_force():
     nodes = rng.integers(0, 3, 200)
     xs, ys = rng.integers(0, 15, 200), rng.integers(0, 15, 200)
     score = rng.uniform(size=200)
-    keep = set(non_maximum_suppression(nodes, xs, ys, score, 2.0).tolist())
-    expect = set()
-    for k in np.argsort(-score):
-        if all(not (nodes[q] == nodes[k] and abs(xs[q] - xs[k]) <= 2 and abs(ys[q] - ys[k]) <= 2) for q in expect):
-            expect.add(int(k))
-    assert keep == expect
+    for radius in (2.0, 0.0, 1.5, 3.7, -1.0):
+        keep = set(non_maximum_suppression(nodes, xs - 5, ys - 7, score, radius).tolist())  # negative pixels too
+        expect = set()
+        for k in np.argsort(-score):
+            if not any(
+                nodes[q] == nodes[k] and abs(xs[q] - xs[k]) <= radius and abs(ys[q] - ys[k]) <= radius for q in expect
+            ):
+                expect.add(int(k))
+        assert keep == expect, radius
+    # The stamped suppression equals the pairwise kernel on the same order.
+    order = np.lexsort((-score, nodes))
+    a, b = np.zeros(200, bool), np.zeros(200, bool)
+    K.suppress_per_node(order, nodes, xs, ys, 2.0, a)
+    K.suppress_per_node_stamped(order, nodes, xs, ys, 2.0, b)
+    np.testing.assert_array_equal(a, b)
 
 
 def _planted(tiny, leaf, offset, size=160):
