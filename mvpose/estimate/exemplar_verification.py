@@ -50,7 +50,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,6 +60,7 @@ from mvpose.estimate import _verification_kernels as _k
 from mvpose.estimate.camera_relative import _wrap, camera_azimuth, camera_relative_pose
 from mvpose.estimate.padded_contours import PaddedContours
 from mvpose.estimate.pose_selection import PoseCandidates, nms_pose_distance
+from mvpose.estimate.thread_jobs import camera_chunks, run_jobs
 
 #: O (library px) of a camera where no sampled root has foreground support.
 EMPTY_CHAMFER_PX = 20.0
@@ -198,7 +198,7 @@ def verify_by_exemplars(
     obs = np.full((k, n_cam), EMPTY_CHAMFER_PX)
     loc = np.full((k, n_cam, 2), np.nan)  # library-scale pixels of each camera's scaled camera
 
-    def search(c: int):
+    def prepare(c: int):
         # (2) The pose as camera c sees it → nearest grid pose → its leaf exemplar.
         f = feats[c]
         rel = camera_relative_pose(pose, root0, f.camera)
@@ -206,27 +206,25 @@ def verify_by_exemplars(
         # (3) Local chamfer search at the projections of the sampled roots.
         uv = np.asarray(f.camera.project(flat)).reshape(k, -1, 2)
         ahead = (np.asarray(f.camera.depth(flat)) > 0.05).reshape(k, -1)
-        ax = np.where(ahead, uv[..., 0] - f.roi[0] - frac[0], -1e9)
-        ay = np.where(ahead, uv[..., 1] - f.roi[1] - frac[1], -1e9)
-        best = np.empty(k)
-        bx = np.empty(k, np.int64)
-        by = np.empty(k, np.int64)
+        ax = np.ascontiguousarray(np.where(ahead, uv[..., 0] - f.roi[0] - frac[0], -1e9))
+        ay = np.ascontiguousarray(np.where(ahead, uv[..., 1] - f.roi[1] - frac[1], -1e9))
         dt = np.ascontiguousarray(f.dt, dtype=np.float32)
         padded, stride, lin = contours.padded(dt, OUTSIDE_ROI_PX)
-        _k.best_chamfer_locations(
-            dt, np.ascontiguousarray(f.mask, dtype=np.uint8), padded, contours.pad, stride, lin, contours.box,
-            contours.points, contours.offsets, node,
-            np.ascontiguousarray(ax), np.ascontiguousarray(ay),
-            int(search_px), OUTSIDE_ROI_PX, best, bx, by,
-        )  # fmt: skip
-        return best, bx, by
+        return node, ax, ay, dt, np.ascontiguousarray(f.mask, dtype=np.uint8), padded, stride, lin
 
-    if n_threads > 1 and n_cam > 1:
-        # The kernel releases the GIL: cameras run side by side.
-        with ThreadPoolExecutor(max_workers=min(int(n_threads), n_cam)) as pool:
-            found = list(pool.map(search, range(n_cam)))
-    else:
-        found = [search(c) for c in range(n_cam)]
+    prepared = run_jobs(prepare, [(c,) for c in range(n_cam)], n_threads)
+    found = [(np.empty(k), np.empty(k, np.int64), np.empty(k, np.int64)) for _ in range(n_cam)]
+
+    def search(c: int, a: int, b: int) -> None:
+        node, ax, ay, dt, mask, padded, stride, lin = prepared[c]
+        best, bx, by = (v[a:b] for v in found[c])
+        _k.best_chamfer_locations(
+            dt, mask, padded, contours.pad, stride, lin, contours.box, contours.points, contours.offsets,
+            node[a:b], ax[a:b], ay[a:b], int(search_px), OUTSIDE_ROI_PX, best, bx, by,
+        )  # fmt: skip
+
+    # (camera, chunk of candidates) jobs (the kernel releases the GIL): 3 cameras keep 2 threads busy.
+    run_jobs(search, camera_chunks([k] * n_cam, n_threads), n_threads)
     for c, (best, bx, by) in enumerate(found):
         f = feats[c]
         ok = np.isfinite(best)

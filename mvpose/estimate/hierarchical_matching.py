@@ -51,6 +51,7 @@ import numpy as np
 
 from mvpose.estimate import _matching_kernels as _k
 from mvpose.estimate.padded_contours import PaddedContours
+from mvpose.estimate.thread_jobs import ChunkPool
 
 if TYPE_CHECKING:
     from mvpose.library.exemplar_tree import ExemplarTree
@@ -199,23 +200,33 @@ class HierarchicalMatcher:
         return other
 
     # -- building blocks (also used by training) ---------------------------------
-    def chamfer(self, dt: np.ndarray, nodes, xs, ys, padded=None) -> np.ndarray:
+    def chamfer(self, dt: np.ndarray, nodes, xs, ys, padded=None, pool=None) -> np.ndarray:
         """(K,) float64 O of candidates (nodes, xs, ys) on ``dt`` (validated float32 (H, W)).
 
         Reads a copy of ``dt`` padded by the exemplar extent, with the outside penalty in the
         border, through precomputed linear contour offsets: no bounds test per point, the same sums.
         ``padded`` : that copy, ``self.contours.padded(dt, self.outside_penalty_px)``, when the caller
-        scores several candidate lists on one ``dt`` (made here otherwise).
+        scores several candidate lists on one ``dt`` (made here otherwise).  ``pool`` : a
+        :class:`~mvpose.estimate.thread_jobs.ChunkPool` that scores long lists in chunks side by side (each
+        candidate's sum is the same).
         """
         nodes = np.ascontiguousarray(nodes, dtype=np.int64)
+        xs = np.ascontiguousarray(xs, dtype=np.int32)
+        ys = np.ascontiguousarray(ys, dtype=np.int32)
         out = np.empty(nodes.size, dtype=np.float64)
         c = self.contours
         padded, stride, lin = c.padded(dt, self.outside_penalty_px) if padded is None else padded
-        _k.chamfer_candidates_padded(
-            dt, padded, c.pad, stride, lin, c.box, c.offsets, c.points, nodes,
-            np.ascontiguousarray(xs, dtype=np.int32), np.ascontiguousarray(ys, dtype=np.int32),
-            self.outside_penalty_px, out,
-        )  # fmt: skip
+
+        def part(a: int, b: int) -> None:
+            _k.chamfer_candidates_padded(
+                dt, padded, c.pad, stride, lin, c.box, c.offsets, c.points, nodes[a:b], xs[a:b], ys[a:b],
+                self.outside_penalty_px, out[a:b],
+            )  # fmt: skip
+
+        if pool is None:
+            part(0, nodes.size)
+        else:
+            pool.run(part, nodes.size)
         return out
 
     def level1_candidates(self, roi) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -301,8 +312,11 @@ class HierarchicalMatcher:
             idx = idx[_best_k(score[idx], int(self.max_candidates))]
         return idx
 
-    def match(self, dt, roi) -> MatchResult:
-        """Detections (leaf, location, posterior, O_L) of the exemplar tree in ``dt`` over ``roi``."""
+    def match(self, dt, roi, pool=None) -> MatchResult:
+        """Detections (leaf, location, posterior, O_L) of the exemplar tree in ``dt`` over ``roi``.
+
+        ``pool`` : a thread pool for the chamfer sums of long candidate lists (see :meth:`chamfer`).
+        """
         t0 = time.perf_counter()
         dt = _check_dt(dt)
         roi = _check_roi(roi)
@@ -311,7 +325,7 @@ class HierarchicalMatcher:
         n_surv = np.zeros(n_levels, np.int64)
         nodes, xs, ys = self.level1_candidates(roi)
         padded = self.contours.padded(dt, self.outside_penalty_px)  # once for all levels
-        obs = self.chamfer(dt, nodes, xs, ys, padded)
+        obs = self.chamfer(dt, nodes, xs, ys, padded, pool)
         post = self.posterior(1, obs) if self.likelihoods is not None else np.full(obs.size, np.nan)
         cand = _Level(nodes, xs, ys, obs, post)
         for level in range(1, n_levels + 1):
@@ -323,7 +337,7 @@ class HierarchicalMatcher:
                 break
             parent_score = cand.post if self.likelihoods is not None else -cand.obs
             cn, cx, cy, cp = self.unique_children(level, cand.node, cand.x, cand.y, parent_score)
-            obs = self.chamfer(dt, cn, cx, cy, padded)
+            obs = self.chamfer(dt, cn, cx, cy, padded, pool)
             if self.likelihoods is not None:
                 post = self.posterior(level + 1, obs, cand.obs[cp], cand.post[cp])
             else:
@@ -340,14 +354,21 @@ class HierarchicalMatcher:
         )  # fmt: skip
 
     def match_cameras(self, dts, rois, n_jobs: int = 1) -> list[MatchResult]:
-        """:meth:`match` per camera; ``n_jobs`` > 1 runs cameras in threads (the kernels release the GIL)."""
+        """:meth:`match` per camera; ``n_jobs`` > 1 runs cameras in threads (the kernels release the GIL).
+
+        The long chamfer lists are also cut into chunks on a second pool of ``n_jobs`` threads, so the
+        cores stay busy when fewer cameras than threads are left (3 cameras on 2 threads).
+        """
         pairs = list(zip(dts, rois, strict=True))
-        if n_jobs <= 1 or len(pairs) <= 1:
+        if n_jobs <= 1:
             return [self.match(d, r) for d, r in pairs]
         from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(max_workers=int(n_jobs)) as pool:
-            return list(pool.map(lambda p: self.match(*p), pairs))
+        with ChunkPool(n_jobs) as kernels:
+            if len(pairs) <= 1:
+                return [self.match(d, r, kernels) for d, r in pairs]
+            with ThreadPoolExecutor(max_workers=int(n_jobs)) as cameras:
+                return list(cameras.map(lambda p: self.match(*p, kernels), pairs))
 
 
 def _check_dt(dt) -> np.ndarray:

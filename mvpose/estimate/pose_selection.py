@@ -22,6 +22,7 @@ import numpy as np
 from mvpose.body.kinematics import keypoints as body_keypoints
 from mvpose.estimate import _selection_kernels as _k
 from mvpose.estimate.camera_relative import world_pose_from_relative
+from mvpose.estimate.thread_jobs import chunk_bounds, run_jobs
 
 #: Distance (px) given to an exemplar whose window holds no image edge point.
 EMPTY_WINDOW_PENALTY_PX = 20.0
@@ -138,11 +139,14 @@ def edge_rows(edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(xs, dtype=np.int32), row_start
 
 
-def bidirectional_chamfer(match, features, leaf_dts: LeafDistanceTransforms, exemplar_size, stacked=None) -> np.ndarray:
+def bidirectional_chamfer(
+    match, features, leaf_dts: LeafDistanceTransforms, exemplar_size, stacked=None, n_threads: int = 1
+) -> np.ndarray:
     """(K,) O of §3.5 for the matches of one camera: mean of exemplar→image (O_L) and image→exemplar chamfer.
 
     ``stacked`` : (DTs, slot per match) from ``leaf_dts.stack`` when the caller has stacked already (the
-    image→exemplar kernel then only reads the cache, so several cameras may run on threads).
+    image→exemplar kernel then only reads the cache).  ``n_threads`` : chunks of the matches scored side
+    by side (each match's sum is the same).
     """
     if len(match) == 0:
         return np.zeros(0)
@@ -151,20 +155,16 @@ def bidirectional_chamfer(match, features, leaf_dts: LeafDistanceTransforms, exe
     w, h = (int(s) for s in exemplar_size)
     ax, ay = int(np.floor((w - 1) / 2.0)), int(np.floor((h - 1) / 2.0))
     back = np.empty(len(match))
-    _k.image_to_exemplar_chamfer(
-        edge_x,
-        row_start,
-        dts,
-        float(leaf_dts.dt_scale),
-        slot,
-        match.x.astype(np.int64),
-        match.y.astype(np.int64),
-        ax,
-        ay,
-        EMPTY_WINDOW_PENALTY_PX,
-        np.argsort(slot, kind="stable"),  # matches of one leaf together: its DT stays in cache
-        back,
-    )
+    order = np.argsort(slot, kind="stable")  # matches of one leaf together: its DT stays in cache
+    xs, ys = match.x.astype(np.int64), match.y.astype(np.int64)
+
+    def part(a: int, b: int) -> None:
+        _k.image_to_exemplar_chamfer(
+            edge_x, row_start, dts, float(leaf_dts.dt_scale), slot, xs, ys, ax, ay, EMPTY_WINDOW_PENALTY_PX,
+            order[a:b], back,
+        )  # fmt: skip
+
+    run_jobs(part, chunk_bounds(len(match), n_threads if len(match) >= 4096 else 1), n_threads)
     return 0.5 * (np.asarray(match.chamfer, np.float64) + back)
 
 
@@ -197,8 +197,8 @@ def select_poses(
     ``matches`` / ``features`` : per camera MatchResult and CameraFeatures;
     ``approx_root`` (3,) m: the blob's upper-body centre (sets each camera's
     azimuth for the camera-relative → world conversion); ``pdfs`` : trained
-    SelectionPdfs, or None to rank by −O; ``n_threads`` : cameras scored side
-    by side (results do not depend on it).
+    SelectionPdfs, or None to rank by −O; ``n_threads`` : chunks of each camera's
+    matches scored side by side (results do not depend on it).
     """
     ancestor = first_level_ancestor(tree)
     leaf0 = int(tree.level_offsets[-2])  # leaves are the last level's nodes
@@ -213,17 +213,11 @@ def select_poses(
         ends = np.cumsum([len(matches[c]) for c in active])
         slots = np.split(slot, ends[:-1])
 
-        def one(i: int) -> np.ndarray:
-            c = active[i]
-            return bidirectional_chamfer(matches[c], features[c], leaf_dts, exemplar_size, (dts, slots[i]))
-
-        if n_threads > 1 and len(active) > 1:
-            from concurrent.futures import ThreadPoolExecutor
-
-            with ThreadPoolExecutor(max_workers=min(int(n_threads), len(active))) as pool:
-                obs_of = dict(zip(active, pool.map(one, range(len(active))), strict=True))
-        else:
-            obs_of = {c: one(i) for i, c in enumerate(active)}
+        # Camera after camera, each one's matches in chunks over the threads (no core idles at the end).
+        for i, c in enumerate(active):
+            obs_of[c] = bidirectional_chamfer(
+                matches[c], features[c], leaf_dts, exemplar_size, (dts, slots[i]), n_threads=n_threads
+            )
     rows = []
     for c, (m, f) in enumerate(zip(matches, features, strict=True)):
         if len(m) == 0:

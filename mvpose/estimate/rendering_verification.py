@@ -56,6 +56,7 @@ import numpy as np
 from mvpose.body.kinematics import as_pose_batch, forward_kinematics
 from mvpose.cameras.pinhole import PinholeCamera
 from mvpose.estimate import _rendering_kernels as _k
+from mvpose.estimate.thread_jobs import camera_chunks, run_jobs
 from mvpose.render.body_mesh import BodyMesh
 from mvpose.render.edges import distance_transform, silhouette_edges
 from mvpose.render.rasterize import render_silhouette
@@ -185,15 +186,18 @@ def _camera_setup(c: int, camera, feature, render_pad_px: int) -> _CameraSetup:
     return _CameraSetup(_region_camera(camera, region), region[:2], cuts, dt, (x0, y0), image_edges)
 
 
-def _verify_camera(c: int, s: _CameraSetup, mesh, transforms, margin: int, chamfer, n_edges) -> None:
-    """Render every pose into camera ``c``'s region and fill column ``c`` of ``chamfer`` / ``n_edges``."""
+def _verify_camera(
+    c: int, s: _CameraSetup, mesh, transforms, margin: int, chamfer, n_edges, start: int = 0, stop: int | None = None
+) -> None:
+    """Render poses ``start`` … ``stop`` - 1 into camera ``c``'s region; fill those rows of column ``c`` of
+    ``chamfer`` / ``n_edges``."""
     w, h = s.region_camera.size
     buf = np.empty((w * h, 2), dtype=np.int32)
     out = None
     ox, oy = s.origin
     cl, ct, cr, cb = s.cuts
     rx0, ry0 = s.roi_origin
-    for i in range(transforms.shape[0]):
+    for i in range(int(start), transforms.shape[0] if stop is None else int(stop)):
         out = render_silhouette(mesh, transforms[i], s.region_camera, out=out)
         bx0, by0, bx1, by1 = out.bbox
         d_ri, n_r, d_ir, n_i = _k.rendered_chamfer(
@@ -278,16 +282,12 @@ def verify_by_rendering(
     t_render = time.perf_counter()
     if n > 0 and have.any():
         transforms = forward_kinematics(model, p, r).part_transforms
-        jobs = [(c, s) for c, s in enumerate(setups) if s is not None]
-        args = (mesh, transforms, margin, chamfer, n_edges)
-        if n_threads > 1 and len(jobs) > 1:
-            from concurrent.futures import ThreadPoolExecutor
 
-            with ThreadPoolExecutor(max_workers=min(int(n_threads), len(jobs))) as pool:
-                list(pool.map(lambda job: _verify_camera(*job, *args), jobs))
-        else:
-            for job in jobs:
-                _verify_camera(*job, *args)
+        def job(c: int, start: int, stop: int) -> None:
+            _verify_camera(c, setups[c], mesh, transforms, margin, chamfer, n_edges, start, stop)
+
+        # (camera, chunk of poses) jobs: 3 cameras keep 2 threads busy to the end.
+        run_jobs(job, camera_chunks([n if s is not None else 0 for s in setups], n_threads), n_threads)
     t_render = time.perf_counter() - t_render
 
     cam_ll = _log_likelihood(chamfer, have, float(sigma_px), log_pdf)

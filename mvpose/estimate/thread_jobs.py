@@ -1,0 +1,82 @@
+"""Cameras × chunks of candidates as thread jobs: the cascade's per-camera kernels, balanced over the cores.
+
+Running one job per camera leaves cores idle whenever the number of cameras is not a multiple of the
+number of threads (3 cameras on 2 threads: one thread does two cameras while the other waits).  Each
+camera's candidates are therefore cut into contiguous chunks and every (camera, chunk) pair becomes a
+job; the numba kernels release the GIL, so the jobs run side by side.  A job computes its candidates
+exactly as a whole-camera call would (the kernels treat candidates independently), so results do not
+depend on the number of threads.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from itertools import pairwise
+
+
+def chunk_bounds(n_items: int, n_chunks: int) -> list[tuple[int, int]]:
+    """At most ``n_chunks`` contiguous, nearly equal, non-empty ranges (start, stop) covering 0 … n_items."""
+    n_items = int(n_items)
+    n_chunks = max(1, min(int(n_chunks), n_items))
+    if n_items <= 0:
+        return []
+    edges = [n_items * i // n_chunks for i in range(n_chunks + 1)]
+    return [(a, b) for a, b in pairwise(edges) if b > a]
+
+
+def camera_chunks(sizes: Sequence[int], n_threads: int, min_chunk: int = 64) -> list[tuple[int, int, int]]:
+    """Jobs (camera, start, stop) over the cameras' candidate counts ``sizes``.
+
+    With one thread every camera is one job.  Otherwise each camera is cut into about ``n_threads``
+    chunks of at least ``min_chunk`` candidates, enough jobs for the threads to finish together.
+    """
+    jobs = []
+    for c, n in enumerate(sizes):
+        n = int(n)
+        if n <= 0:
+            continue
+        parts = 1 if int(n_threads) <= 1 else max(1, min(int(n_threads), n // max(1, int(min_chunk))))
+        jobs.extend((c, a, b) for a, b in chunk_bounds(n, parts))
+    return jobs
+
+
+def run_jobs(fn: Callable, jobs: Sequence, n_threads: int) -> list:
+    """``[fn(*job) for job in jobs]``, on up to ``n_threads`` threads when there is more than one job."""
+    if int(n_threads) <= 1 or len(jobs) <= 1:
+        return [fn(*job) for job in jobs]
+    with ThreadPoolExecutor(max_workers=min(int(n_threads), len(jobs))) as pool:
+        return list(pool.map(lambda job: fn(*job), jobs))
+
+
+class ChunkPool:
+    """A pool of ``n_threads`` threads that runs ``fn(start, stop)`` over the chunks of long index ranges.
+
+    Callers on several threads may share it (the per-camera traversals of the matching); a range shorter
+    than ``min_chunk`` per thread runs on the calling thread.  Use as a context manager.
+    """
+
+    def __init__(self, n_threads: int, min_chunk: int = 50_000):
+        self.n_threads = max(1, int(n_threads))
+        self.min_chunk = max(1, int(min_chunk))
+        self._pool = ThreadPoolExecutor(max_workers=self.n_threads) if self.n_threads > 1 else None
+
+    def run(self, fn: Callable[[int, int], None], n_items: int) -> None:
+        """``fn(a, b)`` over chunks (a, b) covering 0 … n_items, side by side; returns when all are done."""
+        parts = min(self.n_threads, int(n_items) // self.min_chunk)
+        if self._pool is None or parts <= 1:
+            if n_items > 0:
+                fn(0, int(n_items))
+            return
+        for f in [self._pool.submit(fn, a, b) for a, b in chunk_bounds(n_items, parts)]:
+            f.result()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+
+    def __enter__(self) -> ChunkPool:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
