@@ -68,10 +68,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mvpose.body.kinematics import forward_kinematics
+from mvpose.estimate import _optimisation_kernels as _k
 from mvpose.estimate.estimate_config import CascadeConfig
 from mvpose.motion.retarget import ANGLE_BOUNDS
-from mvpose.render.chamfer import average_chamfer, average_chamfer_and_gradient
 
 N_Q = 16
 #: Initial step sizes a_{−1} (13 angles: rad²/px, 3 root: m²/px), so that a ⊗ g is in rad / m.
@@ -80,6 +79,10 @@ INITIAL_STEP.flags.writeable = False
 #: Largest step |a_i ⊗ g_i| taken per component and iteration (rad, m).
 MAX_STEP = np.concatenate([np.full(13, 0.1), np.full(3, 0.05)])
 MAX_STEP.flags.writeable = False
+
+#: Line search of the rim occlusion test (as ContourSampler.rim's defaults).
+RIM_LINE_SAMPLES = 6
+RIM_LINE_REFINE = 12
 
 _LO = np.concatenate([ANGLE_BOUNDS[:, 0], np.full(3, -np.inf)])
 _HI = np.concatenate([ANGLE_BOUNDS[:, 1], np.full(3, np.inf)])
@@ -181,51 +184,66 @@ def optimise_pose(
     a = _initial_step(initial_step)
     if int(rim_every) < 1:
         raise ValueError(f"rim_every must be >= 1 (iterations between rim re-extractions), got {rim_every}")
-    mu, lam, eps = float(config.opt_mu), float(config.opt_lambda), float(config.opt_epsilon)
     q = clamp_to_bounds(q)
-    q_start = q.copy()
-    v = np.zeros(N_Q)
-    history, norms = [], []
-    best_q, best_d = q.copy(), np.inf
-    converged = False
-    rims = None
-    for i in range(int(config.opt_max_iterations)):
-        fk = forward_kinematics(model, q[:13], q[13:])
-        if rims is None or i % int(rim_every) == 0:
-            rims = [sampler.rim(fk.part_transforms[0], cam) for cam in cameras]
-        d, g = average_chamfer_and_gradient(model, fk, rims, dts, cameras)
-        gn = float(np.linalg.norm(g))
-        history.append(d)
-        norms.append(gn)
-        if d < best_d:
-            best_d, best_q = d, q.copy()
-        if not np.isfinite(d):
-            break
-        if gn < eps:
-            converged = True
-            break
-        a, v_next = step_size_update(a, g, v, mu, lam)
-        q = clamp_to_bounds(q - np.clip(a * g, -MAX_STEP, MAX_STEP))
-        v = v_next
-    history = np.asarray(history, dtype=np.float64)
-    d_start = float(history[0])
-    if int(rim_every) > 1 and np.isfinite(best_d):
-        # the kept best may have been scored with rims of an earlier pose: score it with its own (eq. 10)
-        fk = forward_kinematics(model, best_q[:13], best_q[13:])
-        rims = [sampler.rim(fk.part_transforms[0], cam) for cam in cameras]
-        best_d = average_chamfer(rims, dts, cameras)
-        if best_d > d_start:
-            best_q, best_d = q_start, d_start
+    n_max = int(config.opt_max_iterations)
+    if n_max < 1:
+        raise ValueError(f"opt_max_iterations must be >= 1, got {n_max}")
+    history = np.empty(n_max)
+    norms = np.empty(n_max)
+    q_best = np.empty(N_Q)
+    views = _views(cameras, dts)
+    n_it, converged, d_start, d_end = _k.optimise_pose_kernel(
+        q, a, _LO, _HI, MAX_STEP, float(config.opt_mu), float(config.opt_lambda), float(config.opt_epsilon),
+        n_max, int(rim_every),
+        model.part_centres, model.joint_offsets, model.limb_lengths, np.ascontiguousarray(model.dof_part_mask),
+        int(model.n_parts), *_sampler_arrays(sampler), *views, -1.0, q_best, history, norms,
+    )  # fmt: skip
     return OptimisationResult(
-        pose=best_q[:13].copy(),
-        root=best_q[13:].copy(),
-        d_c_start=d_start,
-        d_c_end=float(best_d),
-        iterations=int(history.size),
-        converged=converged,
-        history=history,
-        grad_norm=np.asarray(norms, dtype=np.float64),
+        pose=q_best[:13].copy(),
+        root=q_best[13:].copy(),
+        d_c_start=float(d_start),
+        d_c_end=float(d_end),
+        iterations=int(n_it),
+        converged=bool(converged),
+        history=history[:n_it].copy(),
+        grad_norm=norms[:n_it].copy(),
     )
+
+
+def _sampler_arrays(sampler) -> tuple:
+    """The ContourSampler's grids as the kernel takes them, with the rim line search of ContourSampler.rim."""
+    return (
+        sampler.points, sampler.normals, sampler.normal_dot_point, sampler.offsets, sampler.shapes, sampler.poles,
+        sampler.params, sampler.box_lo, sampler.box_hi, np.ascontiguousarray(sampler.part, dtype=np.int32),
+        RIM_LINE_SAMPLES, RIM_LINE_REFINE,
+    )  # fmt: skip
+
+
+def _views(cameras, dts) -> tuple:
+    """Stacked camera arrays (ortho, R, t, intr, dist, eye) and the typed list of DTs for the kernel."""
+    from numba.typed import List
+
+    n = len(cameras)
+    ortho = np.zeros(n, np.bool_)
+    R = np.empty((n, 3, 3))
+    t = np.zeros((n, 3))
+    intr = np.empty((n, 5))
+    dist = np.zeros((n, 5))
+    eye = np.empty((n, 3))
+    for c, cam in enumerate(cameras):
+        if hasattr(cam, "K") and hasattr(cam, "dist"):
+            K = cam.K
+            R[c], t[c], dist[c] = cam.R, cam.t, cam.dist
+            intr[c] = (K[0, 0], K[1, 1], K[0, 2], K[1, 2], 1.0)
+            eye[c] = cam.centre
+        elif hasattr(cam, "scale") and hasattr(cam, "view_direction"):
+            ortho[c] = True
+            R[c] = cam.R
+            intr[c] = (1.0, 1.0, cam.centre[0], cam.centre[1], cam.scale)
+            eye[c] = cam.view_direction
+        else:
+            raise TypeError(f"cameras[{c}] must be a PinholeCamera or an OrthographicCamera, got {type(cam).__name__}")
+    return ortho, R, t, intr, dist, eye, List(dts)
 
 
 def optimise_candidates(

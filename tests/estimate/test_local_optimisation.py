@@ -120,6 +120,51 @@ def test_descent_follows_eq13_to_15(scene):
     np.testing.assert_allclose(res.history, hist, rtol=1e-12)
 
 
+def _reference_descent(model, pose, root, cams, dts, sampler, config, rim_every):
+    """The descent written out in Python on the public functions (rims, eq. 12, eqs. 13-15, re-scoring)."""
+    q = clamp_to_bounds(np.r_[pose, root])
+    q_start, a, v = q.copy(), INITIAL_STEP.copy(), np.zeros(16)
+    best_q, best_d, hist, rims = q.copy(), np.inf, [], None
+    for i in range(config.opt_max_iterations):
+        fk = forward_kinematics(model, q[:13], q[13:])
+        if i % rim_every == 0:
+            rims = [sampler.rim(fk.part_transforms[0], c) for c in cams]
+        d, g = average_chamfer_and_gradient(model, fk, rims, dts, cams)
+        hist.append(d)
+        if d < best_d:
+            best_d, best_q = d, q.copy()
+        if np.linalg.norm(g) < config.opt_epsilon:
+            break
+        a, v_next = step_size_update(a, g, v, config.opt_mu, config.opt_lambda)
+        q = clamp_to_bounds(q - np.clip(a * g, -MAX_STEP, MAX_STEP))
+        v = v_next
+    fk = forward_kinematics(model, best_q[:13], best_q[13:])
+    best_d = average_chamfer([sampler.rim(fk.part_transforms[0], c) for c in cams], dts, cams)
+    if best_d > hist[0]:
+        best_q, best_d = q_start, hist[0]
+    return best_q, best_d, np.array(hist)
+
+
+def test_kernel_descent_equals_the_python_descent_with_rim_re_extraction(scene):
+    """The one-kernel descent (80 iterations, rims every 5) against the same loop on the public functions."""
+    model, cams, dts, sampler = scene
+    rng = np.random.default_rng(17)
+    for _ in range(3):
+        pose, root = _perturbed(rng, deg=12.0, cm=4.0)
+        res = optimise_pose(model, pose, root, cams, dts, sampler, CascadeConfig())
+        want_q, want_d, want_hist = _reference_descent(model, pose, root, cams, dts, sampler, CascadeConfig(), 5)
+        # numpy's vectorised exp and libm's differ in the last bit, so the iterates drift apart slowly.
+        # Late iterates oscillate about the minimum and amplify that (4e-5 by iteration 70); the kept best
+        # and its D_C agree to 1e-9.
+        np.testing.assert_allclose(res.history[:3], want_hist[:3], rtol=1e-12)
+        np.testing.assert_allclose(res.history[:40], want_hist[:40], rtol=1e-9)
+        np.testing.assert_allclose(res.history, want_hist, rtol=1e-3)
+        np.testing.assert_allclose(np.r_[res.pose, res.root], want_q, atol=1e-7)
+        assert res.d_c_end == pytest.approx(want_d, rel=1e-7)
+        assert res.d_c_start == pytest.approx(want_hist[0], rel=1e-12)
+        assert res.d_c_end < 0.6 * res.d_c_start
+
+
 def test_bounds_are_respected(scene):
     model, cams, dts, sampler = scene
     pose, root = _perturbed(np.random.default_rng(9))
