@@ -19,6 +19,19 @@ def _lower_bound(a, lo, hi, x):
     return lo
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _run_holds_all(order, slot, xs, ys, ax, ay, i, w, h, x_lo, x_hi, y_lo, y_hi):
+    """True when matches order[i … i + 7] share one leaf slot and each window holds the whole edge box."""
+    sl = slot[order[i]]
+    for j in range(i, i + 8):
+        k = order[j]
+        ox = xs[k] - ax
+        oy = ys[k] - ay
+        if slot[k] != sl or not (ox <= x_lo and x_hi < ox + w and oy <= y_lo and y_hi < oy + h):
+            return False
+    return True
+
+
 @njit(cache=True, nogil=True)
 def image_to_exemplar_chamfer(edge_x, row_start, dts, dt_scale, slot, xs, ys, ax, ay, penalty, order, out):
     """out[k] = mean over image edge points inside exemplar k's window of its DT (px).
@@ -52,8 +65,51 @@ def image_to_exemplar_chamfer(edge_x, row_start, dts, dt_scale, slot, xs, ys, ax
             x_hi = max(x_hi, edge_x[e])
             y_lo = min(y_lo, y)
             y_hi = max(y_hi, y)
-    for i in range(order.size):
+    i = 0
+    n_order = order.size
+    while i < n_order:
         k = order[i]
+        # Eight matches of one leaf whose windows hold every edge point: their sums side by side (each one
+        # still adds its terms in edge order, the same float result; one chain's latency is hidden).
+        if n_e > 0 and i + 7 < n_order and _run_holds_all(order, slot, xs, ys, ax, ay, i, w, h, x_lo, x_hi, y_lo, y_hi):
+            flat = dts[slot[k]].ravel()
+            b0 = (ys[order[i]] - ay) * w + xs[order[i]] - ax
+            b1 = (ys[order[i + 1]] - ay) * w + xs[order[i + 1]] - ax
+            b2 = (ys[order[i + 2]] - ay) * w + xs[order[i + 2]] - ax
+            b3 = (ys[order[i + 3]] - ay) * w + xs[order[i + 3]] - ax
+            b4 = (ys[order[i + 4]] - ay) * w + xs[order[i + 4]] - ax
+            b5 = (ys[order[i + 5]] - ay) * w + xs[order[i + 5]] - ax
+            b6 = (ys[order[i + 6]] - ay) * w + xs[order[i + 6]] - ax
+            b7 = (ys[order[i + 7]] - ay) * w + xs[order[i + 7]] - ax
+            s0 = 0.0
+            s1 = 0.0
+            s2 = 0.0
+            s3 = 0.0
+            s4 = 0.0
+            s5 = 0.0
+            s6 = 0.0
+            s7 = 0.0
+            for e in range(n_e):
+                q = lin[e]
+                s0 += flat[q - b0] * dt_scale
+                s1 += flat[q - b1] * dt_scale
+                s2 += flat[q - b2] * dt_scale
+                s3 += flat[q - b3] * dt_scale
+                s4 += flat[q - b4] * dt_scale
+                s5 += flat[q - b5] * dt_scale
+                s6 += flat[q - b6] * dt_scale
+                s7 += flat[q - b7] * dt_scale
+            out[order[i]] = s0 / n_e
+            out[order[i + 1]] = s1 / n_e
+            out[order[i + 2]] = s2 / n_e
+            out[order[i + 3]] = s3 / n_e
+            out[order[i + 4]] = s4 / n_e
+            out[order[i + 5]] = s5 / n_e
+            out[order[i + 6]] = s6 / n_e
+            out[order[i + 7]] = s7 / n_e
+            i += 8
+            continue
+        i += 1
         s = 0.0
         n = 0
         dt = dts[slot[k]]

@@ -75,17 +75,21 @@ def test_image_to_exemplar_chamfer_matches_a_scan_over_all_edges():
     scattered[59, :] = 1
     compact = np.zeros((60, 70), np.uint8)  # a 10 x 10 patch: many 24 x 20 windows hold all of it
     compact[20:30, 30:40] = rng.random((10, 10)) < 0.3
-    xs = np.concatenate([rng.integers(-30, 100, 300), [10, 200, 80], rng.integers(25, 45, 60)])
-    ys = np.concatenate([rng.integers(-30, 90, 300), [15, 200, 70], rng.integers(25, 40, 60)])
-    slot = rng.integers(0, 3, xs.size)
+    # ... and 45 windows of one leaf that all hold the patch (runs of eight and a tail).
+    xs = np.concatenate(
+        [rng.integers(-30, 100, 300), [10, 200, 80], rng.integers(25, 45, 60), rng.integers(28, 41, 45)]
+    )
+    ys = np.concatenate([rng.integers(-30, 90, 300), [15, 200, 70], rng.integers(25, 40, 60), rng.integers(20, 29, 45)])
+    slot = np.r_[rng.integers(0, 3, xs.size - 45), np.ones(45, np.int64)]
     out = np.empty(xs.size)
     for image in (scattered, compact):
         edge_x, row_start = edge_rows(image)
         for scale, d in ((0.25, dts), (0.3, dts.astype(np.float32) / 7)):
-            order = rng.permutation(xs.size)
-            sk.image_to_exemplar_chamfer(edge_x, row_start, d, scale, slot, xs, ys, 11, 9, 20.0, order, out)
-            np.testing.assert_array_equal(out, _scan_chamfer(image, d, scale, slot, xs, ys, 11, 9, 20.0))
-            assert np.sum(out == 20.0) >= 1  # some window is empty
+            # Any order, and the callers' order (grouped by leaf: runs of eight take the side-by-side sums).
+            for order in (rng.permutation(xs.size), np.argsort(slot, kind="stable")):
+                sk.image_to_exemplar_chamfer(edge_x, row_start, d, scale, slot, xs, ys, 11, 9, 20.0, order, out)
+                np.testing.assert_array_equal(out, _scan_chamfer(image, d, scale, slot, xs, ys, 11, 9, 20.0))
+                assert np.sum(out == 20.0) >= 1  # some window is empty
 
 
 class _Features:
