@@ -1,8 +1,11 @@
 """Time per frame and per stage of ``mvpose estimate`` (the paper's Table 4 breakdown) on a simulated sequence.
 
 Builds the tiny library and simulates the smoke sequence in a temporary folder, then runs the
-single-frame cascade with the fast and the paper presets.  Pass ``--library LIB.h5 --seq DIR``
-to time another library or sequence.
+whole estimate with the fast and the paper presets.  Pass ``--library LIB.h5 --seq DIR`` to time
+another library or sequence, and ``--presets`` for other presets (names under configs/estimate/ or
+TOML paths).  The issue's platform-12 figures (docs/estimate_speed.md) come from
+
+    python benchmarks/bench_estimate.py --library STANDARD.h5 --seq P12/seq01-gestures --frames 6
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ def main() -> None:
     ap.add_argument("--library", type=Path, default=None)
     ap.add_argument("--seq", type=Path, default=None)
     ap.add_argument("--frames", type=int, default=4)
+    ap.add_argument("--presets", nargs="+", default=["fast", "paper"], help="preset names or TOML files")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -41,9 +45,10 @@ def main() -> None:
         estimate_sequence(
             seq, lib, tmp / "warm", config=load_estimate_config(ROOT / "configs/estimate/fast.toml"), frames=(0, 1)
         )
-        for preset in ("fast", "paper"):
-            config = load_estimate_config(ROOT / f"configs/estimate/{preset}.toml")
-            r = estimate_sequence(seq, lib, tmp / preset, config=config, frames=(0, args.frames))
+        for i, preset in enumerate(args.presets):
+            path = Path(preset) if preset.endswith(".toml") else ROOT / f"configs/estimate/{preset}.toml"
+            config = load_estimate_config(path)
+            r = estimate_sequence(seq, lib, tmp / f"run{i}", config=config, frames=(0, args.frames))
             stages = ", ".join(f"{k} {1000 * v:.0f} ms" for k, v in r.stage_seconds.items())
             print(
                 f"estimate ({preset} preset, {Path(lib).name}, {r.n_frames} frames): "

@@ -6,7 +6,7 @@ See :mod:`mvpose.cameras.triangulation` for the public interface.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from mvpose.cameras._projection_kernels import (
     project_point_jacobian,
@@ -73,7 +73,11 @@ def _cost(X, Rs, ts, intr, dists, px, use, J):
     return total
 
 
-@njit(cache=True, nogil=True)
+#: Points per task of the parallel triangulation (each task allocates its scratch once).
+_CHUNK = 64
+
+
+@njit(cache=True, nogil=True, parallel=True)
 def triangulate_kernel(
     Rs,
     ts,
@@ -95,8 +99,23 @@ def triangulate_kernel(
     dists (C,5); pixels (N,C,2); valid (N,C) bool.  Writes points_out (N,3)
     (NaN on failure), errors_out (N,C) reprojection error in px of each used
     view (NaN otherwise), status_out (N,) (0 ok, 1 fewer than 2 views,
-    2 singular), n_views_out (N,), consistent_out (N,) bool.
+    2 singular), n_views_out (N,), consistent_out (N,) bool.  Points are
+    independent: chunks of them run in parallel (the same results).
     """
+    n = pixels.shape[0]
+    for chunk in prange((n + _CHUNK - 1) // _CHUNK):
+        _triangulate_range(
+            chunk * _CHUNK, min(n, (chunk + 1) * _CHUNK), Rs, ts, intr, dists, pixels, valid, threshold_px,
+            max_iterations, points_out, errors_out, status_out, n_views_out, consistent_out,
+        )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def _triangulate_range(
+    lo, hi, Rs, ts, intr, dists, pixels, valid, threshold_px, max_iterations,
+    points_out, errors_out, status_out, n_views_out, consistent_out,
+):  # fmt: skip
+    """:func:`triangulate_kernel` for points lo … hi - 1."""
     n_cams = Rs.shape[0]
     J = np.empty((2, 3), dtype=np.float64)
     H = np.empty((3, 3), dtype=np.float64)
@@ -106,7 +125,7 @@ def triangulate_kernel(
     X = np.empty(3, dtype=np.float64)
     Xn = np.empty(3, dtype=np.float64)
     use = np.empty(n_cams, dtype=np.bool_)
-    for i in range(pixels.shape[0]):
+    for i in range(lo, hi):
         px = pixels[i]
         n = 0
         for c in range(n_cams):

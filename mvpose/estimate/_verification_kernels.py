@@ -57,7 +57,8 @@ def best_chamfer_locations(
                     bound = best * n_pts
                     acc = 0.0
                     # The padded fast path, written out as in chamfer_candidates_padded (a shared helper
-                    # measured 40 % slower in the matching kernel).
+                    # measured 40 % slower in the matching kernel).  The bound is tested after every 8
+                    # terms: a sum that completes is the same, one that stops is discarded.
                     if (
                         x + pad + box[n, 0] >= 0
                         and x + pad + box[n, 1] < stride
@@ -65,12 +66,18 @@ def best_chamfer_locations(
                         and y + pad + box[n, 3] < rows
                     ):
                         base = (y + pad) * stride + x + pad
-                        for j in range(a, b):
-                            acc += padded[base + lin[j]]
+                        j = a
+                        while j < b:
+                            stop = min(b, j + 8)
+                            for jj in range(j, stop):
+                                acc += padded[base + lin[jj]]
                             if acc > bound:
                                 break
+                            j = stop
                     else:
                         acc = sum_checked(dt, pts, a, b, x, y, penalty, bound)
+                    if acc > bound:
+                        continue
                     m = acc / n_pts
                     if m < best:
                         best = m

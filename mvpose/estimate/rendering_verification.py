@@ -198,7 +198,7 @@ def _verify_camera(
     cl, ct, cr, cb = s.cuts
     rx0, ry0 = s.roi_origin
     for i in range(int(start), transforms.shape[0] if stop is None else int(stop)):
-        out = render_silhouette(mesh, transforms[i], s.region_camera, out=out)
+        out = render_silhouette(mesh, transforms[i], s.region_camera, out=out, mask_only=True)
         bx0, by0, bx1, by1 = out.bbox
         d_ri, n_r, d_ir, n_i = _k.rendered_chamfer(
             out.mask, bx0, by0, bx1, by1, ox, oy, cl, ct, cr, cb, s.dt, rx0, ry0, s.image_edges, margin, buf

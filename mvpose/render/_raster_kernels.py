@@ -89,12 +89,14 @@ def project_vertices_orthographic(local, vertex_part, part_transforms, R, scale,
 
 
 @njit(cache=True, nogil=True)
-def clear_region(mask, labels, depth, x0, y0, x1, y1):
-    """Reset the half-open box [x0, x1) x [y0, y1) to background."""
+def clear_region(mask, labels, depth, x0, y0, x1, y1, mask_only=False):
+    """Reset the half-open box [x0, x1) x [y0, y1) to background (only the mask with ``mask_only``)."""
     if x0 >= x1:
         return
     for i in range(y0, y1):
         mask[i, x0:x1] = 0
+    if mask_only:
+        return
     for i in range(y0, y1):
         labels[i, x0:x1] = -1
     for i in range(y0, y1):
@@ -102,12 +104,12 @@ def clear_region(mask, labels, depth, x0, y0, x1, y1):
 
 
 @njit(cache=True, nogil=True)
-def clear_boxes(mask, labels, depth, old, new):
+def clear_boxes(mask, labels, depth, old, new, mask_only=False):
     """Clear the boxes ``old`` and ``new`` (x0, y0, x1, y1): their union box when they overlap."""
     if old[0] >= old[2] or old[1] >= old[3]:
-        clear_region(mask, labels, depth, new[0], new[1], new[2], new[3])
+        clear_region(mask, labels, depth, new[0], new[1], new[2], new[3], mask_only)
     elif new[0] >= new[2] or new[1] >= new[3]:
-        clear_region(mask, labels, depth, old[0], old[1], old[2], old[3])
+        clear_region(mask, labels, depth, old[0], old[1], old[2], old[3], mask_only)
     elif old[0] < new[2] and new[0] < old[2] and old[1] < new[3] and new[1] < old[3]:
         clear_region(
             mask,
@@ -117,10 +119,11 @@ def clear_boxes(mask, labels, depth, old, new):
             min(old[1], new[1]),
             max(old[2], new[2]),
             max(old[3], new[3]),
+            mask_only,
         )
     else:
-        clear_region(mask, labels, depth, old[0], old[1], old[2], old[3])
-        clear_region(mask, labels, depth, new[0], new[1], new[2], new[3])
+        clear_region(mask, labels, depth, old[0], old[1], old[2], old[3], mask_only)
+        clear_region(mask, labels, depth, new[0], new[1], new[2], new[3], mask_only)
 
 
 @njit(cache=True, nogil=True)
@@ -171,13 +174,16 @@ def _span(e0, step, thr, kmin, kmax):
 
 
 @njit(cache=True, nogil=True)
-def rasterize_triangles(xy, z, ok, triangles, triangle_part, perspective, bbox, mask, labels, depth):
+def rasterize_triangles(xy, z, ok, triangles, triangle_part, perspective, bbox, mask, labels, depth, mask_only=False):
     """Z-buffer fill of front-facing triangles inside ``bbox`` (x0, y0, x1, y1).
 
     ``depth`` holds camera z (perspective: 1/z is interpolated linearly in
     the image, which is exact for an undistorted pinhole; orthographic: z is
     interpolated linearly).  Nearer fragments overwrite ``labels`` with the
-    triangle's part and ``mask`` with 255.  Returns the number of triangles drawn.
+    triangle's part and ``mask`` with 255.  With ``mask_only`` every covered
+    pixel gets 255 and ``labels``/``depth`` are not touched: the same mask,
+    since every covered pixel passes the depth test of its first fragment.
+    Returns the number of triangles drawn.
     """
     bx0 = bbox[0]
     by0 = bbox[1]
@@ -261,6 +267,13 @@ def rasterize_triangles(xy, z, ok, triangles, triangle_part, perspective, bbox, 
                 j = x0
                 while j <= x1:  # (a while loop: LLVM leaves these short loops alone)
                     if e0 >= t0 and e1 >= t1 and e2 >= t2:
+                        if mask_only:
+                            mask[i, j] = 255
+                            e0 += step0
+                            e1 += step1
+                            e2 += step2
+                            j += 1
+                            continue
                         zz = 1.0 / q if perspective else q
                         if zz < depth[i, j]:
                             depth[i, j] = zz
@@ -287,6 +300,9 @@ def rasterize_triangles(xy, z, ok, triangles, triangle_part, perspective, bbox, 
             kmin, kmax = _span(e1, step1, t1, kmin, kmax)
             kmin, kmax = _span(e2, step2, t2, kmin, kmax)
             if kmin > kmax:
+                continue
+            if mask_only:
+                mask[i, x0 + kmin : x0 + kmax + 1] = 255
                 continue
             q = (e0 * qa + e1 * qb + e2 * qc) * inv_area + kmin * dq
             for k in range(kmin, kmax + 1):
@@ -320,16 +336,20 @@ def render_perspective(
     labels,
     depth,
     bbox_out,
+    mask_only=False,
 ):
-    """Project (pinhole) and rasterise; clears ``old_bbox`` and the new box first (bbox_out)."""
+    """Project (pinhole) and rasterise; clears ``old_bbox`` and the new box first (bbox_out).
+
+    ``mask_only``: draw only the mask (``labels`` and ``depth`` are neither cleared nor written).
+    """
     nv = local.shape[0]
     xy = np.empty((nv, 2))
     z = np.empty(nv)
     ok = np.empty(nv, dtype=np.bool_)
     project_vertices_perspective(local, vertex_part, part_transforms, R, t, fx, fy, cx, cy, dist, near, xy, z, ok)
     vertex_bbox(xy, ok, mask.shape[1], mask.shape[0], bbox_out)
-    clear_boxes(mask, labels, depth, old_bbox, bbox_out)
-    return rasterize_triangles(xy, z, ok, triangles, triangle_part, True, bbox_out, mask, labels, depth)
+    clear_boxes(mask, labels, depth, old_bbox, bbox_out, mask_only)
+    return rasterize_triangles(xy, z, ok, triangles, triangle_part, True, bbox_out, mask, labels, depth, mask_only)
 
 
 @njit(cache=True, nogil=True)

@@ -38,8 +38,8 @@ class Rendering:
     """A rendered silhouette; arrays are (H, W) and may be reused by the next render.
 
     mask : uint8, 255 where the body covers the pixel centre, else 0.
-    labels : int8, part index of the nearest surface, -1 for background.
-    depth : float32, camera z (perspective, metres along the optical axis) or
+    labels : int8, part index of the nearest surface, -1 for background (None for a mask-only render).
+    depth : float32 (None for a mask-only render), camera z (perspective, metres along the optical axis) or
         signed depth along the view direction (orthographic), inf for background.
     bbox : (x0, y0, x1, y1) half-open pixel box outside of which every pixel is
         background ((0, 0, 0, 0) when nothing is visible).
@@ -47,8 +47,8 @@ class Rendering:
     """
 
     mask: np.ndarray
-    labels: np.ndarray
-    depth: np.ndarray
+    labels: np.ndarray | None
+    depth: np.ndarray | None
     bbox: tuple[int, int, int, int]
     n_triangles: int = 0
 
@@ -72,11 +72,13 @@ def _camera_kind(camera) -> str:
     raise TypeError(f"camera must be a PinholeCamera or an OrthographicCamera, got {type(camera).__name__}")
 
 
-def _buffers(out: Rendering | None, width: int, height: int):
+def _buffers(out: Rendering | None, width: int, height: int, mask_only: bool = False):
+    # Mask-only renders carry 1 x 1 placeholders for the labels and depth that they never touch.
+    lw, lh = (1, 1) if mask_only else (width, height)
     if out is None:
         mask = np.empty((height, width), dtype=np.uint8)
-        labels = np.empty((height, width), dtype=np.int8)
-        depth = np.empty((height, width), dtype=np.float32)
+        labels = np.empty((lh, lw), dtype=np.int8)
+        depth = np.empty((lh, lw), dtype=np.float32)
         old = np.array([0, 0, width, height], dtype=np.int64)
         return mask, labels, depth, old
     if not isinstance(out, Rendering):
@@ -86,6 +88,15 @@ def _buffers(out: Rendering | None, width: int, height: int):
             f"out has image size {out.size}, the camera has {(width, height)}; pass out=None "
             "or a Rendering of the camera's size"
         )
+    if (out.labels is None) != mask_only:
+        raise ValueError(
+            "out must come from a render of the same kind: a mask-only rendering has no labels or depth "
+            "to reuse (pass out=None)"
+        )
+    if mask_only:
+        if out.mask.dtype != np.uint8 or not out.mask.flags.c_contiguous or not out.mask.flags.writeable:
+            raise ValueError("out.mask must be a writeable C-contiguous uint8 array")
+        return out.mask, np.empty((1, 1), np.int8), np.empty((1, 1), np.float32), np.asarray(out.bbox, dtype=np.int64)
     for name, a, dt in (
         ("mask", out.mask, np.uint8),
         ("labels", out.labels, np.int8),
@@ -112,21 +123,26 @@ def render_silhouette(
     camera,
     out: Rendering | None = None,
     near: float = DEFAULT_NEAR,
+    mask_only: bool = False,
 ) -> Rendering:
     """Render the posed body mesh into ``camera``'s image (mask, part labels, depth).
 
     ``part_transforms`` : (P, 4, 4) superquadric-local -> world of one pose.
     ``camera`` : PinholeCamera or OrthographicCamera; the image is ``camera.size`` (w, h).
-    ``out`` : an earlier Rendering of the same size whose buffers are reused
+    ``out`` : an earlier Rendering of the same size (and kind) whose buffers are reused
     (they are overwritten; the returned Rendering shares them).
     ``near`` : perspective near plane in metres.
+    ``mask_only`` : only the silhouette (pinhole cameras): the same mask without the z-buffer;
+    the Rendering's ``labels`` and ``depth`` are None.
     """
     if not isinstance(mesh, BodyMesh):
         raise TypeError(f"mesh must be a BodyMesh, got {type(mesh).__name__}")
     T = _transforms(part_transforms, mesh.n_parts)
     kind = _camera_kind(camera)
+    if mask_only and kind != "pinhole":
+        raise ValueError("mask_only renders need a PinholeCamera")
     width, height = (int(s) for s in camera.size)
-    mask, labels, depth, old = _buffers(out, width, height)
+    mask, labels, depth, old = _buffers(out, width, height, bool(mask_only))
     bbox = np.zeros(4, dtype=np.int64)
     if kind == "pinhole":
         if not near > 0.0:
@@ -151,6 +167,7 @@ def render_silhouette(
             labels,
             depth,
             bbox,
+            bool(mask_only),
         )
     else:
         n = _k.render_orthographic(
@@ -169,4 +186,7 @@ def render_silhouette(
             depth,
             bbox,
         )
-    return Rendering(mask, labels, depth, (int(bbox[0]), int(bbox[1]), int(bbox[2]), int(bbox[3])), int(n))
+    box = (int(bbox[0]), int(bbox[1]), int(bbox[2]), int(bbox[3]))
+    if mask_only:
+        return Rendering(mask, None, None, box, int(n))
+    return Rendering(mask, labels, depth, box, int(n))

@@ -125,6 +125,23 @@ def test_out_buffers_reused_and_only_bbox_cleared(mesh, fk, pinhole):
     assert (gone.labels == -1).all() and np.isinf(gone.depth).all()
 
 
+@pytest.mark.parametrize("camera_name", ["pinhole", "pinhole_distorted"])
+def test_mask_only_render_equals_the_z_buffer_mask(request, mesh, fk, camera_name):
+    """Without the z-buffer the silhouette is the same, also when its buffers are reused across poses."""
+    cam = request.getfixturevalue(camera_name)
+    out = None
+    for T in [*fk.part_transforms, fk.part_transforms[0]]:
+        full = render_silhouette(mesh, T, cam)
+        out = render_silhouette(mesh, T, cam, out=out, mask_only=True)
+        np.testing.assert_array_equal(out.mask, full.mask)
+        assert out.bbox == full.bbox and out.n_triangles == full.n_triangles
+        assert out.labels is None and out.depth is None
+    with pytest.raises(ValueError, match="same kind"):
+        render_silhouette(mesh, fk.part_transforms[0], cam, out=out)
+    with pytest.raises(ValueError, match="same kind"):
+        render_silhouette(mesh, fk.part_transforms[0], cam, out=full, mask_only=True)
+
+
 def _flat_mesh(vertices, triangles) -> BodyMesh:
     vertices = np.asarray(vertices, float)
     triangles = np.asarray(triangles)
