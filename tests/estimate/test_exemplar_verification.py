@@ -71,6 +71,50 @@ def test_best_chamfer_kernel_matches_brute_force():
             assert (bx[k], by[k]) == want[1:]
 
 
+def test_best_chamfer_kernel_equals_the_sequential_search_bit_for_bit():
+    """Eight locations scored side by side give the in-order search's minimum and location exactly."""
+    rng = np.random.default_rng(5)
+    dt = np.round(rng.uniform(0, 9, size=(40, 50)), 1).astype(np.float32)  # ties between locations occur
+    mask = (rng.uniform(size=(40, 50)) < 0.8).astype(np.uint8) * 255
+    counts = rng.integers(0, 30, 8)
+    offsets = np.r_[0, np.cumsum(counts)].astype(np.int64)
+    pts = rng.integers(-8, 9, size=(offsets[-1], 2)).astype(np.int32)
+    k_n, n_s, radius = 60, 5, 2
+    node = rng.integers(0, 8, k_n)
+    ax = rng.uniform(-4, 54, size=(k_n, n_s))
+    ay = rng.uniform(-4, 44, size=(k_n, n_s))
+    ax[:, 1], ay[:, 1] = ax[:, 0] + 1.0, ay[:, 0]  # overlapping windows
+    best, bx, by = np.empty(k_n), np.empty(k_n, np.int64), np.empty(k_n, np.int64)
+    contours = PaddedContours(pts, offsets)
+    padded, stride, lin = contours.padded(dt, OUTSIDE_ROI_PX)
+    vk.best_chamfer_locations(
+        dt, mask, padded, contours.pad, stride, lin, contours.box, pts, offsets, node, ax, ay, radius,
+        OUTSIDE_ROI_PX, best, bx, by,
+    )  # fmt: skip
+    for k in range(k_n):
+        p = pts[offsets[node[k]] : offsets[node[k] + 1]].tolist()
+        want, seen = (np.inf, -1, -1), set()
+        for s_ in range(n_s):
+            x0, y0 = int(np.floor(ax[k, s_] + 0.5)), int(np.floor(ay[k, s_] + 0.5))
+            if not (0 <= x0 < 50 and 0 <= y0 < 40) or mask[y0, x0] == 0:
+                continue
+            for dy in range(-radius, radius + 1):
+                for dx in range(-radius, radius + 1):
+                    x, y = x0 + dx, y0 + dy
+                    if 0 <= x < 50 and 0 <= y < 40:
+                        if (x, y) in seen:
+                            continue
+                        seen.add((x, y))
+                    acc = 0.0
+                    for u, v in p:
+                        acc += float(dt[y + v, x + u]) if 0 <= x + u < 50 and 0 <= y + v < 40 else OUTSIDE_ROI_PX
+                    m = acc / max(len(p), 1)
+                    if m < want[0]:
+                        want = (m, x, y)
+        assert best[k] == want[0], k
+        assert (bx[k], by[k]) == want[1:], k
+
+
 def test_torso_correction_angle_closed_form_and_sign():
     # Camera at the origin looking along +x; a root 1.5 m to its left (+y) at 5 m.
     cam = look_at_camera("c", [0.0, 0.0, 1.0], [5.0, 0.0, 1.0])
