@@ -26,6 +26,7 @@ def main() -> None:
     ap.add_argument("--seq", type=Path, default=None)
     ap.add_argument("--frames", type=int, default=4)
     ap.add_argument("--presets", nargs="+", default=["fast", "paper"], help="preset names or TOML files")
+    ap.add_argument("-j", "--jobs", type=int, default=2, help="threads, as `mvpose estimate -j` (default 2)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -43,17 +44,39 @@ def main() -> None:
             seq = s.path
         # Warm-up: compile / load the kernels.
         estimate_sequence(
-            seq, lib, tmp / "warm", config=load_estimate_config(ROOT / "configs/estimate/fast.toml"), frames=(0, 1)
+            seq,
+            lib,
+            tmp / "warm",
+            config=load_estimate_config(ROOT / "configs/estimate/fast.toml"),
+            frames=(0, 1),
+            n_jobs=args.jobs,
         )
         for i, preset in enumerate(args.presets):
             path = Path(preset) if preset.endswith(".toml") else ROOT / f"configs/estimate/{preset}.toml"
             config = load_estimate_config(path)
-            r = estimate_sequence(seq, lib, tmp / f"run{i}", config=config, frames=(0, args.frames))
+            r = estimate_sequence(seq, lib, tmp / f"run{i}", config=config, frames=(0, args.frames), n_jobs=args.jobs)
             stages = ", ".join(f"{k} {1000 * v:.0f} ms" for k, v in r.stage_seconds.items())
             print(
-                f"estimate ({preset} preset, {Path(lib).name}, {r.n_frames} frames): "
+                f"estimate ({preset} preset, {Path(lib).name}, {r.n_frames} frames, -j {args.jobs}): "
                 f"{r.seconds_per_frame:.2f} s per frame [{stages}]"
             )
+            warm = _warm_frame_seconds(r.out_dir / "hypotheses.h5")
+            if warm:
+                stages = ", ".join(f"{k} {1000 * v:.0f} ms" for k, v in warm.items())
+                print(f"  frames 1+ (leaf cache warm): {sum(warm.values()):.2f} s per frame [{stages}]")
+
+
+def _warm_frame_seconds(hypotheses: Path) -> dict[str, float]:
+    """Mean seconds per stage over the frames after the first (whose leaf-DT cache starts cold)."""
+    import json
+
+    import h5py
+
+    with h5py.File(hypotheses, "r") as h5:
+        names = sorted(h5["frames"])[1:]
+        rows = [json.loads(h5["frames"][n].attrs["timings"]) for n in names]
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    return {k: sum(r.get(k, 0.0) for r in rows) / len(rows) for k in keys} if rows else {}
 
 
 if __name__ == "__main__":

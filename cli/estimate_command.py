@@ -113,7 +113,7 @@ class FrameRange(click.ParamType):
     type=click.IntRange(min=1),
     default=2,
     show_default=True,
-    help="Threads for the per-camera matching.",
+    help="Threads for the cameras and candidates of every stage (results do not depend on it).",
 )
 @user_errors
 def estimate_command(
