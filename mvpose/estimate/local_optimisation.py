@@ -37,9 +37,10 @@ Choices of this implementation (not fixed by the paper):
 * The rim vertices (:class:`~mvpose.render.rim_vertices.ContourSampler`)
   are re-extracted at q_i every ``rim_every`` iterations (default 5) and
   held fixed within the gradient of eq. 12 and in between.  Extracting the
-  rims of 3 views costs ≈ 1.8 ms, a gradient ≈ 0.13 ms, so re-extraction
+  rims of 3 views costs ≈ 1.1 ms, a gradient ≈ 0.1 ms, so re-extraction
   dominates.  Measured (80 iterations, 3 views 640×480, 8 starts; mean /
-  worst final eq. 7 error; time per optimisation on a 2-core machine):
+  worst final eq. 7 error; time per optimisation on a 2-core machine, with
+  the Python loop that preceded the one-kernel descent):
 
   ==========  ==================  ==================  ======
   rim_every   10° / 3 cm starts   20° / 3 cm starts   time
