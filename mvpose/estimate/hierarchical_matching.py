@@ -309,7 +309,7 @@ class HierarchicalMatcher:
             score = cand.post
         idx = np.flatnonzero(keep)
         if idx.size > self.max_candidates:
-            idx = idx[_best_k(score[idx], int(self.max_candidates))]
+            idx = idx[top_k_indices(score[idx], int(self.max_candidates))]
         return idx
 
     def match(self, dt, roi, pool=None) -> MatchResult:
@@ -388,7 +388,7 @@ def _check_roi(roi) -> tuple[int, int, int, int]:
     return tuple(round(v) for v in r)
 
 
-def _best_k(score: np.ndarray, k: int) -> np.ndarray:
+def top_k_indices(score: np.ndarray, k: int) -> np.ndarray:
     """Ascending indices of the ``k`` highest scores, ties going to the lower index (a stable sort's choice).
 
     Linear time (a partition) instead of sorting every candidate; same set as

@@ -22,6 +22,7 @@ import numpy as np
 from mvpose.body.kinematics import keypoints as body_keypoints
 from mvpose.estimate import _selection_kernels as _k
 from mvpose.estimate.camera_relative import world_pose_from_relative
+from mvpose.estimate.hierarchical_matching import top_k_indices
 from mvpose.estimate.thread_jobs import chunk_bounds, run_jobs
 
 #: Distance (px) given to an exemplar whose window holds no image edge point.
@@ -168,6 +169,20 @@ def bidirectional_chamfer(
     return 0.5 * (np.asarray(match.chamfer, np.float64) + back)
 
 
+def _rank_order(score: np.ndarray, n_poses: np.ndarray, limit: int) -> np.ndarray:
+    """The first matches of ``np.argsort(-score, kind="stable")``, enough to hold ``limit`` poses.
+
+    Every leaf holds at least one pose, so the ``limit`` best matches are enough: they are found by a
+    partition (ties to the lower index, as the stable sort) and only they are sorted.
+    """
+    if score.size > limit and not np.isnan(score).any():
+        top = top_k_indices(score, limit)
+        order = top[np.argsort(-score[top], kind="stable")]
+        if int(n_poses[order].sum()) >= limit:
+            return order
+    return np.argsort(-score, kind="stable")
+
+
 def nms_pose_distance(keypoints: np.ndarray, threshold_cm: float, max_keep: int) -> np.ndarray:
     """Indices kept by greedy eq. 7 non-maximum suppression (keypoints (N, 8, 3) m, best first)."""
     kp = np.ascontiguousarray(keypoints, dtype=np.float64)
@@ -243,9 +258,9 @@ def select_poses(
             empty,
         )
     cam, node, k, n_s, obs, score, root_px = (np.concatenate(col) for col in zip(*rows, strict=True))
-    order = np.argsort(-score, kind="stable")
     # Expand matches into their poses in rank order, until enough candidates for K_PosSel after NMS.
     limit = int(max_candidates or 4 * k_pos_sel)
+    order = _rank_order(score, n_s, limit)
     counts = n_s[order]
     upto = int(np.searchsorted(np.cumsum(counts), limit)) + 1
     order = order[:upto]

@@ -9,12 +9,12 @@ from mvpose.estimate import _matching_kernels as K
 from mvpose.estimate.estimate_config import MatchingConfig
 from mvpose.estimate.hierarchical_matching import (
     HierarchicalMatcher,
-    _best_k,
     _unique_candidates,
     grid_locations,
     level_shifts,
     matcher_from_library,
     non_maximum_suppression,
+    top_k_indices,
 )
 from mvpose.estimate.padded_contours import PaddedContours
 from mvpose.library.build import open_library
@@ -178,7 +178,7 @@ def test_best_k_equals_a_stable_sort_with_ties():
     for n, k in ((1000, 10), (1000, 999), (50, 50), (50, 80), (30, 0)):
         score = rng.integers(0, 5, n).astype(np.float64)
         want = np.sort(np.argsort(-score, kind="stable")[:k])
-        np.testing.assert_array_equal(_best_k(score, k), want)
+        np.testing.assert_array_equal(top_k_indices(score, k), want)
 
 
 def test_grids_shifts_and_child_expansion():

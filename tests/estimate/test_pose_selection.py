@@ -200,3 +200,20 @@ def test_leaf_dt_cache_serves_more_leaves_than_its_capacity(tiny):
     check(leaves[5:10])  # evicts the least recently used
     check(leaves[[0, 11, 3]])  # evicted ones come back right
     assert len(cache._slot_of) <= 12
+
+
+def test_rank_order_is_the_prefix_of_a_stable_sort():
+    """Partition + sort of the best matches equals the full stable ranking as far as selection reads it."""
+    from mvpose.estimate.pose_selection import _rank_order
+
+    rng = np.random.default_rng(9)
+    for n, limit in ((5000, 300), (5000, 4999), (100, 500), (2000, 1)):
+        score = rng.integers(0, 40, n).astype(np.float64) - 50.0  # many ties
+        score[rng.random(n) < 0.05] = -np.inf
+        n_s = rng.integers(1, 20, n)
+        full = np.argsort(-score, kind="stable")
+        got = _rank_order(score, n_s, limit)
+        upto = int(np.searchsorted(np.cumsum(n_s[full]), limit)) + 1
+        np.testing.assert_array_equal(got[:upto], full[:upto])
+    score[3] = np.nan  # no partition with NaN: the full sort
+    np.testing.assert_array_equal(_rank_order(score, n_s, 10), np.argsort(-score, kind="stable"))
