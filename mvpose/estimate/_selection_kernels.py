@@ -147,29 +147,97 @@ def nms_pose_distance(keypoints, threshold_m, max_keep, keep_out):
 
     keypoints (N, 8, 3) in rank order (best first, metres, root-aligned);
     a candidate is kept when its mean keypoint distance to every kept pose is
-    >= threshold_m.  Kept poses are hashed by their mean keypoint s (3,) on a
+    >= threshold_m.  Kept poses are binned by their mean keypoint s (3,) on a
     grid of cell ``threshold_m``: since |s1 - s2| <= d_x(π1, π2), only kept
-    poses in the 27 neighbouring cells can be closer than the threshold.
+    poses in the 27 neighbouring cells can be closer than the threshold.  The
+    bins are a dense array over the candidates' extent (a hash table when that
+    would be too large); either way the same kept poses are compared.
     Returns the number kept; keep_out[:n] holds their indices.
     """
     n = keypoints.shape[0]
     nk = keypoints.shape[1]
     cell = max(threshold_m, 1e-9)
-    heads = Dict.empty(key_type=types.int64, value_type=types.int64)
-    nxt = np.full(n, -1, np.int64)
     s = np.empty((n, 3))
-    kept = 0
+    cells = np.empty((n, 3), np.int64)
+    lo = np.full(3, 1 << 62, np.int64)
+    hi = np.full(3, -(1 << 62), np.int64)
     for i in range(n):
-        if kept >= max_keep:
-            break
         for a in range(3):
             acc = 0.0
             for j in range(nk):
                 acc += keypoints[i, j, a]
             s[i, a] = acc / nk
-        c0 = int(np.floor(s[i, 0] / cell))
-        c1 = int(np.floor(s[i, 1] / cell))
-        c2 = int(np.floor(s[i, 2] / cell))
+            c = int(np.floor(s[i, a] / cell))
+            cells[i, a] = c
+            lo[a] = min(lo[a], c)
+            hi[a] = max(hi[a], c)
+    if n == 0:
+        return 0
+    # One cell of margin on each side, so the 27 neighbours of every candidate are inside the array.
+    d0 = hi[0] - lo[0] + 3
+    d1 = hi[1] - lo[1] + 3
+    d2 = hi[2] - lo[2] + 3
+    if float(d0) * float(d1) * float(d2) > 32.0e6:  # (in floats: the product of int64 extents may overflow)
+        return _nms_pose_distance_hashed(keypoints, s, cells, threshold_m, max_keep, keep_out)
+    heads = np.full((d0, d1, d2), -1, np.int64)
+    nxt = np.full(n, -1, np.int64)
+    kept = 0
+    for i in range(n):
+        if kept >= max_keep:
+            break
+        c0 = cells[i, 0] - lo[0] + 1
+        c1 = cells[i, 1] - lo[1] + 1
+        c2 = cells[i, 2] - lo[2] + 1
+        ok = True
+        if threshold_m > 0.0:
+            for e0 in range(c0 - 1, c0 + 2):
+                for e1 in range(c1 - 1, c1 + 2):
+                    for e2 in range(c2 - 1, c2 + 2):
+                        m = heads[e0, e1, e2]
+                        while m >= 0 and ok:
+                            if _mean_distance(keypoints, i, m) < threshold_m:
+                                ok = False
+                            m = nxt[m]
+                        if not ok:
+                            break
+                    if not ok:
+                        break
+                if not ok:
+                    break
+        if ok:
+            nxt[i] = heads[c0, c1, c2]
+            heads[c0, c1, c2] = i
+            keep_out[kept] = i
+            kept += 1
+    return kept
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _mean_distance(keypoints, i, m):
+    """Mean distance (m) between the keypoints of candidates i and m (eq. 7)."""
+    nk = keypoints.shape[1]
+    dist = 0.0
+    for j in range(nk):
+        dx = keypoints[i, j, 0] - keypoints[m, j, 0]
+        dy = keypoints[i, j, 1] - keypoints[m, j, 1]
+        dz = keypoints[i, j, 2] - keypoints[m, j, 2]
+        dist += np.sqrt(dx * dx + dy * dy + dz * dz)
+    return dist / nk
+
+
+@njit(cache=True, nogil=True)
+def _nms_pose_distance_hashed(keypoints, s, cells, threshold_m, max_keep, keep_out):
+    """:func:`nms_pose_distance` with the bins in a hash table (candidates spread over a huge extent)."""
+    n = keypoints.shape[0]
+    heads = Dict.empty(key_type=types.int64, value_type=types.int64)
+    nxt = np.full(n, -1, np.int64)
+    kept = 0
+    for i in range(n):
+        if kept >= max_keep:
+            break
+        c0 = cells[i, 0]
+        c1 = cells[i, 1]
+        c2 = cells[i, 2]
         ok = True
         if threshold_m > 0.0:
             for d0 in range(-1, 2):
@@ -180,13 +248,7 @@ def nms_pose_distance(keypoints, threshold_m, max_keep, keep_out):
                             continue
                         m = heads[key]
                         while m >= 0 and ok:
-                            dist = 0.0
-                            for j in range(nk):
-                                dx = keypoints[i, j, 0] - keypoints[m, j, 0]
-                                dy = keypoints[i, j, 1] - keypoints[m, j, 1]
-                                dz = keypoints[i, j, 2] - keypoints[m, j, 2]
-                                dist += np.sqrt(dx * dx + dy * dy + dz * dz)
-                            if dist / nk < threshold_m:
+                            if _mean_distance(keypoints, i, m) < threshold_m:
                                 ok = False
                             m = nxt[m]
                         if not ok:
