@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, types
-from numba.typed import Dict
+from numba import njit
 
 
 @njit(cache=True, nogil=True)
@@ -136,9 +135,8 @@ def image_to_exemplar_chamfer(edge_x, row_start, dts, dt_scale, slot, xs, ys, ax
         out[k] = s / n if n > 0 else penalty
 
 
-@njit(cache=True, nogil=True)
-def _cell_key(c0, c1, c2):
-    return (c0 * 1000003 + c1) * 1000003 + c2
+#: Largest number of bins per axis of the eq. 7 NMS grid (the bins grow beyond the threshold to keep to it).
+NMS_MAX_BINS_PER_AXIS = 250
 
 
 @njit(cache=True, nogil=True)
@@ -147,47 +145,43 @@ def nms_pose_distance(keypoints, threshold_m, max_keep, keep_out):
 
     keypoints (N, 8, 3) in rank order (best first, metres, root-aligned);
     a candidate is kept when its mean keypoint distance to every kept pose is
-    >= threshold_m.  Kept poses are binned by their mean keypoint s (3,) on a
-    grid of cell ``threshold_m``: since |s1 - s2| <= d_x(π1, π2), only kept
-    poses in the 27 neighbouring cells can be closer than the threshold.  The
-    bins are a dense array over the candidates' extent (a hash table when that
-    would be too large); either way the same kept poses are compared.
+    >= threshold_m.  Kept poses are binned by their mean keypoint s (3,) in a
+    dense grid of cells at least ``threshold_m`` wide: since |s1 - s2| <=
+    d_x(π1, π2), only kept poses in the 27 neighbouring cells can be closer
+    than the threshold (cells are widened when the candidates spread over more
+    than :data:`NMS_MAX_BINS_PER_AXIS` thresholds; the argument still holds).
     Returns the number kept; keep_out[:n] holds their indices.
     """
     n = keypoints.shape[0]
     nk = keypoints.shape[1]
-    cell = max(threshold_m, 1e-9)
+    if n == 0:
+        return 0
     s = np.empty((n, 3))
-    cells = np.empty((n, 3), np.int64)
-    lo = np.full(3, 1 << 62, np.int64)
-    hi = np.full(3, -(1 << 62), np.int64)
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
     for i in range(n):
         for a in range(3):
             acc = 0.0
             for j in range(nk):
                 acc += keypoints[i, j, a]
             s[i, a] = acc / nk
-            c = int(np.floor(s[i, a] / cell))
-            cells[i, a] = c
-            lo[a] = min(lo[a], c)
-            hi[a] = max(hi[a], c)
-    if n == 0:
-        return 0
+            lo[a] = min(lo[a], s[i, a])
+            hi[a] = max(hi[a], s[i, a])
+    extent = max(hi[0] - lo[0], max(hi[1] - lo[1], hi[2] - lo[2]))
+    cell = max(threshold_m, 1e-9, extent / NMS_MAX_BINS_PER_AXIS)
     # One cell of margin on each side, so the 27 neighbours of every candidate are inside the array.
-    d0 = hi[0] - lo[0] + 3
-    d1 = hi[1] - lo[1] + 3
-    d2 = hi[2] - lo[2] + 3
-    if float(d0) * float(d1) * float(d2) > 32.0e6:  # (in floats: the product of int64 extents may overflow)
-        return _nms_pose_distance_hashed(keypoints, s, cells, threshold_m, max_keep, keep_out)
-    heads = np.full((d0, d1, d2), -1, np.int64)
+    dims = np.empty(3, np.int64)
+    for a in range(3):
+        dims[a] = int(np.floor((hi[a] - lo[a]) / cell)) + 3
+    heads = np.full((dims[0], dims[1], dims[2]), -1, np.int64)
     nxt = np.full(n, -1, np.int64)
     kept = 0
     for i in range(n):
         if kept >= max_keep:
             break
-        c0 = cells[i, 0] - lo[0] + 1
-        c1 = cells[i, 1] - lo[1] + 1
-        c2 = cells[i, 2] - lo[2] + 1
+        c0 = int(np.floor((s[i, 0] - lo[0]) / cell)) + 1
+        c1 = int(np.floor((s[i, 1] - lo[1]) / cell)) + 1
+        c2 = int(np.floor((s[i, 2] - lo[2]) / cell)) + 1
         ok = True
         if threshold_m > 0.0:
             for e0 in range(c0 - 1, c0 + 2):
@@ -223,44 +217,3 @@ def _mean_distance(keypoints, i, m):
         dz = keypoints[i, j, 2] - keypoints[m, j, 2]
         dist += np.sqrt(dx * dx + dy * dy + dz * dz)
     return dist / nk
-
-
-@njit(cache=True, nogil=True)
-def _nms_pose_distance_hashed(keypoints, s, cells, threshold_m, max_keep, keep_out):
-    """:func:`nms_pose_distance` with the bins in a hash table (candidates spread over a huge extent)."""
-    n = keypoints.shape[0]
-    heads = Dict.empty(key_type=types.int64, value_type=types.int64)
-    nxt = np.full(n, -1, np.int64)
-    kept = 0
-    for i in range(n):
-        if kept >= max_keep:
-            break
-        c0 = cells[i, 0]
-        c1 = cells[i, 1]
-        c2 = cells[i, 2]
-        ok = True
-        if threshold_m > 0.0:
-            for d0 in range(-1, 2):
-                for d1 in range(-1, 2):
-                    for d2 in range(-1, 2):
-                        key = _cell_key(c0 + d0, c1 + d1, c2 + d2)
-                        if key not in heads:
-                            continue
-                        m = heads[key]
-                        while m >= 0 and ok:
-                            if _mean_distance(keypoints, i, m) < threshold_m:
-                                ok = False
-                            m = nxt[m]
-                        if not ok:
-                            break
-                    if not ok:
-                        break
-                if not ok:
-                    break
-        if ok:
-            key = _cell_key(c0, c1, c2)
-            nxt[i] = heads[key] if key in heads else -1
-            heads[key] = i
-            keep_out[kept] = i
-            kept += 1
-    return kept

@@ -46,7 +46,7 @@ def test_eq7_nms_equals_brute_force_greedy():
     kp = kp[rng.permutation(len(kp))]
     for thr_cm, k in ((1.25, 1000), (5.0, 1000), (1.25, 17), (0.0, 50)):
         np.testing.assert_array_equal(nms_pose_distance(kp, thr_cm, k), _greedy_nms(kp, thr_cm / 100, k))
-    # Poses kilometres apart: the bins no longer fit a dense array and go into a hash table.
+    # Poses kilometres apart: the bins widen beyond the threshold to keep the grid small.
     far = np.concatenate([kp, kp[:30] + np.array([4000.0, -3000.0, 2000.0])])
     np.testing.assert_array_equal(nms_pose_distance(far, 1.25, 1000), _greedy_nms(far, 0.0125, 1000))
 
