@@ -400,9 +400,11 @@ def top_k_indices(score: np.ndarray, k: int) -> np.ndarray:
     if k >= n:
         return np.arange(n)
     kth = np.partition(score, n - k)[n - k]  # the k-th highest score
-    above = np.flatnonzero(score > kth)
-    ties = np.flatnonzero(score == kth)[: k - above.size]
-    return np.sort(np.concatenate([above, ties]))
+    chosen = score > kth
+    need = k - int(np.count_nonzero(chosen))
+    if need > 0:
+        chosen[np.flatnonzero(score == kth)[:need]] = True
+    return np.flatnonzero(chosen)  # ascending without a sort
 
 
 def _unique_candidates(nodes, xs, ys, parents, parent_score):
