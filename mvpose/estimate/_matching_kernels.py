@@ -45,7 +45,7 @@ def pad_distance_transform(dt, pad, stride, penalty, out):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _inside(x0, y0, n, pad, box, stride, rows):
+def inside_padded(x0, y0, n, pad, box, stride, rows):
     """True when node n anchored at (x0, y0) lies inside the padded buffer (no bounds test needed)."""
     return (
         x0 + pad + box[n, 0] >= 0
@@ -56,10 +56,61 @@ def _inside(x0, y0, n, pad, box, stride, rows):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def sum_eight(padded, lin, a, b, loc_x, loc_y, i, pad, stride, bound, out):
+    """Chamfer sums over a padded DT (contour points a … b - 1, in order) at anchors i … i + 7, side by side.
+
+    Each sum adds its terms in contour order, so a sum that completes is the sequential one; eight
+    independent additions hide the latency of one chain.  Stops, checked every 8 terms, once all eight
+    exceed ``bound`` (inf: never); out[j] is the sum or a partial sum above ``bound``.
+    """
+    b0 = (loc_y[i] + pad) * stride + loc_x[i] + pad
+    b1 = (loc_y[i + 1] + pad) * stride + loc_x[i + 1] + pad
+    b2 = (loc_y[i + 2] + pad) * stride + loc_x[i + 2] + pad
+    b3 = (loc_y[i + 3] + pad) * stride + loc_x[i + 3] + pad
+    b4 = (loc_y[i + 4] + pad) * stride + loc_x[i + 4] + pad
+    b5 = (loc_y[i + 5] + pad) * stride + loc_x[i + 5] + pad
+    b6 = (loc_y[i + 6] + pad) * stride + loc_x[i + 6] + pad
+    b7 = (loc_y[i + 7] + pad) * stride + loc_x[i + 7] + pad
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    s4 = 0.0
+    s5 = 0.0
+    s6 = 0.0
+    s7 = 0.0
+    bounded = bound < np.inf
+    j = a
+    while j < b:
+        stop = min(b, j + 8)
+        for jj in range(j, stop):
+            q = lin[jj]
+            s0 += padded[b0 + q]
+            s1 += padded[b1 + q]
+            s2 += padded[b2 + q]
+            s3 += padded[b3 + q]
+            s4 += padded[b4 + q]
+            s5 += padded[b5 + q]
+            s6 += padded[b6 + q]
+            s7 += padded[b7 + q]
+        j = stop
+        if bounded and min(min(min(s0, s1), min(s2, s3)), min(min(s4, s5), min(s6, s7))) > bound:
+            break
+    out[0] = s0
+    out[1] = s1
+    out[2] = s2
+    out[3] = s3
+    out[4] = s4
+    out[5] = s5
+    out[6] = s6
+    out[7] = s7
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _run_inside(nodes, xs, ys, k, count, n, pad, box, stride, rows):
     """True when candidates k … k + count - 1 are all node n and inside the padded buffer."""
     for i in range(count):
-        if nodes[k + i] != n or not _inside(xs[k + i], ys[k + i], n, pad, box, stride, rows):
+        if nodes[k + i] != n or not inside_padded(xs[k + i], ys[k + i], n, pad, box, stride, rows):
             return False
     return True
 
@@ -76,12 +127,13 @@ def chamfer_candidates_padded(dt, padded, pad, stride, lin, box, offsets, points
     ``padded[base + lin[p]]`` (the border holds ``penalty``, so the sums are identical); one that
     reaches past it takes the bounds-checked :func:`sum_checked`.
 
-    Runs of eight (then four) candidates of one node are summed side by side: each sum still adds its
-    points in contour order (the same float result), but independent additions hide the latency of
-    one chain and the DT reads overlap (the candidates come grouped by node from the traversal).
+    Runs of eight candidates of one node are summed side by side (:func:`sum_eight`): each sum still
+    adds its points in contour order (the same float result), but independent additions hide the
+    latency of one chain and the DT reads overlap (the candidates come grouped by node from the traversal).
     """
     rows = dt.shape[0] + 2 * pad
     n_cand = nodes.size
+    acc8 = np.empty(8)
     k = 0
     while k < n_cand:
         n = nodes[k]
@@ -92,69 +144,15 @@ def chamfer_candidates_padded(dt, padded, pad, stride, lin, box, offsets, points
             k += 1
             continue
         if k + 7 < n_cand and nodes[k + 7] == n and _run_inside(nodes, xs, ys, k, 8, n, pad, box, stride, rows):
-            b0 = (ys[k] + pad) * stride + xs[k] + pad
-            b1 = (ys[k + 1] + pad) * stride + xs[k + 1] + pad
-            b2 = (ys[k + 2] + pad) * stride + xs[k + 2] + pad
-            b3 = (ys[k + 3] + pad) * stride + xs[k + 3] + pad
-            b4 = (ys[k + 4] + pad) * stride + xs[k + 4] + pad
-            b5 = (ys[k + 5] + pad) * stride + xs[k + 5] + pad
-            b6 = (ys[k + 6] + pad) * stride + xs[k + 6] + pad
-            b7 = (ys[k + 7] + pad) * stride + xs[k + 7] + pad
-            s0 = 0.0
-            s1 = 0.0
-            s2 = 0.0
-            s3 = 0.0
-            s4 = 0.0
-            s5 = 0.0
-            s6 = 0.0
-            s7 = 0.0
-            for p in range(a, b):
-                q = lin[p]
-                s0 += padded[b0 + q]
-                s1 += padded[b1 + q]
-                s2 += padded[b2 + q]
-                s3 += padded[b3 + q]
-                s4 += padded[b4 + q]
-                s5 += padded[b5 + q]
-                s6 += padded[b6 + q]
-                s7 += padded[b7 + q]
-            m = b - a
-            out[k] = s0 / m
-            out[k + 1] = s1 / m
-            out[k + 2] = s2 / m
-            out[k + 3] = s3 / m
-            out[k + 4] = s4 / m
-            out[k + 5] = s5 / m
-            out[k + 6] = s6 / m
-            out[k + 7] = s7 / m
+            sum_eight(padded, lin, a, b, xs, ys, k, pad, stride, np.inf, acc8)
+            for j in range(8):
+                out[k + j] = acc8[j] / (b - a)
             k += 8
-            continue
-        if k + 3 < n_cand and nodes[k + 3] == n and _run_inside(nodes, xs, ys, k, 4, n, pad, box, stride, rows):
-            b0 = (ys[k] + pad) * stride + xs[k] + pad
-            b1 = (ys[k + 1] + pad) * stride + xs[k + 1] + pad
-            b2 = (ys[k + 2] + pad) * stride + xs[k + 2] + pad
-            b3 = (ys[k + 3] + pad) * stride + xs[k + 3] + pad
-            s0 = 0.0
-            s1 = 0.0
-            s2 = 0.0
-            s3 = 0.0
-            for p in range(a, b):
-                q = lin[p]
-                s0 += padded[b0 + q]
-                s1 += padded[b1 + q]
-                s2 += padded[b2 + q]
-                s3 += padded[b3 + q]
-            m = b - a
-            out[k] = s0 / m
-            out[k + 1] = s1 / m
-            out[k + 2] = s2 / m
-            out[k + 3] = s3 / m
-            k += 4
             continue
         x0 = xs[k]
         y0 = ys[k]
         s = 0.0
-        if _inside(x0, y0, n, pad, box, stride, rows):
+        if inside_padded(x0, y0, n, pad, box, stride, rows):
             base = (y0 + pad) * stride + x0 + pad
             for p in range(a, b):
                 s += padded[base + lin[p]]

@@ -5,70 +5,16 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from mvpose.estimate._matching_kernels import sum_checked
+from mvpose.estimate._matching_kernels import inside_padded, sum_checked, sum_eight
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _all_padded(loc_x, loc_y, i, count, n, pad, box, stride, rows):
     """True when node n at locations i … i + count - 1 lies inside the padded buffer."""
     for j in range(i, i + count):
-        x = loc_x[j]
-        y = loc_y[j]
-        if not (
-            x + pad + box[n, 0] >= 0 and x + pad + box[n, 1] < stride and y + pad + box[n, 2] >= 0
-            and y + pad + box[n, 3] < rows
-        ):  # fmt: skip
+        if not inside_padded(loc_x[j], loc_y[j], n, pad, box, stride, rows):
             return False
     return True
-
-
-@njit(cache=True, nogil=True)
-def _sum_eight(padded, lin, a, b, loc_x, loc_y, i, pad, stride, bound, out):
-    """Chamfer sums (contour points a … b - 1, in order) at locations i … i + 7, side by side.
-
-    Stops, checked every 8 terms, once all eight exceed ``bound``; out[j] is the sum or a partial sum
-    above ``bound``.
-    """
-    b0 = (loc_y[i] + pad) * stride + loc_x[i] + pad
-    b1 = (loc_y[i + 1] + pad) * stride + loc_x[i + 1] + pad
-    b2 = (loc_y[i + 2] + pad) * stride + loc_x[i + 2] + pad
-    b3 = (loc_y[i + 3] + pad) * stride + loc_x[i + 3] + pad
-    b4 = (loc_y[i + 4] + pad) * stride + loc_x[i + 4] + pad
-    b5 = (loc_y[i + 5] + pad) * stride + loc_x[i + 5] + pad
-    b6 = (loc_y[i + 6] + pad) * stride + loc_x[i + 6] + pad
-    b7 = (loc_y[i + 7] + pad) * stride + loc_x[i + 7] + pad
-    s0 = 0.0
-    s1 = 0.0
-    s2 = 0.0
-    s3 = 0.0
-    s4 = 0.0
-    s5 = 0.0
-    s6 = 0.0
-    s7 = 0.0
-    j = a
-    while j < b:
-        stop = min(b, j + 8)
-        for jj in range(j, stop):
-            q = lin[jj]
-            s0 += padded[b0 + q]
-            s1 += padded[b1 + q]
-            s2 += padded[b2 + q]
-            s3 += padded[b3 + q]
-            s4 += padded[b4 + q]
-            s5 += padded[b5 + q]
-            s6 += padded[b6 + q]
-            s7 += padded[b7 + q]
-        j = stop
-        if min(min(min(s0, s1), min(s2, s3)), min(min(s4, s5), min(s6, s7))) > bound:
-            break
-    out[0] = s0
-    out[1] = s1
-    out[2] = s2
-    out[3] = s3
-    out[4] = s4
-    out[5] = s5
-    out[6] = s6
-    out[7] = s7
 
 
 @njit(cache=True, nogil=True)
@@ -131,7 +77,7 @@ def best_chamfer_locations(
                     # Eight locations side by side under the bound of the best so far; each sum adds its
                     # terms in order, so one that completes is the sequential one.  Kept in order below
                     # under the bound as it tightens (a sum past an older, looser bound is past it too).
-                    _sum_eight(padded, lin, a, b, loc_x, loc_y, i, pad, stride, best * n_pts, acc8)
+                    sum_eight(padded, lin, a, b, loc_x, loc_y, i, pad, stride, best * n_pts, acc8)
                     for j in range(8):
                         bound = best * n_pts
                         if acc8[j] > bound:
@@ -149,15 +95,9 @@ def best_chamfer_locations(
                 # Terms are >= 0: stop once the sum cannot beat the best location (same minimum).
                 bound = best * n_pts
                 acc = 0.0
-                # The padded fast path, written out as in chamfer_candidates_padded (a shared helper
-                # measured 40 % slower in the matching kernel).  The bound is tested after every 8
-                # terms: a sum that completes is the same, one that stops is discarded.
-                if (
-                    x + pad + box[n, 0] >= 0
-                    and x + pad + box[n, 1] < stride
-                    and y + pad + box[n, 2] >= 0
-                    and y + pad + box[n, 3] < rows
-                ):
+                # The padded fast path.  The bound is tested after every 8 terms: a sum that completes
+                # is the same, one that stops is discarded.
+                if inside_padded(x, y, n, pad, box, stride, rows):
                     base = (y + pad) * stride + x + pad
                     j = a
                     while j < b:

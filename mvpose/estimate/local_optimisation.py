@@ -72,6 +72,8 @@ import numpy as np
 from mvpose.estimate import _optimisation_kernels as _k
 from mvpose.estimate.estimate_config import CascadeConfig
 from mvpose.motion.retarget import ANGLE_BOUNDS
+from mvpose.render.chamfer import camera_kernel_args
+from mvpose.render.rim_vertices import LINE_REFINE, LINE_SAMPLES
 
 N_Q = 16
 #: Initial step sizes a_{−1} (13 angles: rad²/px, 3 root: m²/px), so that a ⊗ g is in rad / m.
@@ -80,10 +82,6 @@ INITIAL_STEP.flags.writeable = False
 #: Largest step |a_i ⊗ g_i| taken per component and iteration (rad, m).
 MAX_STEP = np.concatenate([np.full(13, 0.1), np.full(3, 0.05)])
 MAX_STEP.flags.writeable = False
-
-#: Line search of the rim occlusion test (as ContourSampler.rim's defaults).
-RIM_LINE_SAMPLES = 6
-RIM_LINE_REFINE = 12
 
 _LO = np.concatenate([ANGLE_BOUNDS[:, 0], np.full(3, -np.inf)])
 _HI = np.concatenate([ANGLE_BOUNDS[:, 1], np.full(3, np.inf)])
@@ -216,12 +214,16 @@ def _sampler_arrays(sampler) -> tuple:
     return (
         sampler.points, sampler.normals, sampler.normal_dot_point, sampler.offsets, sampler.shapes, sampler.poles,
         sampler.params, sampler.box_lo, sampler.box_hi, np.ascontiguousarray(sampler.part, dtype=np.int32),
-        RIM_LINE_SAMPLES, RIM_LINE_REFINE,
+        LINE_SAMPLES, LINE_REFINE,
     )  # fmt: skip
 
 
 def _views(cameras, dts) -> tuple:
-    """Stacked camera arrays (ortho, R, t, intr, dist, eye) and the typed list of DTs for the kernel."""
+    """Stacked camera arrays (ortho, R, t, intr, dist, eye) and the typed list of DTs for the kernel.
+
+    intr (C, 5) = (fx, fy, cx, cy, scale) as :func:`~mvpose.render.chamfer.camera_kernel_args` gives them;
+    eye: the camera centre (pinhole) or the viewing direction (orthographic), as the rim test needs.
+    """
     from numba.typed import List
 
     n = len(cameras)
@@ -232,18 +234,9 @@ def _views(cameras, dts) -> tuple:
     dist = np.zeros((n, 5))
     eye = np.empty((n, 3))
     for c, cam in enumerate(cameras):
-        if hasattr(cam, "K") and hasattr(cam, "dist"):
-            K = cam.K
-            R[c], t[c], dist[c] = cam.R, cam.t, cam.dist
-            intr[c] = (K[0, 0], K[1, 1], K[0, 2], K[1, 2], 1.0)
-            eye[c] = cam.centre
-        elif hasattr(cam, "scale") and hasattr(cam, "view_direction"):
-            ortho[c] = True
-            R[c] = cam.R
-            intr[c] = (1.0, 1.0, cam.centre[0], cam.centre[1], cam.scale)
-            eye[c] = cam.view_direction
-        else:
-            raise TypeError(f"cameras[{c}] must be a PinholeCamera or an OrthographicCamera, got {type(cam).__name__}")
+        ortho[c], R[c], t[c], fx, fy, cx, cy, dist[c], scale = camera_kernel_args(cam)
+        intr[c] = (fx, fy, cx, cy, scale)
+        eye[c] = cam.view_direction if ortho[c] else cam.centre
     return ortho, R, t, intr, dist, eye, List(dts)
 
 

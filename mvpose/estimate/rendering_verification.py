@@ -187,7 +187,7 @@ def _camera_setup(c: int, camera, feature, render_pad_px: int) -> _CameraSetup:
 
 
 def _verify_camera(
-    c: int, s: _CameraSetup, mesh, transforms, margin: int, chamfer, n_edges, start: int = 0, stop: int | None = None
+    c: int, s: _CameraSetup, mesh, transforms, margin: int, chamfer, n_edges, start: int, stop: int
 ) -> None:
     """Render poses ``start`` … ``stop`` - 1 into camera ``c``'s region; fill those rows of column ``c`` of
     ``chamfer`` / ``n_edges``."""
@@ -197,7 +197,7 @@ def _verify_camera(
     ox, oy = s.origin
     cl, ct, cr, cb = s.cuts
     rx0, ry0 = s.roi_origin
-    for i in range(int(start), transforms.shape[0] if stop is None else int(stop)):
+    for i in range(int(start), int(stop)):
         out = render_silhouette(mesh, transforms[i], s.region_camera, out=out, mask_only=True)
         bx0, by0, bx1, by1 = out.bbox
         d_ri, n_r, d_ir, n_i = _k.rendered_chamfer(

@@ -82,7 +82,7 @@ def chamfer_lookup_with_gradient(dt, points, outside_penalty: float | None = Non
     return values, grad
 
 
-def _camera_args(camera):
+def camera_kernel_args(camera):
     """Kernel arguments (orthographic, R, t, fx, fy, cx, cy, dist, scale) of a camera."""
     if hasattr(camera, "K") and hasattr(camera, "dist"):
         K = camera.K
@@ -148,7 +148,7 @@ def average_chamfer(
         else:
             local, part = rim.local, rim.part
             T = _transforms(part_transforms, int(rim.part.max()) + 1)
-        s = _k.chamfer_camera(local, part, T, *_camera_args(cam), _dt(dt), penalty, 0.0, False, dummy_S, dummy_G)
+        s = _k.chamfer_camera(local, part, T, *camera_kernel_args(cam), _dt(dt), penalty, 0.0, False, dummy_S, dummy_G)
         total += s / m
         n_views += 1
     return total / n_views if n_views else float("inf")
@@ -187,7 +187,7 @@ def average_chamfer_and_gradient(
         if int(rim.part.max()) >= n_parts:
             raise ValueError(f"rim vertices use part {int(rim.part.max())}; the pose has {n_parts}")
         weight = 1.0 / (m * n_views)
-        s = _k.chamfer_camera(rim.local, rim.part, T, *_camera_args(cam), _dt(dt), penalty, weight, True, S, G)
+        s = _k.chamfer_camera(rim.local, rim.part, T, *camera_kernel_args(cam), _dt(dt), penalty, weight, True, S, G)
         total += s / m
     grad = np.empty(16)
     _k.reduce_gradient(

@@ -34,6 +34,11 @@ from mvpose.render import _rim_kernels as _k
 DEFAULT_SPACING = 0.01
 
 
+#: The occlusion test's line search (ii): evenly spaced samples, then golden-section refinement steps.
+LINE_SAMPLES = 6
+LINE_REFINE = 12
+
+
 def _readonly(a, dtype) -> np.ndarray:
     a = np.ascontiguousarray(a, dtype=dtype)
     a.flags.writeable = False
@@ -166,8 +171,8 @@ class ContourSampler:
         part_transforms,
         camera,
         silhouette_only: bool = True,
-        n_samples: int = 6,
-        n_refine: int = 12,
+        n_samples: int = LINE_SAMPLES,
+        n_refine: int = LINE_REFINE,
     ) -> RimVertices:
         """Visible rim vertices of the pose ``part_transforms`` (P, 4, 4) in ``camera``.
 
