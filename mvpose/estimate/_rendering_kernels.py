@@ -15,6 +15,8 @@ import math
 import numpy as np
 from numba import njit
 
+from mvpose.render._raster_kernels import render_perspective
+
 
 @njit(cache=True, nogil=True)
 def rendered_edge_points(mask, bx0, by0, bx1, by1, cut_left, cut_top, cut_right, cut_bottom, out):
@@ -200,3 +202,46 @@ def rendered_chamfer(
             n_i += 1
     d_ir = s_ir / n_i if n_i > 0 else 0.0
     return s_ri / n_r, n_r, d_ir, n_i
+
+
+@njit(cache=True, nogil=True)
+def render_and_match_poses(
+    vertices, vertex_part, triangles, triangle_part, transforms,
+    R, t, fx, fy, cx, cy, dist, near, mask,
+    ox, oy, cut_left, cut_top, cut_right, cut_bottom, dt, rx0, ry0, image_edges, margin, empty_penalty,
+    chamfer_out, n_edges_out,
+):  # fmt: skip
+    """Render every pose into one camera's render region and score each (eq. 9's O_c).
+
+    transforms (N, P, 4, 4) local -> world of every pose; R, t, fx … dist the region camera (pinhole, the
+    principal point shifted to the region); mask (H, W) uint8 the region's scratch silhouette (any content:
+    it is cleared first).  The other arguments are those of :func:`rendered_chamfer`.  Writes
+    ``chamfer_out[i]`` = ½ (d_rendered_to_image + d_image_to_rendered) (d_rendered_to_image alone without
+    image edge pixels near the rendering, ``empty_penalty`` without any rendered edge pixel) and
+    ``n_edges_out[i]`` = the rendered edge pixels of pose i.  One call per (camera, chunk of
+    poses) instead of two kernel calls and a Python wrapper per pose; the values are the same.
+    """
+    h, w = mask.shape
+    old = np.array([0, 0, w, h], np.int64)
+    bbox = np.zeros(4, np.int64)
+    labels = np.empty((1, 1), np.int8)
+    depth = np.empty((1, 1), np.float32)
+    edge_buf = np.empty((w * h, 2), np.int32)
+    for i in range(transforms.shape[0]):
+        render_perspective(
+            vertices, vertex_part, triangles, triangle_part, transforms[i], R, t, fx, fy, cx, cy, dist, near,
+            old, mask, labels, depth, bbox, True,
+        )  # fmt: skip
+        for j in range(4):
+            old[j] = bbox[j]
+        d_ri, n_r, d_ir, n_i = rendered_chamfer(
+            mask, bbox[0], bbox[1], bbox[2], bbox[3], ox, oy, cut_left, cut_top, cut_right, cut_bottom, dt, rx0,
+            ry0, image_edges, margin, edge_buf,
+        )  # fmt: skip
+        n_edges_out[i] = n_r
+        if n_r == 0:
+            chamfer_out[i] = empty_penalty
+        elif n_i == 0:
+            chamfer_out[i] = d_ri
+        else:
+            chamfer_out[i] = 0.5 * (d_ri + d_ir)

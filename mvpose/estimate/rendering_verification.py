@@ -59,7 +59,7 @@ from mvpose.estimate import _rendering_kernels as _k
 from mvpose.estimate.thread_jobs import camera_chunks, run_jobs
 from mvpose.render.body_mesh import BodyMesh
 from mvpose.render.edges import distance_transform, silhouette_edges
-from mvpose.render.rasterize import render_silhouette
+from mvpose.render.rasterize import DEFAULT_NEAR
 
 #: σ (px) of p(O_c | π, x) ∝ exp(−O_c / σ) when no fitted PDF is given.  The ranking by shape alone does
 #: not depend on σ (it is Σ_c O_c); σ only weighs shape against the texture term.  2 px is the typical
@@ -190,26 +190,23 @@ def _verify_camera(
     c: int, s: _CameraSetup, mesh, transforms, margin: int, chamfer, n_edges, start: int, stop: int
 ) -> None:
     """Render poses ``start`` … ``stop`` - 1 into camera ``c``'s region; fill those rows of column ``c`` of
-    ``chamfer`` / ``n_edges``."""
-    w, h = s.region_camera.size
-    buf = np.empty((w * h, 2), dtype=np.int32)
-    out = None
-    ox, oy = s.origin
-    cl, ct, cr, cb = s.cuts
-    rx0, ry0 = s.roi_origin
-    for i in range(int(start), int(stop)):
-        out = render_silhouette(mesh, transforms[i], s.region_camera, out=out, mask_only=True)
-        bx0, by0, bx1, by1 = out.bbox
-        d_ri, n_r, d_ir, n_i = _k.rendered_chamfer(
-            out.mask, bx0, by0, bx1, by1, ox, oy, cl, ct, cr, cb, s.dt, rx0, ry0, s.image_edges, margin, buf
-        )
-        n_edges[i, c] = n_r
-        if n_r == 0:
-            chamfer[i, c] = EMPTY_RENDER_PENALTY_PX
-        elif n_i == 0:
-            chamfer[i, c] = d_ri
-        else:
-            chamfer[i, c] = 0.5 * (d_ri + d_ir)
+    ``chamfer`` / ``n_edges``.  One kernel call: the render (as :func:`render_silhouette` with
+    ``mask_only``) and the chamfer of every pose of the chunk."""
+    cam = s.region_camera
+    w, h = cam.size
+    K = cam.K
+    col_chamfer = np.empty(int(stop) - int(start))
+    col_edges = np.empty(int(stop) - int(start), dtype=np.int64)
+    _k.render_and_match_poses(
+        mesh.vertices, mesh.vertex_part, mesh.triangles, mesh.triangle_part, transforms[int(start) : int(stop)],
+        np.ascontiguousarray(cam.R, dtype=np.float64), np.ascontiguousarray(cam.t, dtype=np.float64),
+        float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]),
+        np.ascontiguousarray(cam.dist, dtype=np.float64), DEFAULT_NEAR, np.empty((h, w), dtype=np.uint8),
+        *s.origin, *s.cuts, s.dt, *s.roi_origin, s.image_edges, int(margin), EMPTY_RENDER_PENALTY_PX,
+        col_chamfer, col_edges,
+    )  # fmt: skip
+    chamfer[start:stop, c] = col_chamfer
+    n_edges[start:stop, c] = col_edges
 
 
 def _log_likelihood(chamfer: np.ndarray, have: np.ndarray, sigma_px: float, log_pdf) -> np.ndarray:
@@ -273,6 +270,8 @@ def verify_by_rendering(
     margin = ALL_EDGES_MARGIN if margin_px is None else int(margin_px)
     if mesh is None:
         mesh = BodyMesh.from_model(model, *mesh_resolution)
+    elif not isinstance(mesh, BodyMesh):
+        raise TypeError(f"mesh must be a BodyMesh, got {type(mesh).__name__}")
     n_cam = len(feats)
     setups = [None if f is None else _camera_setup(c, cams[c], f, render_pad_px) for c, f in enumerate(feats)]
     have = np.array([s is not None for s in setups], dtype=bool)
@@ -281,7 +280,12 @@ def verify_by_rendering(
     n_edges = np.zeros((n, n_cam), dtype=np.int64)
     t_render = time.perf_counter()
     if n > 0 and have.any():
-        transforms = forward_kinematics(model, p, r).part_transforms
+        transforms = np.ascontiguousarray(forward_kinematics(model, p, r).part_transforms, dtype=np.float64)
+        if transforms.shape[1] != mesh.n_parts:
+            raise ValueError(
+                f"the mesh has {mesh.n_parts} parts but the body model {transforms.shape[1]}: build the mesh "
+                "from the same model (BodyMesh.from_model)"
+            )
 
         def job(c: int, start: int, stop: int) -> None:
             _verify_camera(c, setups[c], mesh, transforms, margin, chamfer, n_edges, start, stop)

@@ -219,6 +219,38 @@ def test_texture_hook_and_threads(model, mesh, scene):
         verify_by_rendering(model, poses, roots, cams, feats, k_keep=5, mesh=mesh, texture=lambda p, r: bonus[:2])
 
 
+def test_chunked_render_kernel_equals_per_pose_renders(model, mesh, scene):
+    """The one-kernel (camera, chunk) path equals render_silhouette + the brute-force chamfer of every pose."""
+    from mvpose.estimate.rendering_verification import _camera_setup
+
+    cams, feats = scene
+    rng = np.random.default_rng(12)
+    poses, roots = _candidates(rng, 20)
+    # Wide and narrow silhouettes in turn, some crossing the region's cuts: a render must not see the last one's
+    # pixels beside its box.
+    poses = np.concatenate([poses, TRUTH + np.radians(40.0) * rng.normal(size=(40, 13))])
+    roots = np.concatenate([roots, ROOT + rng.normal(scale=0.25, size=(40, 3))])
+    res = verify_by_rendering(model, poses, roots, cams, feats, k_keep=5, mesh=mesh, n_threads=2)
+    T = forward_kinematics(model, poses, roots).part_transforms
+    for c, (cam, f) in enumerate(zip(cams, feats, strict=True)):
+        s = _camera_setup(c, cam, f, 12)
+        for i in range(len(poses)):
+            mask = render_silhouette(mesh, T[i], s.region_camera).mask
+            d_ri, n_r, d_ir, n_i = _naive_chamfer(mask, *s.origin, s.cuts, s.dt, s.roi_origin, s.image_edges, 1 << 30)
+            want = EMPTY_RENDER_PENALTY_PX if n_r == 0 else (d_ri if n_i == 0 else 0.5 * (d_ri + d_ir))
+            assert res.n_rendered_edges[i, c] == n_r
+            assert res.chamfer[i, c] == pytest.approx(want, rel=1e-12, abs=1e-12)
+
+
+def test_mesh_of_another_model_is_refused(model, scene):
+    cams, feats = scene
+    with pytest.raises(TypeError, match="BodyMesh"):
+        verify_by_rendering(model, TRUTH, ROOT, cams, feats, k_keep=1, mesh="mesh")
+    small = BodyMesh.from_params(model.sq_params[:5], 6, 8)
+    with pytest.raises(ValueError, match="same model"):
+        verify_by_rendering(model, TRUTH, ROOT, cams, feats, k_keep=1, mesh=small)
+
+
 def test_out_of_view_candidate_gets_penalty(model, mesh, scene):
     cams, feats = scene
     far = ROOT + np.array([0.0, 0.0, 50.0])  # far above every camera's view
