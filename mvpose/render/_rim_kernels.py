@@ -49,17 +49,82 @@ def _slab(o, d, lo, hi):
 
 
 @njit(cache=True, nogil=True)
-def line_enters_part(params, q, o, d, lo, hi, n_samples, n_refine):
+def superset_ellipsoids(params, out):
+    """Per part, an axis-aligned ellipsoid that contains the part's interior F < 1: out (P, 3) = 1 / semi-axis².
+
+    With u = x / (a1 k), v = y / (a2 k'), w = z / a3 (k, k' the taper factors, in
+    [1 - |t|, 1 + |t|] where |w| < 1), F = ‖(r, w)‖_{2/e1}^{2/e1} with r = ‖(u, v)‖_{2/e2}.  A p-norm of a
+    2-vector bounds its 2-norm: ‖z‖_2 <= 2^{max(0, 1/2 - 1/p)} ‖z‖_p.  So F < 1 implies
+    (x² / (a1 (1 + |tx|))² + y² / (a2 (1 + |ty|))²) / 2^{max(0, 1 - e2)} + z² / a3² < 2^{max(0, 1 - e1)}.
+    A part with |t| >= 1 (a taper factor that reaches 0) gets a row of zeros: no ellipsoid.
+    The semi-axes are grown by 1e-6 (relative) against rounding.
+    """
+    for p in range(params.shape[0]):
+        a1 = params[p, 0]
+        a2 = params[p, 1]
+        a3 = params[p, 2]
+        tx = abs(params[p, 5])
+        ty = abs(params[p, 6])
+        if tx >= 1.0 or ty >= 1.0:
+            out[p, 0] = 0.0
+            out[p, 1] = 0.0
+            out[p, 2] = 0.0
+            continue
+        fw = 2.0 ** max(0.0, 1.0 - params[p, 3])
+        fuv = fw * 2.0 ** max(0.0, 1.0 - params[p, 4])
+        grow = (1.0 + 1e-6) ** 2
+        rx = a1 * (1.0 + tx)
+        ry = a2 * (1.0 + ty)
+        out[p, 0] = 1.0 / (rx * rx * fuv * grow)
+        out[p, 1] = 1.0 / (ry * ry * fuv * grow)
+        out[p, 2] = 1.0 / (a3 * a3 * fw * grow)
+
+
+@njit(cache=True, nogil=True)
+def _outside_ellipsoid(ell, q, o):
+    """True when the point o lies outside part q's superset ellipsoid (so F_q(o) >= 1)."""
+    if ell[q, 0] <= 0.0:
+        return False
+    return o[0] * o[0] * ell[q, 0] + o[1] * o[1] * ell[q, 1] + o[2] * o[2] * ell[q, 2] >= 1.0
+
+
+@njit(cache=True, nogil=True)
+def _misses_ellipsoid(ell, q, o, d, s0, s1):
+    """True when the segment o + s d, s in [s0, s1], does not meet part q's superset ellipsoid."""
+    ix = ell[q, 0]
+    iy = ell[q, 1]
+    iz = ell[q, 2]
+    if ix <= 0.0:
+        return False
+    a = d[0] * d[0] * ix + d[1] * d[1] * iy + d[2] * d[2] * iz
+    if not a > 0.0:
+        return False
+    b = o[0] * d[0] * ix + o[1] * d[1] * iy + o[2] * d[2] * iz
+    c = o[0] * o[0] * ix + o[1] * o[1] * iy + o[2] * o[2] * iz - 1.0
+    disc = b * b - a * c
+    if disc < 0.0:
+        return True
+    root = np.sqrt(disc)
+    return (-b + root) / a < s0 or (-b - root) / a > s1
+
+
+@njit(cache=True, nogil=True)
+def line_enters_part(params, q, o, d, lo, hi, n_samples, n_refine, ell):
     """True when the line o + s d (part-local frame) passes where F_q < 1.
 
     The line is clipped to the part's local bounding box; F is evaluated at
     the point nearest the part centre and at ``n_samples`` evenly spaced
     points, and the minimum of F is refined by ``n_refine`` golden-section
     steps around the best one (F is quasi-convex along a line for the convex
-    superquadrics of the body, e <= 2).
+    superquadrics of the body, e <= 2).  A clipped line that misses the part's
+    superset ellipsoid (``ell``, :func:`superset_ellipsoids`) has F >= 1
+    everywhere, so the search would find nothing: it is answered without one
+    (two thirds of the searches that find nothing, on the body model).
     """
     s0, s1 = _slab(o, d, lo, hi)
     if s0 > s1:
+        return False
+    if _misses_ellipsoid(ell, q, o, d, s0, s1):
         return False
     # the point of the line nearest the part centre first (catches most hits at once)
     dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
@@ -198,6 +263,8 @@ def rim_vertices_kernel(
                             + part_transforms[p, r, 3]
                         )
     # occlusion by the other parts
+    ell = np.empty((n_parts, 3))
+    superset_ellipsoids(params, ell)
     o = np.empty(3)
     d = np.empty(3)
     w = np.empty(3)
@@ -252,12 +319,15 @@ def rim_vertices_kernel(
                     box_lo[q, 0] <= o[0] <= box_hi[q, 0]
                     and box_lo[q, 1] <= o[1] <= box_hi[q, 1]
                     and box_lo[q, 2] <= o[2] <= box_hi[q, 2]
+                    and not _outside_ellipsoid(ell, q, o)
                     and _F(params, q, o[0], o[1], o[2]) < 1.0
                 ):
                     hidden = True
                     last = q
                     break
-                if silhouette_only and line_enters_part(params, q, o, d, box_lo[q], box_hi[q], n_samples, n_refine):
+                if silhouette_only and line_enters_part(
+                    params, q, o, d, box_lo[q], box_hi[q], n_samples, n_refine, ell
+                ):
                     hidden = True
                     last = q
                     break

@@ -17,7 +17,10 @@ function (eq. 1):
      projection falls inside that part's silhouette, so it is not on the outer
      silhouette contour that the chamfer distance of eq. 10 compares with.
      The line is clipped to the other part's local bounding box and the
-     minimum of F along it is searched (samples + golden section).
+     minimum of F along it is searched (samples + golden section).  A line
+     (or point) outside an ellipsoid that contains the part
+     (:func:`~mvpose.render._rim_kernels.superset_ellipsoids`) is answered
+     without evaluating F: the same answers, a third less time per extraction.
 
 The grids are built once per body model (:meth:`ContourSampler.from_model`).
 """

@@ -140,3 +140,66 @@ def test_rim_input_errors(sampler, fk):
         sampler.rim(fk.part_transforms[0], object())
     with pytest.raises(ValueError, match="spacing"):
         ContourSampler.from_params([_sphere(0.1)], 0.0)
+
+
+def _random_params(rng, n):
+    """Superquadric parameters (a1, a2, a3, e1, e2, tx, ty) of convex, pinched and tapered parts."""
+    return np.column_stack(
+        [
+            rng.uniform(0.03, 0.3, (n, 3)),
+            rng.uniform(0.2, 1.8, (n, 2)),
+            rng.uniform(-0.6, 0.6, (n, 2)),
+        ]
+    )
+
+
+def test_superset_ellipsoid_contains_every_inside_point(model):
+    """Every point with F < 1 (eq. 1, computed directly) lies inside its part's superset ellipsoid."""
+    from mvpose.render import _rim_kernels as rk
+
+    rng = np.random.default_rng(0)
+    params = np.concatenate([model.sq_params, _random_params(rng, 40)])
+    ell = np.empty((len(params), 3))
+    rk.superset_ellipsoids(params, ell)
+    assert (ell > 0).all()
+    n_inside = 0
+    for p, (a1, a2, a3, _e1, _e2, tx, ty) in enumerate(params):
+        half = np.array([a1 * (1 + abs(tx)), a2 * (1 + abs(ty)), a3])
+        pts = rng.uniform(-1, 1, (20000, 3)) * half
+        inside = inside_outside(params[p], pts) < 1.0
+        n_inside += inside.sum()
+        q = (pts[inside] ** 2 * ell[p]).sum(axis=1)
+        assert (q < 1.0).all(), f"part {p}: a point with F < 1 lies outside the ellipsoid (max {q.max()})"
+    assert n_inside > 100_000
+    # A taper factor that reaches zero gets no ellipsoid.
+    rk.superset_ellipsoids(np.array([[0.1, 0.1, 0.2, 1.0, 1.0, 1.0, 0.0]]), ell[:1])
+    np.testing.assert_array_equal(ell[0], 0.0)
+
+
+def test_line_search_answers_are_unchanged_by_the_ellipsoid_test(model):
+    """line_enters_part with the superset ellipsoid answers as the plain search (ellipsoid rows of zeros)."""
+    from mvpose.render import _rim_kernels as rk
+    from mvpose.render.rim_vertices import LINE_REFINE, LINE_SAMPLES
+
+    rng = np.random.default_rng(1)
+    params = np.concatenate([model.sq_params, _random_params(rng, 20)])
+    sampler = ContourSampler.from_params(params)
+    ell = np.empty((len(params), 3))
+    rk.superset_ellipsoids(params, ell)
+    off = np.zeros_like(ell)
+    hits = misses = certified = 0
+    for q in range(len(params)):
+        lo, hi = sampler.box_lo[q], sampler.box_hi[q]
+        for _ in range(400):
+            o = rng.uniform(-1.5, 1.5, 3) * hi
+            d = rng.normal(size=3)
+            d /= np.linalg.norm(d)
+            want = rk.line_enters_part(params, q, o, d, lo, hi, LINE_SAMPLES, LINE_REFINE, off)
+            got = rk.line_enters_part(params, q, o, d, lo, hi, LINE_SAMPLES, LINE_REFINE, ell)
+            assert got == want
+            s0, s1 = rk._slab(o, d, lo, hi)
+            if not want and s0 <= s1:
+                misses += 1
+                certified += rk._misses_ellipsoid(ell, q, o, d, s0, s1)
+            hits += want
+    assert hits > 1000 and misses > 1000 and certified > 0.3 * misses
