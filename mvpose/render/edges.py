@@ -3,9 +3,11 @@
 ``silhouette_edges`` marks the mask pixels that have a 4-neighbour outside
 the mask (the inner boundary of the silhouette); ``distance_transform``
 gives, per pixel, the Euclidean distance in pixels to the nearest edge pixel
-(exact, ``cv2.distanceTransform`` with ``DIST_L2`` and
-``DIST_MASK_PRECISE``).  The chamfer distance of a point is then a look-up
-into that image (eq. 11, :mod:`mvpose.render.chamfer`).
+(exact: Felzenszwalb & Huttenlocher's transform on integer squared distances,
+:mod:`mvpose.render._distance_kernels`, so that a run gives the same result
+every time; ``cv2.distanceTransform`` with ``DIST_MASK_PRECISE`` differs between
+calls in the last float32 bit).  The chamfer distance of a point is then a
+look-up into that image (eq. 11, :mod:`mvpose.render.chamfer`).
 """
 
 from __future__ import annotations
@@ -15,7 +17,11 @@ import math
 import cv2
 import numpy as np
 
+from mvpose.render import _distance_kernels as _dk
+
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+#: The kernel's look-up table of quantised distances, unused for float output.
+_NO_TABLE = np.zeros(1, np.uint8)
 
 
 def _mask_u8(mask, what: str = "mask") -> np.ndarray:
@@ -56,5 +62,6 @@ def distance_transform(edges, empty_value: float | None = None) -> np.ndarray:
     if not e.any():
         fill = math.hypot(w, h) if empty_value is None else float(empty_value)
         return np.full((h, w), fill, dtype=np.float32)
-    non_edge = np.where(e != 0, np.uint8(0), np.uint8(1))
-    return cv2.distanceTransform(non_edge, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    out = np.empty((h, w), dtype=np.float32)
+    _dk.edge_distance_transform(e, np.empty((h, w), np.int64), out, 0.0, 0.0, _NO_TABLE)
+    return out

@@ -34,8 +34,24 @@ def test_distance_transform_matches_scipy_edt():
     dt = distance_transform(edges)
     assert dt.dtype == np.float32 and dt.shape == edges.shape
     ref = ndimage.distance_transform_edt(edges == 0)
-    np.testing.assert_allclose(dt, ref, atol=1e-3)
+    # exact: the float32 of the exact distance, as scipy's (float64) rounded
+    np.testing.assert_array_equal(dt, ref.astype(np.float32))
     assert (dt[edges > 0] == 0).all()
+
+
+def test_distance_transform_is_reproducible_across_threads():
+    """The same image gives the same bits on every call, also from several threads at once (the features'
+    DT decides ties in the matching; OpenCV's precise DT differs between calls in the last bit)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    rng = np.random.default_rng(13)
+    images = [silhouette_edges(_random_mask(rng)) for _ in range(6)]
+    want = [distance_transform(e) for e in images]
+    with ThreadPoolExecutor(4) as pool:
+        for _ in range(5):
+            got = list(pool.map(distance_transform, images))
+            for g, w in zip(got, want, strict=True):
+                np.testing.assert_array_equal(g, w)
 
 
 def test_distance_transform_without_edges_is_finite():
