@@ -268,6 +268,13 @@ def select_poses(
     starts = leaf_offsets[k[order]]
     within = np.arange(rep.size) - np.repeat(np.cumsum(n_s[order]) - n_s[order], n_s[order])
     pose_id = np.asarray(tree.leaf_pose_ids)[np.repeat(starts, n_s[order]) + within]
+    if u_pos_sel_cm > 0.0:
+        # One camera's matches of one leaf at other pixels expand to the same poses, and eq. 7 (root at 0) finds
+        # them at distance 0 < u_PosSel: a repeat is suppressed by its first copy or by what suppressed that
+        # copy.  Only first copies go on (the same kept poses; ~85 % of the expansion repeats a pose).
+        _, first = np.unique(cam[rep] * np.int64(grid.n_poses) + pose_id, return_index=True)
+        first.sort()
+        rep, pose_id = rep[first], pose_id[first]
     rel = grid.poses(pose_id)
     world = np.empty_like(rel)
     root = np.broadcast_to(np.asarray(approx_root, np.float64), (rel.shape[0], 3))

@@ -169,6 +169,57 @@ def test_true_pose_is_among_the_selected_candidates(tiny):
     threaded = select_poses(matches, feats, **selection, n_threads=2)
     np.testing.assert_array_equal(threaded.pose_id, cands.pose_id)
     np.testing.assert_array_equal(threaded.score, cands.score)
+    # The plain recipe gives the same: every match's poses in rank order up to 4 K_PosSel, repeats included, then
+    # eq. 7 NMS over all of them (the selection drops one camera's repeated poses before it).
+    want = _plain_selection(matches, feats, selection, model, grid, tree, leaf_dts)
+    assert len(cands) < want["n_expanded"] / 2  # the expansion repeats poses: the shortcut is taken
+    for name in ("pose_id", "camera", "root_px", "pose", "score"):
+        np.testing.assert_array_equal(getattr(cands, name), want[name], err_msg=name)
+    # Two cameras 90° apart proposing the same leaves: the same pose ids, other world poses; both cameras stay.
+    twin = ([matches[0], matches[0]], [feats[0], feats[1]])
+    every = {**selection, "k_pos_sel": 20 * len(matches[0])}
+    got = select_poses(*twin, **every)
+    want = _plain_selection(*twin, every, model, grid, tree, leaf_dts)
+    assert set(got.camera) == {0, 1}
+    for name in ("pose_id", "camera", "root_px", "pose", "score"):
+        np.testing.assert_array_equal(getattr(got, name), want[name], err_msg=name)
+
+
+def _plain_selection(matches, feats, selection, model, grid, tree, leaf_dts):
+    from mvpose.estimate.camera_relative import world_pose_from_relative
+    from mvpose.estimate.pose_selection import bidirectional_chamfer
+
+    leaf0 = int(tree.level_offsets[-2])
+    offsets = np.asarray(tree.leaf_offsets)
+    cols = []
+    for c, (m, f) in enumerate(zip(matches, feats, strict=True)):
+        obs = bidirectional_chamfer(m, f, leaf_dts, selection["exemplar_size"])
+        cols.append((np.full(len(m), c), m.node - leaf0, -obs, f.to_full(m.root_xy())))
+    cam, leaf, score, root_px = (np.concatenate(x) for x in zip(*cols, strict=True))
+    order = np.argsort(-score, kind="stable")
+    rows, ids = [], []
+    for i in order:
+        for pid in np.asarray(tree.leaf_pose_ids)[offsets[leaf[i]] : offsets[leaf[i] + 1]]:
+            rows.append(i)
+            ids.append(pid)
+        if len(ids) >= 4 * selection["k_pos_sel"]:
+            break
+    rows, ids = np.array(rows), np.array(ids)
+    world = np.empty((len(ids), 13))
+    for c in np.unique(cam[rows]):
+        sel = cam[rows] == c
+        root = np.broadcast_to(selection["approx_root"], (int(sel.sum()), 3))
+        world[sel] = world_pose_from_relative(grid.poses(ids[sel]), root, feats[int(c)].camera)
+    kp = keypoints(model, world, np.zeros((len(world), 3)))
+    keep = nms_pose_distance(kp, selection["u_pos_sel_cm"], selection["k_pos_sel"])
+    return {
+        "pose_id": ids[keep],
+        "camera": cam[rows[keep]],
+        "root_px": root_px[rows[keep]],
+        "pose": world[keep],
+        "score": score[rows[keep]],
+        "n_expanded": len(ids),
+    }
 
 
 def test_first_level_ancestors(tiny):
