@@ -210,17 +210,19 @@ def verify_by_exemplars(
         ay = np.ascontiguousarray(np.where(ahead, uv[..., 1] - f.roi[1] - frac[1], -1e9))
         dt = np.ascontiguousarray(f.dt, dtype=np.float32)
         padded, stride, lin = contours.padded(dt, OUTSIDE_ROI_PX)
-        return node, ax, ay, dt, np.ascontiguousarray(f.mask, dtype=np.uint8), padded, stride, lin
+        # Candidates of one exemplar together: the kernel reuses the sums at their common locations.
+        order = np.argsort(node, kind="stable")
+        return node, ax, ay, dt, np.ascontiguousarray(f.mask, dtype=np.uint8), padded, stride, lin, order
 
     prepared = run_jobs(prepare, [(c,) for c in range(n_cam)], n_threads)
     found = [(np.empty(k), np.empty(k, np.int64), np.empty(k, np.int64)) for _ in range(n_cam)]
 
     def search(c: int, a: int, b: int) -> None:
-        node, ax, ay, dt, mask, padded, stride, lin = prepared[c]
-        best, bx, by = (v[a:b] for v in found[c])
+        node, ax, ay, dt, mask, padded, stride, lin, order = prepared[c]
+        best, bx, by = found[c]
         _k.best_chamfer_locations(
             dt, mask, padded, contours.pad, stride, lin, contours.box, contours.points, contours.offsets,
-            node[a:b], ax[a:b], ay[a:b], int(search_px), OUTSIDE_ROI_PX, best, bx, by,
+            node, ax, ay, int(search_px), OUTSIDE_ROI_PX, order[a:b], best, bx, by,
         )  # fmt: skip
 
     # (camera, chunk of candidates) jobs (the kernel releases the GIL): 3 cameras keep 2 threads busy.

@@ -50,7 +50,7 @@ def test_best_chamfer_kernel_matches_brute_force():
     padded, stride, lin = contours.padded(dt, OUTSIDE_ROI_PX)
     vk.best_chamfer_locations(
         dt, mask, padded, contours.pad, stride, lin, contours.box, pts, offsets, node, ax, ay, 1, OUTSIDE_ROI_PX,
-        best, bx, by,
+        np.arange(3), best, bx, by,
     )  # fmt: skip
     for k in range(3):
         p = pts[offsets[node[k]] : offsets[node[k] + 1]]
@@ -71,8 +71,10 @@ def test_best_chamfer_kernel_matches_brute_force():
             assert (bx[k], by[k]) == want[1:]
 
 
-def test_best_chamfer_kernel_equals_the_sequential_search_bit_for_bit():
-    """Eight locations scored side by side give the in-order search's minimum and location exactly."""
+@pytest.mark.parametrize("grouped", [False, True])
+def test_best_chamfer_kernel_equals_the_sequential_search_bit_for_bit(grouped):
+    """Eight locations scored side by side, and sums kept for the next candidates of the same exemplar (full
+    or partial), give the in-order search's minimum and location exactly, in any candidate order."""
     rng = np.random.default_rng(5)
     dt = np.round(rng.uniform(0, 9, size=(40, 50)), 1).astype(np.float32)  # ties between locations occur
     mask = (rng.uniform(size=(40, 50)) < 0.8).astype(np.uint8) * 255
@@ -84,12 +86,17 @@ def test_best_chamfer_kernel_equals_the_sequential_search_bit_for_bit():
     ax = rng.uniform(-4, 54, size=(k_n, n_s))
     ay = rng.uniform(-4, 44, size=(k_n, n_s))
     ax[:, 1], ay[:, 1] = ax[:, 0] + 1.0, ay[:, 0]  # overlapping windows
+    # Candidates of one node searching near each other, as the cameras' projected roots do.
+    ax[k_n // 2 :] = ax[: k_n // 2] + rng.integers(-2, 3, size=(k_n // 2, 1))
+    ay[k_n // 2 :] = ay[: k_n // 2] + rng.integers(-2, 3, size=(k_n // 2, 1))
+    node[k_n // 2 :] = node[: k_n // 2]
+    order = np.argsort(node, kind="stable") if grouped else rng.permutation(k_n)
     best, bx, by = np.empty(k_n), np.empty(k_n, np.int64), np.empty(k_n, np.int64)
     contours = PaddedContours(pts, offsets)
     padded, stride, lin = contours.padded(dt, OUTSIDE_ROI_PX)
     vk.best_chamfer_locations(
         dt, mask, padded, contours.pad, stride, lin, contours.box, pts, offsets, node, ax, ay, radius,
-        OUTSIDE_ROI_PX, best, bx, by,
+        OUTSIDE_ROI_PX, order, best, bx, by,
     )  # fmt: skip
     for k in range(k_n):
         p = pts[offsets[node[k]] : offsets[node[k] + 1]].tolist()
