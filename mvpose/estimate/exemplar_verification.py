@@ -178,6 +178,7 @@ def verify_by_exemplars(
     if k == 0:
         return _empty(n_cam)
     pose = np.ascontiguousarray(candidates.pose, dtype=np.float64)
+    pose_id = np.asarray(candidates.pose_id, dtype=np.int64)
     w, h = (int(s) for s in exemplar_size)
     cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
     anchor = np.array([math.floor(cx), math.floor(cy)])
@@ -202,7 +203,8 @@ def verify_by_exemplars(
         # (2) The pose as camera c sees it → nearest grid pose → its leaf exemplar.
         f = feats[c]
         rel = camera_relative_pose(pose, root0, f.camera)
-        node = np.ascontiguousarray(leaf_of_pose[grid.nearest(rel)], dtype=np.int64)
+        # Only ψt changed: the candidate's own grid pose gives the head and arms (the same nearest pose).
+        node = np.ascontiguousarray(leaf_of_pose[grid.nearest(rel, hint=pose_id)], dtype=np.int64)
         # (3) Local chamfer search at the projections of the sampled roots.
         uv = np.asarray(f.camera.project(flat)).reshape(k, -1, 2)
         ahead = (np.asarray(f.camera.depth(flat)) > 0.05).reshape(k, -1)

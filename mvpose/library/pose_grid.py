@@ -323,31 +323,51 @@ class PoseGrid:
         i2 = _snap(v[2], p[:, 2], self.psi_t_wraps)
         return (i0 * v[1].size + i1) * v[2].size + i2
 
-    def nearest(self, poses) -> np.ndarray:
+    def nearest(self, poses, hint=None) -> np.ndarray:
         """(M,) indices of the allowable grid poses nearest to continuous poses (M, 13) rad.
 
         Distance: Euclidean over the 13 angles (radians), ψt taken on the
         circle when its table wraps.  Torso angles snap independently (every
         torso combo is allowed); head and arms by branch and bound over the
         allowed triples.  -1 for an empty grid.
+
+        ``hint`` (M,) optional grid indices (-1: none): a pose whose head and arm angles are exactly those of
+        its hint has the hint's head-and-arm combination as nearest (distance 0; the combinations are
+        distinct), so only its torso is snapped (a grid pose turned to another camera, §3.6.1).
         """
         p = self._check_poses(poses)
         if self.n_poses == 0:
             return np.full(p.shape[0], -1, dtype=np.int64)
         t = self._torso_index(p)
-        head = np.ascontiguousarray(np.array(list(itertools.product(self.values[3], self.values[4]))).reshape(-1, 2))
         out = np.empty(p.shape[0], dtype=np.int64)
-        _k.nearest_pair_kernel(
-            np.ascontiguousarray(self.arm_angles()),
-            head,
-            np.ascontiguousarray(p[:, 3:5]),
-            np.ascontiguousarray(p[:, 5:9]),
-            np.ascontiguousarray(p[:, 9:13]),
-            self.pair_key.astype(np.int64),
-            self.head_offset,
-            self._row_ptr,
-            out,
-        )
+        todo = np.ones(p.shape[0], dtype=bool)
+        if hint is not None:
+            h = np.asarray(hint, dtype=np.int64).reshape(-1)
+            if h.shape != (p.shape[0],):
+                raise ValueError(f"hint must hold one grid index per pose ({p.shape[0]}), got shape {h.shape}")
+            known = (h >= 0) & (h < self.n_poses)
+            same = np.zeros(p.shape[0], dtype=bool)
+            if known.any():
+                same[known] = (self.poses(h[known])[:, 3:] == p[known, 3:]).all(axis=1)
+            out[same] = h[same] % self.n_pairs
+            todo = ~same
+        if todo.any():
+            q = p[todo]
+            head = np.array(list(itertools.product(self.values[3], self.values[4])))
+            head = np.ascontiguousarray(head.reshape(-1, 2))
+            found = np.empty(q.shape[0], dtype=np.int64)
+            _k.nearest_pair_kernel(
+                np.ascontiguousarray(self.arm_angles()),
+                head,
+                np.ascontiguousarray(q[:, 3:5]),
+                np.ascontiguousarray(q[:, 5:9]),
+                np.ascontiguousarray(q[:, 9:13]),
+                self.pair_key.astype(np.int64),
+                self.head_offset,
+                self._row_ptr,
+                found,
+            )
+            out[todo] = found
         return t * self.n_pairs + out
 
     def encode_poses(self, poses, atol: float = 1e-9) -> np.ndarray:

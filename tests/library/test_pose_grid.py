@@ -170,6 +170,21 @@ def test_nearest_is_the_closest_grid_pose_brute_force(body):
         assert g == best
 
 
+def test_nearest_with_hint_equals_the_search(small):
+    """A hint whose head and arms equal the query's gives the searched nearest pose; other hints are ignored."""
+    rng = np.random.default_rng(12)
+    idx = rng.integers(0, small.n_poses, 400)
+    turned = small.poses(idx)
+    turned[:, 0:3] += rng.uniform(-0.6, 0.6, (400, 3))  # a torso turned to another camera, tilted off the grid
+    queries = np.concatenate([turned, rng.uniform(-1.5, 1.5, (200, 13))])
+    hint = np.concatenate([idx, rng.integers(-1, small.n_poses, 200)])
+    want = small.nearest(queries)
+    assert_array_equal(small.nearest(queries, hint=hint), want)
+    assert_array_equal(want[:400] % small.n_pairs, idx % small.n_pairs)  # the hint's head and arms
+    with pytest.raises(ValueError, match="one grid index per pose"):
+        small.nearest(queries, hint=hint[:3])
+
+
 def test_psi_t_shift_wraps(small):
     rng = np.random.default_rng(2)
     idx = rng.integers(0, small.n_poses, 500)
