@@ -63,8 +63,12 @@ class LeafDistanceTransforms:
     selection 0.66 → 0.23 s per frame against 4 096 slots).
     """
 
-    def __init__(self, renderer, grid, tree, max_bytes: int = 1 << 30, capacity: int | None = None):
+    def __init__(
+        self, renderer, grid, tree, max_bytes: int = 1 << 30, capacity: int | None = None, n_threads: int = 1
+    ):
         self.renderer = renderer
+        #: Threads that render the missing leaves (in chunks; the same DTs for any value).
+        self.n_threads = int(n_threads)
         self.grid = grid
         self.tree = tree
         if capacity is None:
@@ -99,9 +103,12 @@ class LeafDistanceTransforms:
                 if old in wanted:
                     break
                 self._free.append(slot_of.pop(old))
-            ex = self.renderer.exemplars(self.grid.poses(self.tree.prototype[np.asarray(missing)]))
-            self.dt_scale = float(ex.dt_scale)
-            for leaf, dt in zip(missing, ex.dts, strict=True):
+            poses = self.grid.poses(self.tree.prototype[np.asarray(missing)])
+            # The exemplar kernel releases the GIL: chunks of at least 32 leaves side by side.
+            chunks = chunk_bounds(len(poses), min(self.n_threads, max(1, len(poses) // 32)))
+            parts = run_jobs(lambda a, b: self.renderer.distance_transforms(poses[a:b]), chunks, self.n_threads)
+            self.dt_scale = float(self.renderer.dt_scale)
+            for leaf, dt in zip(missing, np.concatenate(parts), strict=True):
                 slot_of[leaf] = slot = self._take_slot(dt)
                 self._slab[slot] = dt
         slots = np.fromiter((slot_of[u] for u in uniq.tolist()), np.int64, uniq.size)

@@ -116,7 +116,9 @@ class SingleFramePipeline:
             from mvpose.train.train import load_models
 
             self.selection_pdfs = load_models(library_path).selection
-        self.leaf_dts = LeafDistanceTransforms(ExemplarRenderer(self.model, self.exemplar_config), self.grid, self.tree)
+        self.leaf_dts = LeafDistanceTransforms(
+            ExemplarRenderer(self.model, self.exemplar_config), self.grid, self.tree, n_threads=n_jobs
+        )
         self.sampler = ContourSampler.from_model(self.model, 0.01)
         # Eq. 9's rendering mesh, tessellated once (not per call).
         self.render_mesh = BodyMesh.from_model(self.model, *DEFAULT_MESH_RESOLUTION)

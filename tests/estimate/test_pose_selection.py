@@ -254,6 +254,14 @@ def test_leaf_dt_cache_serves_more_leaves_than_its_capacity(tiny):
     check(leaves[5:10])  # evicts the least recently used
     check(leaves[[0, 11, 3]])  # evicted ones come back right
     assert len(cache._slot_of) <= 12
+    # Missing leaves rendered in chunks on threads: the same DTs in the same slots' order.
+    many = np.arange(leaf0, min(leaf0 + 150, tree.n_nodes))
+    want = renderer.exemplars(grid.poses(tree.prototype[many])).dts
+    threaded = LeafDistanceTransforms(renderer, grid, tree, n_threads=3)
+    assert len(many) >= 96  # three chunks of 32
+    dts, slot = threaded.stack(many[::-1])
+    for a, sl in zip(many[::-1], slot, strict=True):
+        np.testing.assert_array_equal(dts[sl], want[a - leaf0])
 
 
 def test_rank_order_is_the_prefix_of_a_stable_sort():
