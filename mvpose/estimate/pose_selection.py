@@ -63,9 +63,7 @@ class LeafDistanceTransforms:
     selection 0.66 → 0.23 s per frame against 4 096 slots).
     """
 
-    def __init__(
-        self, renderer, grid, tree, max_bytes: int = 1 << 30, capacity: int | None = None, n_threads: int = 1
-    ):
+    def __init__(self, renderer, grid, tree, max_bytes: int = 1 << 30, capacity: int | None = None, n_threads: int = 1):
         self.renderer = renderer
         #: Threads that render the missing leaves (in chunks; the same DTs for any value).
         self.n_threads = int(n_threads)
