@@ -79,13 +79,22 @@ class SelectionPdfs:
 
     def log_pdf_negative(self, obs, ancestor) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float64)
-        anc = np.broadcast_to(np.asarray(ancestor, dtype=np.int64), obs.shape)
-        out = np.empty(obs.shape)
-        for a in np.unique(anc):
-            sel = anc == a
-            f, p0, p1 = self.negative[a]
-            out[sel] = np.log(np.maximum(_pdf(int(f), p0, p1, obs[sel]), 1e-300))
-        return out
+        anc = np.broadcast_to(np.asarray(ancestor, dtype=np.int64), obs.shape).ravel()
+        flat = obs.ravel()
+        out = np.empty(flat.shape)
+        # One stable sort by ancestor (a radix sort for small indices), then each ancestor's PDF on its slice:
+        # the same arithmetic as one boolean mask per ancestor, without |S_1| passes over every observation.
+        small = anc.astype(np.int16) if anc.size and 0 <= anc.min() and anc.max() < 1 << 15 else anc
+        order = np.argsort(small, kind="stable")
+        ranked = anc[order]
+        cuts = np.flatnonzero(np.diff(ranked)) + 1
+        for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, ranked.size], strict=True):
+            if hi <= lo:
+                continue
+            idx = order[lo:hi]
+            f, p0, p1 = self.negative[ranked[lo]]
+            out[idx] = np.log(np.maximum(_pdf(int(f), p0, p1, flat[idx]), 1e-300))
+        return out.reshape(obs.shape)
 
     def log_posterior(self, obs, ancestor, n_exemplar_poses, n_poses: int) -> np.ndarray:
         """log p(π | O) of eq. 6 for poses of exemplars with |Π_s| = n_exemplar_poses out of |Π| = n_poses."""

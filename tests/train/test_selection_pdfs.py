@@ -32,6 +32,24 @@ def test_log_pdfs_match_scipy_and_integrate_to_one():
         assert total == pytest.approx(1.0, abs=0.02)
 
 
+def test_negative_pdf_per_ancestor_matches_scipy_elementwise():
+    """Mixed ancestors in any order and shape: each observation gets its own ancestor's PDF (scipy, one by one)."""
+    rng = np.random.default_rng(3)
+    neg = np.concatenate([rng.normal(8.0, 1.0, 3000), rng.lognormal(1.5, 0.5, 3000), rng.normal(5.0, 2.0, 3000)])
+    pdfs = SelectionPdfs.fit(rng.lognormal(0.5, 0.3, 5000), neg, np.repeat([0, 1, 2], 3000), 4, min_count=100)
+    obs = np.r_[rng.uniform(0.0, 15.0, 997), 0.0, 0.0, 3.0].reshape(20, 50)
+    anc = rng.integers(0, 4, obs.shape)
+    got = pdfs.log_pdf_negative(obs, anc)
+    assert got.shape == obs.shape
+    for o, a, g in zip(obs.ravel(), anc.ravel(), got.ravel(), strict=True):
+        fam, p0, p1 = pdfs.negative[a]
+        if fam == NORMAL:
+            want = stats.norm(p0, p1).logpdf(o)
+        else:
+            want = stats.lognorm(s=p1, scale=np.exp(p0)).logpdf(o) if o > 0 else np.log(1e-300)
+        assert g == pytest.approx(want, rel=1e-9, abs=1e-9)
+
+
 def test_posterior_of_eq6_matches_direct_evaluation_and_round_trips():
     rng = np.random.default_rng(2)
     pdfs = SelectionPdfs.fit(rng.lognormal(0.5, 0.3, 500), rng.normal(8, 1, 500), np.zeros(500, int), 1, min_count=10)
