@@ -62,6 +62,71 @@ def _solve3(H, g, out):
 
 
 @njit(cache=True, nogil=True)
+def smallest_singular_vector(A, m, V, out):
+    """Right singular vector of the smallest singular value of A[:m] (m x 4), by one-sided Jacobi.
+
+    ``A`` (M >= m, 4) is overwritten (its columns become U Σ); ``V`` (4, 4) scratch.  Writes the unit
+    vector into ``out`` (4,) and returns (σ_max, σ_mid, σ_min) with σ_mid the second smallest (the
+    rank test of the DLT).  Hestenes' rotations of column pairs until every pair is orthogonal to
+    1e-15 relative (a few sweeps for the 4-6 rows of a triangulation): the accuracy of LAPACK's SVD
+    without its allocations.
+    """
+    for i in range(4):
+        for j in range(4):
+            V[i, j] = 1.0 if i == j else 0.0
+    for _sweep in range(60):
+        rotated = False
+        for p in range(3):
+            for q in range(p + 1, 4):
+                alpha = 0.0
+                beta = 0.0
+                gamma = 0.0
+                for r in range(m):
+                    alpha += A[r, p] * A[r, p]
+                    beta += A[r, q] * A[r, q]
+                    gamma += A[r, p] * A[r, q]
+                if gamma == 0.0 or abs(gamma) <= 1e-15 * np.sqrt(alpha * beta):
+                    continue
+                rotated = True
+                zeta = (beta - alpha) / (2.0 * gamma)
+                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + np.sqrt(1.0 + zeta * zeta))
+                c = 1.0 / np.sqrt(1.0 + t * t)
+                sn = c * t
+                for r in range(m):
+                    ap = A[r, p]
+                    aq = A[r, q]
+                    A[r, p] = c * ap - sn * aq
+                    A[r, q] = sn * ap + c * aq
+                for r in range(4):
+                    vp = V[r, p]
+                    vq = V[r, q]
+                    V[r, p] = c * vp - sn * vq
+                    V[r, q] = sn * vp + c * vq
+        if not rotated:
+            break
+    # Column norms = singular values; the smallest (first on ties), the second smallest and the largest.
+    k = -1
+    s_min = np.inf
+    s_mid = np.inf
+    s_max = 0.0
+    for j in range(4):
+        acc = 0.0
+        for r in range(m):
+            acc += A[r, j] * A[r, j]
+        sv = np.sqrt(acc)
+        s_max = max(s_max, sv)
+        if sv < s_min:
+            s_mid = s_min
+            s_min = sv
+            k = j
+        elif sv < s_mid:
+            s_mid = sv
+    for r in range(4):
+        out[r] = V[r, k]
+    return s_max, s_mid, s_min
+
+
+@njit(cache=True, nogil=True)
 def _cost(X, Rs, ts, intr, dists, px, use, J):
     total = 0.0
     for c in range(Rs.shape[0]):
@@ -125,6 +190,9 @@ def _triangulate_range(
     X = np.empty(3, dtype=np.float64)
     Xn = np.empty(3, dtype=np.float64)
     use = np.empty(n_cams, dtype=np.bool_)
+    A = np.empty((2 * n_cams, 4), dtype=np.float64)
+    V = np.empty((4, 4), dtype=np.float64)
+    h = np.empty(4, dtype=np.float64)
     for i in range(lo, hi):
         px = pixels[i]
         n = 0
@@ -143,7 +211,6 @@ def _triangulate_range(
             continue
 
         # Linear DLT on undistorted normalised coordinates, rows normalised.
-        A = np.empty((2 * n, 4), dtype=np.float64)
         row = 0
         for c in range(n_cams):
             if not use[c]:
@@ -171,20 +238,20 @@ def _triangulate_range(
                     for j in range(4):
                         A[row, j] *= norm
                 row += 1
-        if not np.all(np.isfinite(A)):
+        if not np.all(np.isfinite(A[:row])):
             status_out[i] = STATUS_SINGULAR
             continue
-        _, s, vt = np.linalg.svd(A, full_matrices=False)
-        if s[2] <= _SINGULAR_RATIO * s[0]:
+        s_max, s_mid, _ = smallest_singular_vector(A, row, V, h)
+        if s_mid <= _SINGULAR_RATIO * s_max:
             status_out[i] = STATUS_SINGULAR
             continue
-        w = vt[3, 3]
-        hn = np.sqrt(vt[3, 0] ** 2 + vt[3, 1] ** 2 + vt[3, 2] ** 2)
+        w = h[3]
+        hn = np.sqrt(h[0] ** 2 + h[1] ** 2 + h[2] ** 2)
         if abs(w) <= 1e-12 * hn:
             status_out[i] = STATUS_SINGULAR
             continue
         for j in range(3):
-            X[j] = vt[3, j] / w
+            X[j] = h[j] / w
 
         # Levenberg-Marquardt on the pixel reprojection error.
         lam = 1e-3

@@ -156,3 +156,22 @@ def test_solve3_matches_numpy(rng):
         assert_allclose(out, np.linalg.solve(H, g), rtol=1e-8)
     assert not _solve3(np.ones((3, 3)), g, out)
     assert not _solve3(np.zeros((3, 3)), g, out)
+
+
+def test_smallest_singular_vector_matches_numpy_svd(rng):
+    """The allocation-free Jacobi SVD of the DLT gives LAPACK's null vector (up to sign) and singular values."""
+    from mvpose.cameras._triangulation_kernels import smallest_singular_vector
+
+    V = np.empty((4, 4))
+    out = np.empty(4)
+    for m in (4, 6, 8, 12):
+        for trial in range(50):
+            A = rng.normal(size=(m, 4)) * rng.uniform(0.1, 10.0, size=4)
+            if trial % 5 == 0:  # nearly rank 3, as a noise-free triangulation
+                A[:, 3] = A[:, :3] @ rng.normal(size=3) + 1e-9 * rng.normal(size=m)
+            _, s, vt = np.linalg.svd(A)
+            work = np.vstack([A, np.full((3, 4), np.nan)])  # rows past m are not read
+            s_max, s_mid, s_min = smallest_singular_vector(work, m, V, out)
+            np.testing.assert_allclose([s_max, s_mid, s_min], [s[0], s[2], s[3]], rtol=1e-10, atol=1e-12 * s[0])
+            assert abs(abs(out @ vt[3]) - 1.0) < 1e-9
+            np.testing.assert_allclose(np.linalg.norm(A @ out), s[3], rtol=1e-6, atol=1e-12 * s[0])
