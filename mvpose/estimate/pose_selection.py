@@ -218,7 +218,9 @@ def select_poses(
     ``approx_root`` (3,) m: the blob's upper-body centre (sets each camera's
     azimuth for the camera-relative → world conversion); ``pdfs`` : trained
     SelectionPdfs, or None to rank by −O; ``n_threads`` : chunks of each camera's
-    matches scored side by side (results do not depend on it).
+    matches scored side by side (results do not depend on it); ``max_candidates`` : poses (counting a
+    camera's repeats) expanded first, 4 K_PosSel by default; the expansion doubles until K_PosSel poses
+    survive eq. 7 or every match is expanded (the result does not depend on it).
     """
     ancestor = first_level_ancestor(tree)
     leaf0 = int(tree.level_offsets[-2])  # leaves are the last level's nodes
@@ -263,31 +265,43 @@ def select_poses(
             empty,
         )
     cam, node, k, n_s, obs, score, root_px = (np.concatenate(col) for col in zip(*rows, strict=True))
-    # Expand matches into their poses in rank order, until enough candidates for K_PosSel after NMS.
-    limit = int(max_candidates or 4 * k_pos_sel)
-    order = _rank_order(score, n_s, limit)
-    counts = n_s[order]
-    upto = int(np.searchsorted(np.cumsum(counts), limit)) + 1
-    order = order[:upto]
-    rep = np.repeat(order, n_s[order])
-    starts = leaf_offsets[k[order]]
-    within = np.arange(rep.size) - np.repeat(np.cumsum(n_s[order]) - n_s[order], n_s[order])
-    pose_id = np.asarray(tree.leaf_pose_ids)[np.repeat(starts, n_s[order]) + within]
-    if u_pos_sel_cm > 0.0:
-        # One camera's matches of one leaf at other pixels expand to the same poses, and eq. 7 (root at 0) finds
-        # them at distance 0 < u_PosSel: a repeat is suppressed by its first copy or by what suppressed that
-        # copy.  Only first copies go on (the same kept poses; ~85 % of the expansion repeats a pose).
-        _, first = np.unique(cam[rep] * np.int64(grid.n_poses) + pose_id, return_index=True)
-        first.sort()
-        rep, pose_id = rep[first], pose_id[first]
-    rel = grid.poses(pose_id)
-    world = np.empty_like(rel)
-    root = np.broadcast_to(np.asarray(approx_root, np.float64), (rel.shape[0], 3))
-    for c in np.unique(cam[rep]):
-        sel = cam[rep] == c
-        world[sel] = world_pose_from_relative(rel[sel], root[sel], features[int(c)].camera)
-    kp = body_keypoints(model, world, np.zeros((world.shape[0], 3)))
-    keep = nms_pose_distance(kp, u_pos_sel_cm, k_pos_sel)
+    # Eq. 6 ranks the poses of all matches, eq. 7 suppresses, K_PosSel are kept.  Expanded lazily: the best
+    # matches' poses (4 K_PosSel to start, counting repeats), and twice as many until K_PosSel survive eq. 7
+    # or every match is in.  Greedy NMS keeps a prefix's survivors when the list grows, so this is the NMS of
+    # the whole ranking, truncated.
+    n_take = int(max_candidates or 4 * k_pos_sel)
+    leaf_pose_ids = np.asarray(tree.leaf_pose_ids)
+    while True:
+        order = _rank_order(score, n_s, n_take)
+        upto = int(np.searchsorted(np.cumsum(n_s[order]), n_take)) + 1
+        order = order[:upto]
+        complete = order.size >= score.size
+        rep = np.repeat(order, n_s[order])
+        starts = leaf_offsets[k[order]]
+        within = np.arange(rep.size) - np.repeat(np.cumsum(n_s[order]) - n_s[order], n_s[order])
+        pose_id = leaf_pose_ids[np.repeat(starts, n_s[order]) + within]
+        if u_pos_sel_cm > 0.0:
+            # One camera's matches of one leaf at other pixels expand to the same poses, and eq. 7 (root at 0)
+            # finds them at distance 0 < u_PosSel: a repeat is suppressed by its first copy or by what
+            # suppressed that copy.  Only first copies go on (the same kept poses; ~85 % of the expansion
+            # repeats a pose).
+            _, first = np.unique(cam[rep] * np.int64(grid.n_poses) + pose_id, return_index=True)
+            first.sort()
+            rep, pose_id = rep[first], pose_id[first]
+        if pose_id.size < k_pos_sel and not complete:
+            n_take *= 2  # not even K_PosSel distinct poses yet
+            continue
+        rel = grid.poses(pose_id)
+        world = np.empty_like(rel)
+        root = np.broadcast_to(np.asarray(approx_root, np.float64), (rel.shape[0], 3))
+        for c in np.unique(cam[rep]):
+            sel = cam[rep] == c
+            world[sel] = world_pose_from_relative(rel[sel], root[sel], features[int(c)].camera)
+        kp = body_keypoints(model, world, np.zeros((world.shape[0], 3)))
+        keep = nms_pose_distance(kp, u_pos_sel_cm, k_pos_sel)
+        if keep.size >= k_pos_sel or complete:
+            break
+        n_take *= 2
     idx = rep[keep]
     return PoseCandidates(
         pose=world[keep],

@@ -169,12 +169,23 @@ def test_true_pose_is_among_the_selected_candidates(tiny):
     threaded = select_poses(matches, feats, **selection, n_threads=2)
     np.testing.assert_array_equal(threaded.pose_id, cands.pose_id)
     np.testing.assert_array_equal(threaded.score, cands.score)
-    # The plain recipe gives the same: every match's poses in rank order up to 4 K_PosSel, repeats included, then
-    # eq. 7 NMS over all of them (the selection drops one camera's repeated poses before it).
+    # The plain recipe gives the same: every match's poses in rank order, repeats included, then eq. 7 NMS over
+    # all of them (the selection expands only as far as it needs and drops one camera's repeated poses first).
     want = _plain_selection(matches, feats, selection, model, grid, tree, leaf_dts)
     assert len(cands) < want["n_expanded"] / 2  # the expansion repeats poses: the shortcut is taken
     for name in ("pose_id", "camera", "root_px", "pose", "score"):
         np.testing.assert_array_equal(getattr(cands, name), want[name], err_msg=name)
+    # A first expansion far too short for K_PosSel survivors grows until they are there: the same candidates.
+    short = select_poses(matches, feats, **selection, max_candidates=5)
+    np.testing.assert_array_equal(short.pose_id, cands.pose_id)
+    np.testing.assert_array_equal(short.camera, cands.camera)
+    # A wide u_PosSel suppresses most distinct poses: the expansion must grow past K_PosSel distinct ones.
+    wide = {**selection, "u_pos_sel_cm": 6.0}
+    got = select_poses(matches, feats, **wide, max_candidates=5)
+    want = _plain_selection(matches, feats, wide, model, grid, tree, leaf_dts)
+    assert len(got) == selection["k_pos_sel"]
+    np.testing.assert_array_equal(got.pose_id, want["pose_id"])
+    np.testing.assert_array_equal(got.camera, want["camera"])
     # Two cameras 90° apart proposing the same leaves: the same pose ids, other world poses; both cameras stay.
     twin = ([matches[0], matches[0]], [feats[0], feats[1]])
     every = {**selection, "k_pos_sel": 20 * len(matches[0])}
@@ -196,15 +207,12 @@ def _plain_selection(matches, feats, selection, model, grid, tree, leaf_dts):
         obs = bidirectional_chamfer(m, f, leaf_dts, selection["exemplar_size"])
         cols.append((np.full(len(m), c), m.node - leaf0, -obs, f.to_full(m.root_xy())))
     cam, leaf, score, root_px = (np.concatenate(x) for x in zip(*cols, strict=True))
+    # §3.5: every pose of every match in eq. 6 rank order, eq. 7 NMS, the first K_PosSel survivors.
     order = np.argsort(-score, kind="stable")
-    rows, ids = [], []
-    for i in order:
-        for pid in np.asarray(tree.leaf_pose_ids)[offsets[leaf[i]] : offsets[leaf[i] + 1]]:
-            rows.append(i)
-            ids.append(pid)
-        if len(ids) >= 4 * selection["k_pos_sel"]:
-            break
-    rows, ids = np.array(rows), np.array(ids)
+    size = offsets[leaf + 1] - offsets[leaf]
+    rows = np.repeat(order, size[order])
+    first = np.repeat(offsets[leaf[order]] - np.cumsum(size[order]) + size[order], size[order])
+    ids = np.asarray(tree.leaf_pose_ids)[first + np.arange(rows.size)]
     world = np.empty((len(ids), 13))
     for c in np.unique(cam[rows]):
         sel = cam[rows] == c
