@@ -268,36 +268,51 @@ def select_poses(
     # Eq. 6 ranks the poses of all matches, eq. 7 suppresses, K_PosSel are kept.  Expanded lazily: the best
     # matches' poses (4 K_PosSel to start, counting repeats), and twice as many until K_PosSel survive eq. 7
     # or every match is in.  Greedy NMS keeps a prefix's survivors when the list grows, so this is the NMS of
-    # the whole ranking, truncated.
+    # the whole ranking, truncated.  Each growth converts only the poses it adds.
     n_take = int(max_candidates or 4 * k_pos_sel)
     leaf_pose_ids = np.asarray(tree.leaf_pose_ids)
+    root0 = np.asarray(approx_root, np.float64)
+    n_done = 0  # matches of the ranking expanded so far
+    rep = np.zeros(0, np.int64)
+    pose_id = np.zeros(0, np.int64)
+    keys = np.zeros(0, np.int64)
+    world = np.zeros((0, 13))
+    kp = np.zeros((0, 8, 3))
     while True:
-        order = _rank_order(score, n_s, n_take)
+        order = _rank_order(score, n_s, n_take)  # a prefix of the stable ranking: it extends the last one
         upto = int(np.searchsorted(np.cumsum(n_s[order]), n_take)) + 1
-        order = order[:upto]
-        complete = order.size >= score.size
-        rep = np.repeat(order, n_s[order])
-        starts = leaf_offsets[k[order]]
-        within = np.arange(rep.size) - np.repeat(np.cumsum(n_s[order]) - n_s[order], n_s[order])
-        pose_id = leaf_pose_ids[np.repeat(starts, n_s[order]) + within]
+        complete = min(upto, order.size) >= score.size
+        new = order[n_done:upto]
+        n_done = max(n_done, min(upto, order.size))
+        rep_n = np.repeat(new, n_s[new])
+        starts = leaf_offsets[k[new]]
+        within = np.arange(rep_n.size) - np.repeat(np.cumsum(n_s[new]) - n_s[new], n_s[new])
+        pid_n = leaf_pose_ids[np.repeat(starts, n_s[new]) + within]
         if u_pos_sel_cm > 0.0:
             # One camera's matches of one leaf at other pixels expand to the same poses, and eq. 7 (root at 0)
             # finds them at distance 0 < u_PosSel: a repeat is suppressed by its first copy or by what
             # suppressed that copy.  Only first copies go on (the same kept poses; ~85 % of the expansion
             # repeats a pose).
-            _, first = np.unique(cam[rep] * np.int64(grid.n_poses) + pose_id, return_index=True)
+            key_n = cam[rep_n] * np.int64(grid.n_poses) + pid_n
+            _, first = np.unique(key_n, return_index=True)
             first.sort()
-            rep, pose_id = rep[first], pose_id[first]
+            first = first[~np.isin(key_n[first], keys)]
+            rep_n, pid_n, key_n = rep_n[first], pid_n[first], key_n[first]
+            keys = np.concatenate([keys, key_n])
+        rel = grid.poses(pid_n)
+        world_n = np.empty_like(rel)
+        for c in np.unique(cam[rep_n]):
+            sel = cam[rep_n] == c
+            world_n[sel] = world_pose_from_relative(
+                rel[sel], np.broadcast_to(root0, (int(sel.sum()), 3)), features[int(c)].camera
+            )
+        rep = np.concatenate([rep, rep_n])
+        pose_id = np.concatenate([pose_id, pid_n])
+        world = np.concatenate([world, world_n])
+        kp = np.concatenate([kp, body_keypoints(model, world_n, np.zeros((world_n.shape[0], 3)))])
         if pose_id.size < k_pos_sel and not complete:
             n_take *= 2  # not even K_PosSel distinct poses yet
             continue
-        rel = grid.poses(pose_id)
-        world = np.empty_like(rel)
-        root = np.broadcast_to(np.asarray(approx_root, np.float64), (rel.shape[0], 3))
-        for c in np.unique(cam[rep]):
-            sel = cam[rep] == c
-            world[sel] = world_pose_from_relative(rel[sel], root[sel], features[int(c)].camera)
-        kp = body_keypoints(model, world, np.zeros((world.shape[0], 3)))
         keep = nms_pose_distance(kp, u_pos_sel_cm, k_pos_sel)
         if keep.size >= k_pos_sel or complete:
             break
