@@ -93,20 +93,16 @@ class PAPFReport:
 
 
 def exact_edge_features(feature):
-    """:class:`EdgeFeatures` of a camera's features with the image DT recomputed by scipy's exact EDT (px).
+    """:class:`EdgeFeatures` of a camera's features with the image DT recomputed from their edges (px).
 
-    The same Euclidean distance to the nearest edge pixel as the features' own DT (both exact; they
-    agree to float32 rounding), but reproducible: ``cv2.distanceTransform(DIST_MASK_PRECISE)`` differs
-    between calls in the last float32 bit (its result depends on buffer alignment and threads), which
-    would make the particle filter's resampling, and so a run, differ between processes.
+    :func:`mvpose.render.edges.distance_transform` is exact and the same on every call, so the particle
+    filter's resampling, and so a run, is reproducible whatever produced ``feature.dt``.
     """
-    from scipy.ndimage import distance_transform_edt
-
     from mvpose.estimate.rendering_verification import EdgeFeatures
+    from mvpose.render.edges import distance_transform
 
     edges = np.asarray(feature.edges)
-    on = edges != 0
-    dt = distance_transform_edt(~on).astype(np.float32) if on.any() else np.asarray(feature.dt, np.float32)
+    dt = distance_transform(edges) if (edges != 0).any() else np.asarray(feature.dt, np.float32)
     return EdgeFeatures(feature.camera, edges, dt, tuple(int(v) for v in feature.roi))
 
 

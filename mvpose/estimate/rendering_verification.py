@@ -36,13 +36,15 @@ sequences, every edge pixel 20.0 / 10.9 cm, at the same time per frame.
 
 Speed: each camera renders into a *render region* only, the features' box
 (``roi``) grown by ``render_pad_px`` (a camera with a shifted principal point
-and the region's size), reusing its buffers (``out=``); the chamfer of one
-rendering is one numba kernel over edge-point lists and a box-local exact
-distance transform of the rendered edges (window = bounding box ± margin),
-never a full-image DT.  Where the region is cut from a larger image, a body
-crossing the cut gets edge pixels along it (so a candidate leaving the
-region is penalised); rendered edge pixels outside ``roi`` read the image DT
-at the nearest ``roi`` pixel plus their distance to it.
+and the region's size).  One kernel call per (camera, chunk of candidates)
+renders each candidate's mask-only silhouette into one reused buffer and
+scores it (:func:`~mvpose.estimate._rendering_kernels.render_and_match_poses`):
+the rendered edge pixels read the image DT, and each image edge pixel finds
+its nearest rendered edge pixel by a row search, never a full-image DT.
+Where the region is cut from a larger image, a body crossing the cut gets
+edge pixels along it (so a candidate leaving the region is penalised);
+rendered edge pixels outside ``roi`` read the image DT at the nearest ``roi``
+pixel plus their distance to it.
 """
 
 from __future__ import annotations
