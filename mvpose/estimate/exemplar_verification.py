@@ -43,7 +43,9 @@ was proposed by one camera c at a root pixel.  Verification:
    ``psi_corr``, is the change of that angle once the root is known:
    ψ_corr(c, x) − ψ_corr(c, approx_root), added to ψt.
 7. Rank by eq. 8, NMS with eq. 7 on world keypoints of (π, x) at u_PosVerEx,
-   keep K_PosVerEx.
+   keep K_PosVerEx.  Steps 5–6 run only for the candidates the NMS reaches
+   (a prefix of the ranking that doubles until K_PosVerEx survive; about
+   3 000 of 30 000 with the paper's K values): the same result as for all.
 """
 
 from __future__ import annotations
@@ -245,39 +247,66 @@ def verify_by_exemplars(
             raise ValueError(f"log_likelihood must map O {obs.shape} to an array of the same shape, got {logp.shape}")
     score = logp.sum(axis=1)
 
-    # (5) Triangulation of the best per-camera root locations.
-    valid = np.isfinite(loc[..., 0])
-    tri = triangulate_points(
-        [f.camera for f in feats], np.where(valid[..., None], loc, 0.0), valid, threshold_px=float(max_reprojection_px)
-    )
-    consistent = tri.ok & tri.consistent & (tri.n_views >= 2)
-    root = np.where(consistent[:, None], tri.points, np.nan)
-
-    # (6) Torso correction: the ray azimuth of the proposing camera at x instead of at approx_root.
+    # (5)-(7) in rank order.  Only the candidates that eq. 7's greedy NMS reaches before K_PosVerEx are kept
+    # need x, ψ_corr and keypoints: a prefix of the ranking is triangulated and suppressed, and the prefix
+    # doubles until K_PosVerEx survive or it holds every candidate.  Greedy NMS decides a prefix's
+    # candidates as it decides them in the whole list, so the result is that of the whole list.
+    order = np.argsort(-score, kind="stable")
+    k_keep = int(config.k_pos_ver_ex)
+    cams = [f.camera for f in feats]
+    consistent = np.zeros(k, dtype=bool)
+    root = np.full((k, 3), np.nan)
     psi_corr = np.zeros(k)
     out_pose = pose.copy()
-    for c in np.unique(cam_of):
-        sel = (cam_of == c) & consistent
-        if sel.any():
-            cam = feats[int(c)].camera
-            psi_corr[sel] = _wrap(camera_azimuth(cam, root[sel]) - camera_azimuth(cam, root0[None])[0])
-    out_pose[:, 2] = _wrap(pose[:, 2] + psi_corr)
-
-    full_px = np.full_like(loc, np.nan)
-    for c, f in enumerate(feats):
-        full_px[:, c] = (loc[:, c] + 0.5) / f.factor - 0.5
-    result = VerifiedPoses(out_pose, root, score, obs, full_px, consistent, psi_corr, np.arange(k, dtype=np.int64))
-    # (7) Rank, drop inconsistent poses, NMS (eq. 7) on world keypoints of (π, x).
-    order = np.argsort(-score, kind="stable")
-    if not keep_inconsistent:
-        order = order[consistent[order]]
-    if order.size == 0:
+    kp = None
+    size = min(k, max(2 * k_keep, _FIRST_PREFIX))
+    done = 0
+    while True:
+        new = order[done:size]
+        _place(new, loc, cams, cam_of, root0, float(max_reprojection_px), consistent, root, psi_corr, pose, out_pose)
+        r = np.where(np.isfinite(root[new]), root[new], root0[None])
+        kp_new = body_keypoints(model, out_pose[new], r)
+        if kp is None:
+            kp = np.empty((k, *kp_new.shape[1:]))
+        kp[new] = kp_new
+        ranked = order[:size] if keep_inconsistent else order[:size][consistent[order[:size]]]
+        keep = nms_pose_distance(kp[ranked], float(config.u_pos_ver_ex_cm), k_keep) if ranked.size else ranked
+        if keep.size >= k_keep or size >= k:
+            break
+        done, size = size, min(k, 2 * size)
+    if keep.size == 0:
         return _empty(n_cam)
-    ranked = result.take(order)
-    r = np.where(np.isfinite(ranked.root), ranked.root, root0[None])
-    kp = body_keypoints(model, ranked.pose, r)
-    keep = nms_pose_distance(kp, float(config.u_pos_ver_ex_cm), int(config.k_pos_ver_ex))
-    return ranked.take(keep)
+    idx = ranked[keep]
+    full_px = np.full((idx.size, n_cam, 2), np.nan)
+    for c, f in enumerate(feats):
+        full_px[:, c] = (loc[idx, c] + 0.5) / f.factor - 0.5
+    return VerifiedPoses(
+        out_pose[idx], root[idx], score[idx], obs[idx], full_px, consistent[idx], psi_corr[idx], idx.astype(np.int64)
+    )
+
+
+#: Candidates triangulated first, in rank order (at least 2 K_PosVerEx): most frames need one round.
+_FIRST_PREFIX = 1024
+
+
+def _place(idx, loc, cameras, cam_of, root0, max_reprojection_px, consistent, root, psi_corr, pose, out_pose) -> None:
+    """Steps (5)-(6) for the candidates ``idx``: triangulated x (NaN when inconsistent), ψ_corr, the corrected pose."""
+    sub = loc[idx]
+    valid = np.isfinite(sub[..., 0])
+    tri = triangulate_points(cameras, np.where(valid[..., None], sub, 0.0), valid, threshold_px=max_reprojection_px)
+    ok = tri.ok & tri.consistent & (tri.n_views >= 2)
+    consistent[idx] = ok
+    root[idx] = np.where(ok[:, None], tri.points, np.nan)
+    # Torso correction: the ray azimuth of the proposing camera at x instead of at approx_root.
+    corr = np.zeros(idx.size)
+    cam_sub = cam_of[idx]
+    for c in np.unique(cam_sub):
+        sel = (cam_sub == c) & ok
+        if sel.any():
+            cam = cameras[int(c)]
+            corr[sel] = _wrap(camera_azimuth(cam, root[idx[sel]]) - camera_azimuth(cam, root0[None])[0])
+    psi_corr[idx] = corr
+    out_pose[idx, 2] = _wrap(pose[idx, 2] + corr)
 
 
 def _empty(n_cam: int) -> VerifiedPoses:

@@ -180,9 +180,22 @@ def optimise_pose(
     step sizes, the trust limit, the bounds and the rim re-extraction.
     """
     q, dts = _check_inputs(pose, root, cameras, dts)
-    a = _initial_step(initial_step)
+    _check_rim_every(rim_every)
+    return _descend(
+        model, q, _initial_step(initial_step), _views(cameras, dts), _sampler_arrays(sampler), config, rim_every
+    )
+
+
+def _check_rim_every(rim_every) -> None:
     if int(rim_every) < 1:
         raise ValueError(f"rim_every must be >= 1 (iterations between rim re-extractions), got {rim_every}")
+
+
+def _descend(model, q, a, views: tuple, sampler_arrays: tuple, config: CascadeConfig, rim_every) -> OptimisationResult:
+    """The kernel's descent from q (16,) with step sizes a (16,); views and sampler arrays already prepared.
+
+    Preparing them once per frame matters: the typed list of DTs costs about a millisecond under the GIL.
+    """
     q = clamp_to_bounds(q)
     n_max = int(config.opt_max_iterations)
     if n_max < 1:
@@ -190,12 +203,11 @@ def optimise_pose(
     history = np.empty(n_max)
     norms = np.empty(n_max)
     q_best = np.empty(N_Q)
-    views = _views(cameras, dts)
     n_it, converged, d_start, d_end = _k.optimise_pose_kernel(
         q, a, _LO, _HI, MAX_STEP, float(config.opt_mu), float(config.opt_lambda), float(config.opt_epsilon),
         n_max, int(rim_every),
         model.part_centres, model.joint_offsets, model.limb_lengths, np.ascontiguousarray(model.dof_part_mask),
-        int(model.n_parts), *_sampler_arrays(sampler), *views, -1.0, q_best, history, norms,
+        int(model.n_parts), *sampler_arrays, *views, -1.0, q_best, history, norms,
     )  # fmt: skip
     return OptimisationResult(
         pose=q_best[:13].copy(),
@@ -265,11 +277,17 @@ def optimise_candidates(
     if p.ndim != 2 or p.shape[1] != 13 or r.shape != (p.shape[0], 3):
         raise ValueError(f"poses must have shape (N, 13) and roots (N, 3); got {p.shape} and {r.shape}")
     k = min(p.shape[0], int(config.k_pos_ver_rdr_opt))
+    if k == 0:
+        return []
+    qs = [_check_inputs(p[j], r[j], cameras, dts)[0] for j in range(k)]
+    _, dts = _check_inputs(p[0], r[0], cameras, dts)
+    _check_rim_every(rim_every)
+    a = _initial_step(initial_step)
+    # Once for all hypotheses: the camera arrays, the typed list of DTs and the sampler's arrays.
+    views, sampler_arrays = _views(cameras, dts), _sampler_arrays(sampler)
 
     def one(j: int) -> OptimisationResult:
-        return optimise_pose(
-            model, p[j], r[j], cameras, dts, sampler, config, initial_step=initial_step, rim_every=rim_every
-        )
+        return _descend(model, qs[j], a, views, sampler_arrays, config, rim_every)
 
     if int(n_threads) > 1 and k > 1:
         from concurrent.futures import ThreadPoolExecutor

@@ -263,8 +263,59 @@ def rim_vertices_kernel(
                             + part_transforms[p, r, 3]
                         )
     # occlusion by the other parts
+    if n_parts > 63:
+        raise ValueError("rim extraction handles at most 63 body parts (one bit each)")
     ell = np.empty((n_parts, 3))
     superset_ellipsoids(params, ell)
+    # The rim candidates' unit rays (perspective: camera -> vertex; orthographic: the view direction).
+    n_rim = 0
+    for k in range(n):
+        if keep_out[k]:
+            n_rim += 1
+    rim = np.empty(n_rim, np.int64)
+    ray = np.empty((3, n_rim))
+    n_rim = 0
+    for k in range(n):
+        if keep_out[k]:
+            rim[n_rim] = k
+            if perspective:
+                w0 = world_out[k, 0] - centre[0]
+                w1 = world_out[k, 1] - centre[1]
+                w2 = world_out[k, 2] - centre[2]
+                norm = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+                ray[0, n_rim] = w0 / norm
+                ray[1, n_rim] = w1 / norm
+                ray[2, n_rim] = w2 / norm
+            else:
+                ray[0, n_rim] = view_dir[0]
+                ray[1, n_rim] = view_dir[1]
+                ray[2, n_rim] = view_dir[2]
+            n_rim += 1
+    # Bounding-sphere test of every (rim candidate, part) pair in one branch-free pass per part (the loop
+    # vectorises): bit q of near[r] is set when candidate r's point or line comes within part q's bounding
+    # sphere (radius of its box corner).  Only those pairs get the exact tests below.
+    near = np.zeros(n_rim, np.int64)
+    px = np.empty(n_rim)
+    py = np.empty(n_rim)
+    pz = np.empty(n_rim)
+    for r in range(n_rim):
+        px[r] = world_out[rim[r], 0]
+        py[r] = world_out[rim[r], 1]
+        pz[r] = world_out[rim[r], 2]
+    for q in range(n_parts):
+        cx = part_transforms[q, 0, 3]
+        cy = part_transforms[q, 1, 3]
+        cz = part_transforms[q, 2, 3]
+        rad2 = box_hi[q, 0] * box_hi[q, 0] + box_hi[q, 1] * box_hi[q, 1] + box_hi[q, 2] * box_hi[q, 2]
+        bit = np.int64(1) << q
+        for r in range(n_rim):
+            gx = px[r] - cx
+            gy = py[r] - cy
+            gz = pz[r] - cz
+            g2 = gx * gx + gy * gy + gz * gz
+            gw = gx * ray[0, r] + gy * ray[1, r] + gz * ray[2, r]
+            far = (g2 - gw * gw > rad2) | ((not silhouette_only) & (g2 > rad2))
+            near[r] |= bit * (not far)
     o = np.empty(3)
     d = np.empty(3)
     w = np.empty(3)
@@ -272,68 +323,51 @@ def rim_vertices_kernel(
     # Neighbouring rim vertices are mostly hidden by the same part: test the last occluder first.
     # Whether a vertex is hidden does not depend on the order the parts are tested in.
     last = -1
-    for p in range(n_parts):
-        for k in range(offsets[p], offsets[p + 1]):
-            if not keep_out[k]:
+    p = 0
+    for r in range(n_rim):
+        k = rim[r]
+        while k >= offsets[p + 1]:
+            p += 1
+        for j in range(3):
+            w[j] = ray[j, r]
+        hidden = False
+        for qi in range(-1, n_parts):
+            if qi < 0:
+                q = last
+                if q < 0:
+                    continue
+            else:
+                q = qi
+                if q == last:
+                    continue
+            if q == p or (near[r] >> q) & 1 == 0:
                 continue
-            if perspective:
+            # point and ray direction in q's local frame: R^T (x - t), R^T w
+            for rr in range(3):
+                acc_o = 0.0
+                acc_d = 0.0
                 for j in range(3):
-                    w[j] = world_out[k, j] - centre[j]
-                norm = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-                for j in range(3):
-                    w[j] /= norm
-            else:
-                for j in range(3):
-                    w[j] = view_dir[j]
-            hidden = False
-            for qi in range(-1, n_parts):
-                if qi < 0:
-                    q = last
-                    if q < 0:
-                        continue
-                else:
-                    q = qi
-                    if q == last:
-                        continue
-                if q == p:
-                    continue
-                # bounding sphere of q (radius of its box corner) against the point and the line
-                gx = world_out[k, 0] - part_transforms[q, 0, 3]
-                gy = world_out[k, 1] - part_transforms[q, 1, 3]
-                gz = world_out[k, 2] - part_transforms[q, 2, 3]
-                g2 = gx * gx + gy * gy + gz * gz
-                gw = gx * w[0] + gy * w[1] + gz * w[2]
-                rad2 = box_hi[q, 0] * box_hi[q, 0] + box_hi[q, 1] * box_hi[q, 1] + box_hi[q, 2] * box_hi[q, 2]
-                if g2 - gw * gw > rad2 or (not silhouette_only and g2 > rad2):
-                    continue
-                # point and ray direction in q's local frame: R^T (x - t), R^T w
-                for r in range(3):
-                    acc_o = 0.0
-                    acc_d = 0.0
-                    for j in range(3):
-                        acc_o += part_transforms[q, j, r] * (world_out[k, j] - part_transforms[q, j, 3])
-                        acc_d += part_transforms[q, j, r] * w[j]
-                    o[r] = acc_o
-                    d[r] = acc_d
-                if (
-                    box_lo[q, 0] <= o[0] <= box_hi[q, 0]
-                    and box_lo[q, 1] <= o[1] <= box_hi[q, 1]
-                    and box_lo[q, 2] <= o[2] <= box_hi[q, 2]
-                    and not _outside_ellipsoid(ell, q, o)
-                    and _F(params, q, o[0], o[1], o[2]) < 1.0
-                ):
-                    hidden = True
-                    last = q
-                    break
-                if silhouette_only and line_enters_part(
-                    params, q, o, d, box_lo[q], box_hi[q], n_samples, n_refine, ell
-                ):
-                    hidden = True
-                    last = q
-                    break
-            if hidden:
-                keep_out[k] = False
-            else:
-                kept_out[count] = k
-                count += 1
+                    acc_o += part_transforms[q, j, rr] * (world_out[k, j] - part_transforms[q, j, 3])
+                    acc_d += part_transforms[q, j, rr] * w[j]
+                o[rr] = acc_o
+                d[rr] = acc_d
+            if (
+                box_lo[q, 0] <= o[0] <= box_hi[q, 0]
+                and box_lo[q, 1] <= o[1] <= box_hi[q, 1]
+                and box_lo[q, 2] <= o[2] <= box_hi[q, 2]
+                and not _outside_ellipsoid(ell, q, o)
+                and _F(params, q, o[0], o[1], o[2]) < 1.0
+            ):
+                hidden = True
+                last = q
+                break
+            if silhouette_only and line_enters_part(params, q, o, d, box_lo[q], box_hi[q], n_samples, n_refine, ell):
+                hidden = True
+                last = q
+                break
+        if hidden:
+            keep_out[k] = False
+        else:
+            kept_out[count] = k
+            count += 1
     return count

@@ -18,7 +18,7 @@ from mvpose.estimate.exemplar_verification import (
     verify_by_exemplars,
 )
 from mvpose.estimate.padded_contours import PaddedContours
-from mvpose.estimate.pose_selection import PoseCandidates
+from mvpose.estimate.pose_selection import PoseCandidates, nms_pose_distance
 from mvpose.library.build import open_library
 from mvpose.library.exemplar_tree import ExemplarTree
 from mvpose.library.library_config import load_library_config
@@ -267,3 +267,39 @@ def test_input_errors(scene):
         verify_by_exemplars(cands, [], **kw)
     with pytest.raises(ValueError, match="camera indices"):
         verify_by_exemplars(_candidates(scene, scene["truth"][None], camera=1), scene["feats"][:1], **kw)
+
+
+@pytest.mark.parametrize("keep_inconsistent", [False, True])
+def test_triangulating_a_growing_prefix_equals_triangulating_everything(scene, monkeypatch, keep_inconsistent):
+    """Steps 5–7 run on a prefix of the ranking that doubles; the result must be that of the whole list."""
+    from mvpose.estimate import exemplar_verification as ev
+
+    model, grid, truth = scene["model"], scene["grid"], scene["truth"]
+    rng = np.random.default_rng(11)
+    near = np.repeat(truth[None], 40, axis=0)
+    near[:, 3:] += rng.normal(0.0, 0.04, (40, 10))  # arm variants: some closer than u_PosVerEx to another
+    poses = np.concatenate([near, grid.poses(rng.choice(grid.n_poses, 60, replace=False))])
+    parts = [
+        _candidates(scene, poses[i::3], camera=i, root_px_shift=(0.0, 6.0 * i)) for i in range(3)
+    ]  # a shifted root pixel leaves some triangulations inconsistent
+    cands = PoseCandidates(
+        *(np.concatenate([getattr(p, f) for p in parts]) for f in PoseCandidates.__dataclass_fields__)
+    )
+    approx = ROOT + np.array([0.12, -0.08, 0.05])
+    kw = dict(grid=grid, tree=scene["tree"], model=model, approx_root=approx, exemplar_size=scene["size"])
+    kw.update(keep_inconsistent=keep_inconsistent, max_reprojection_px=1.5)
+    everything = verify_by_exemplars(
+        cands, scene["feats"], config=CascadeConfig(k_pos_ver_ex=10**6, u_pos_ver_ex_cm=0.0), **kw
+    )
+    assert 0 < everything.consistent.sum() < len(cands)  # the case covers both kinds
+    ranked = everything if keep_inconsistent else everything.take(np.flatnonzero(everything.consistent))
+    r = np.where(np.isfinite(ranked.root), ranked.root, approx[None])
+    for k_keep in (3, 7, 25, 10**4):
+        monkeypatch.setattr(ev, "_FIRST_PREFIX", 1)  # 2 K_PosVerEx first, then doublings
+        got = verify_by_exemplars(
+            cands, scene["feats"], config=CascadeConfig(k_pos_ver_ex=k_keep, u_pos_ver_ex_cm=1.75), **kw
+        )
+        want = ranked.take(nms_pose_distance(keypoints(model, ranked.pose, r), 1.75, k_keep))
+        assert len(got) == len(want) and len(got) <= k_keep
+        for field in got.__dataclass_fields__:
+            np.testing.assert_array_equal(getattr(got, field), getattr(want, field), err_msg=field)

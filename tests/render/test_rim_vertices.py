@@ -203,3 +203,69 @@ def test_line_search_answers_are_unchanged_by_the_ellipsoid_test(model):
                 certified += rk._misses_ellipsoid(ell, q, o, d, s0, s1)
             hits += want
     assert hits > 1000 and misses > 1000 and certified > 0.3 * misses
+
+
+def _brute_force_rim(sampler, T, camera, silhouette_only):
+    """Visible rim vertices with every (vertex, other part) pair tested: no bounding spheres, no test order.
+
+    A part's rim candidates are those it has with every other part moved 1 km away (nothing to hide them);
+    a candidate is hidden when it lies inside another part (F < 1) or, with ``silhouette_only``, when its
+    camera line enters one (the kernel's line search).
+    """
+    from mvpose.body._superquadric_kernels import inside_outside_fast
+    from mvpose.render import _rim_kernels as rk
+    from mvpose.render.rim_vertices import LINE_REFINE, LINE_SAMPLES
+
+    params = sampler.params
+    ell = np.empty((sampler.n_parts, 3))
+    rk.superset_ellipsoids(params, ell)
+    world, part = [], []
+    for p in range(sampler.n_parts):
+        apart = T.copy()
+        for q in range(sampler.n_parts):
+            if q != p:
+                apart[q, :3, 3] += [1000.0 * (q + 1), 0.0, 0.0]
+        alone = sampler.rim(apart, camera, silhouette_only=False)
+        for x in alone.world[alone.part == p]:
+            ray = x - camera.centre if hasattr(camera, "K") else camera.view_direction
+            ray = ray / np.linalg.norm(ray)
+            hidden = False
+            for q in range(sampler.n_parts):
+                if q == p:
+                    continue
+                R, t = T[q, :3, :3], T[q, :3, 3]
+                o, d = R.T @ (x - t), R.T @ ray
+                if inside_outside_fast(*params[q], *o) < 1.0 or (
+                    silhouette_only
+                    and rk.line_enters_part(
+                        params, q, o, d, sampler.box_lo[q], sampler.box_hi[q], LINE_SAMPLES, LINE_REFINE, ell
+                    )
+                ):
+                    hidden = True
+                    break
+            if not hidden:
+                world.append(x)
+                part.append(p)
+    return np.array(world).reshape(-1, 3), np.array(part, dtype=np.int32)
+
+
+@pytest.mark.parametrize("silhouette_only", [True, False])
+def test_rim_occlusion_equals_testing_every_part_pair(request, model, sampler, silhouette_only):
+    """The kernel's occlusion pass (bounding-sphere masks, last occluder first) keeps what brute force keeps."""
+    from mvpose.body.kinematics import forward_kinematics
+
+    rng = np.random.default_rng(3)
+    poses = np.radians(rng.uniform(-60, 60, (6, 13)))
+    poses[:, 2] = rng.uniform(-np.pi, np.pi, 6)
+    fk = forward_kinematics(model, poses, np.tile([0.1, -0.2, 1.1], (6, 1)))
+    n_hidden = 0
+    for camera_name in ("pinhole", "pinhole_distorted", "ortho"):
+        camera = request.getfixturevalue(camera_name)
+        for T in fk.part_transforms:
+            got = sampler.rim(T, camera, silhouette_only=silhouette_only)
+            world, part = _brute_force_rim(sampler, T, camera, silhouette_only)
+            # The same vertices, in the kernel's order (by part, then grid index) in both.
+            np.testing.assert_array_equal(got.part, part)
+            np.testing.assert_allclose(got.world, world, rtol=0, atol=1e-12)
+            n_hidden += len(sampler.rim(T, camera, silhouette_only=False)) - len(got) if silhouette_only else 0
+    assert not silhouette_only or n_hidden > 500  # the poses hide many rim vertices by the line test
