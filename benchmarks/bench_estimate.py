@@ -1,11 +1,16 @@
 """Time per frame and per stage of ``mvpose estimate`` (the paper's Table 4 breakdown) on a simulated sequence.
 
 Builds the tiny library and simulates the smoke sequence in a temporary folder, then runs the
-whole estimate with the fast and the paper presets.  Pass ``--library LIB.h5 --seq DIR`` to time
-another library or sequence, and ``--presets`` for other presets (names under configs/estimate/ or
-TOML paths).  The issue's platform-12 figures (docs/estimate_speed.md) come from
+whole estimate with the fast and the paper presets.  Pass ``--library LIB.h5 --seq DIR [DIR ...]`` to
+time another library or sequences, and ``--presets`` for other presets (names under configs/estimate/ or
+TOML paths).  With several sequences it also prints the mean over all their frames after the first (the
+figure that counts: the time per frame varies with the motion, see docs/estimate_speed.md).  The issue's
+platform-12 figures come from
 
     python benchmarks/bench_estimate.py --library STANDARD.h5 --seq P12/seq01-gestures --frames 6
+    python benchmarks/bench_estimate.py --library STANDARD.h5 --frames 30 \
+        --seq P12/seq01-gestures P12/seq04-reach-point P12/seq05-turn-raise \
+              P12/seq06-mixed P12/seq08-walking P12/seq10-mixed
 """
 
 from __future__ import annotations
@@ -23,28 +28,28 @@ ROOT = Path(__file__).resolve().parents[1]
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--library", type=Path, default=None)
-    ap.add_argument("--seq", type=Path, default=None)
+    ap.add_argument("--seq", type=Path, nargs="+", default=None, help="sequence folders (default: a smoke sequence)")
     ap.add_argument("--frames", type=int, default=4)
     ap.add_argument("--presets", nargs="+", default=["fast", "paper"], help="preset names or TOML files")
     ap.add_argument("-j", "--jobs", type=int, default=2, help="threads, as `mvpose estimate -j` (default 2)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        lib, seq = args.library, args.seq
+        lib, seqs = args.library, args.seq
         if lib is None:
             from mvpose.library.build import build_library
             from mvpose.library.library_config import load_library_config
 
             lib = build_library(load_library_config(ROOT / "configs/library/tiny.toml"), tmp / "tiny.h5").path
-        if seq is None:
+        if seqs is None:
             from mvpose.simulate.sim_config import load_simulation_config
             from mvpose.simulate.simulator import simulate
 
             (s,) = simulate(load_simulation_config(ROOT / "configs/sim/smoke.toml"), tmp / "sim")
-            seq = s.path
+            seqs = [s.path]
         # Warm-up: compile / load the kernels.
         estimate_sequence(
-            seq,
+            seqs[0],
             lib,
             tmp / "warm",
             config=load_estimate_config(ROOT / "configs/estimate/fast.toml"),
@@ -54,29 +59,46 @@ def main() -> None:
         for i, preset in enumerate(args.presets):
             path = Path(preset) if preset.endswith(".toml") else ROOT / f"configs/estimate/{preset}.toml"
             config = load_estimate_config(path)
-            r = estimate_sequence(seq, lib, tmp / f"run{i}", config=config, frames=(0, args.frames), n_jobs=args.jobs)
-            stages = ", ".join(f"{k} {1000 * v:.0f} ms" for k, v in r.stage_seconds.items())
-            print(
-                f"estimate ({preset} preset, {Path(lib).name}, {r.n_frames} frames, -j {args.jobs}): "
-                f"{r.seconds_per_frame:.2f} s per frame [{stages}]"
-            )
-            warm = _warm_frame_seconds(r.out_dir / "hypotheses.h5")
-            if warm:
-                stages = ", ".join(f"{k} {1000 * v:.0f} ms" for k, v in warm.items())
-                print(f"  frames 1+ (leaf cache warm): {sum(warm.values()):.2f} s per frame [{stages}]")
+            rows = []
+            for j, seq in enumerate(seqs):
+                r = estimate_sequence(
+                    seq, lib, tmp / f"run{i}_{j}", config=config, frames=(0, args.frames), n_jobs=args.jobs
+                )
+                stages = ", ".join(f"{k} {1000 * v:.0f} ms" for k, v in r.stage_seconds.items())
+                print(
+                    f"estimate ({preset} preset, {Path(lib).name}, {Path(seq).name}, {r.n_frames} frames, "
+                    f"-j {args.jobs}): {r.seconds_per_frame:.2f} s per frame [{stages}]"
+                )
+                warm = _warm_frame_rows(r.out_dir / "hypotheses.h5")
+                rows += warm
+                if warm:
+                    _print_mean("  frames 1+ (leaf cache warm)", warm)
+            if len(seqs) > 1 and rows:
+                _print_mean(f"all {len(seqs)} sequences, frames 1+ ({len(rows)} frames)", rows)
 
 
-def _warm_frame_seconds(hypotheses: Path) -> dict[str, float]:
-    """Mean seconds per stage over the frames after the first (whose leaf-DT cache starts cold)."""
+def _print_mean(label: str, rows: list[dict[str, float]]) -> None:
+    import numpy as np
+
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    mean = {k: sum(r.get(k, 0.0) for r in rows) / len(rows) for k in keys}
+    totals = [sum(r.values()) for r in rows]
+    stages = ", ".join(f"{k} {1000 * v:.0f} ms" for k, v in mean.items())
+    print(
+        f"{label}: {sum(mean.values()):.2f} s per frame (median {np.median(totals):.2f}, "
+        f"90th percentile {np.percentile(totals, 90):.2f}) [{stages}]"
+    )
+
+
+def _warm_frame_rows(hypotheses: Path) -> list[dict[str, float]]:
+    """Seconds per stage of each frame after the first (whose leaf-DT cache starts cold)."""
     import json
 
     import h5py
 
     with h5py.File(hypotheses, "r") as h5:
         names = sorted(h5["frames"])[1:]
-        rows = [json.loads(h5["frames"][n].attrs["timings"]) for n in names]
-    keys = list(dict.fromkeys(k for r in rows for k in r))
-    return {k: sum(r.get(k, 0.0) for r in rows) / len(rows) for k in keys} if rows else {}
+        return [json.loads(h5["frames"][n].attrs["timings"]) for n in names]
 
 
 if __name__ == "__main__":

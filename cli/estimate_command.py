@@ -59,7 +59,10 @@ class FrameRange(click.ParamType):
     "config_path",
     type=click.Path(exists=True, dir_okay=False, path_type=Path),
     default=None,
-    help="Estimate configuration (default: the paper's values, configs/estimate/paper.toml).",
+    help=(
+        "Estimate configuration (default: the paper's values, configs/estimate/paper.toml).  Faster presets: "
+        "configs/estimate/balanced.toml (the paper's K values, a pruned tree traversal) and fast.toml."
+    ),
 )
 @click.option("--frames", type=FrameRange(), default=None, help="Frame range A:B (0-based, end exclusive).")
 @click.option(

@@ -34,6 +34,14 @@ def test_other_presets_load_and_differ_from_the_paper_only_in_speed_settings(nam
         assert cfg.matching.max_survivors_per_level == 30000
 
 
+def test_balanced_preset_keeps_the_papers_cascade_and_prunes_the_traversal():
+    paper = load_estimate_config(PAPER)
+    cfg = load_estimate_config(PAPER.parent / "balanced.toml")
+    assert cfg.cascade == paper.cascade and cfg.preprocess == paper.preprocess and cfg.temporal == paper.temporal
+    assert cfg.matching.survival_quantile > paper.matching.survival_quantile
+    assert cfg.matching.max_survivors_per_level < paper.matching.max_survivors_per_level
+
+
 def test_preprocess_switches_are_typed():
     cfg = estimate_config_from_dict({"preprocess": {"refine_unseen": False}}, "x.toml")
     assert cfg.preprocess.refine_unseen is False
