@@ -1,4 +1,5 @@
 import shutil
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -163,6 +164,21 @@ def test_order_within_nodes_equals_lexsort_and_detects_ungrouped_input():
         assert K.order_within_nodes(nodes, score, out)
         np.testing.assert_array_equal(out, np.lexsort((-score, nodes)))
     assert not K.order_within_nodes(nodes[::-1].copy(), score, out)
+    # Groups of every size around the merge sort's runs (16) and the insertion limit (32), with NaN and ±inf:
+    # each large group in numpy's stable order of -score (NaN last).
+    for trial in range(40):
+        m = int(rng.integers(1, 2500))
+        g_nodes = np.sort(rng.integers(0, int(rng.integers(1, 40)), m))
+        g_score = rng.normal(size=m) if trial % 2 else rng.integers(0, 4, m).astype(np.float64)
+        g_score[rng.random(m) < 0.05] = np.nan
+        g_score[rng.random(m) < 0.05] = np.inf
+        g_score[rng.random(m) < 0.05] = -np.inf
+        got = np.empty(m, np.int64)
+        assert K.order_within_nodes(g_nodes, g_score, got)
+        starts = np.flatnonzero(np.r_[True, g_nodes[1:] != g_nodes[:-1], True])
+        for a, b in pairwise(starts.tolist()):
+            if b - a > 32:
+                np.testing.assert_array_equal(got[a:b], a + np.argsort(-g_score[a:b], kind="stable"))
     # NMS keeps the same candidates on grouped and on shuffled input (the lexsort fallback); distinct scores.
     xs, ys = rng.integers(0, 30, 3000), rng.integers(0, 30, 3000)
     score = rng.permutation(3000).astype(np.float64)
