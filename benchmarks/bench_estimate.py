@@ -15,6 +15,10 @@ platform-12 figures come from
 
 from __future__ import annotations
 
+import os
+
+os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")  # as the mvpose command sets it (cli/__init__.py)
+
 import argparse
 import tempfile
 from pathlib import Path

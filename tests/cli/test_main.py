@@ -42,3 +42,18 @@ def test_unknown_command_is_a_usage_error():
     result = CliRunner().invoke(cli, ["no-such-command"])
     assert result.exit_code == 2
     assert "No such command" in result.output
+
+
+def test_the_command_turns_off_numpys_huge_page_requests():
+    """Importing the CLI before numpy sets NUMPY_MADVISE_HUGEPAGE=0 (unless the environment says otherwise)."""
+    import os
+    import subprocess
+    import sys
+
+    probe = "import mvpose_cli, numpy as np; print(np._core.multiarray._set_madvise_hugepage(True))"
+    env = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}
+    out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+    env["NUMPY_MADVISE_HUGEPAGE"] = "1"
+    out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "True"
