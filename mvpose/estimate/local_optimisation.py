@@ -135,13 +135,19 @@ def _initial_step(initial_step) -> np.ndarray:
     return a.copy()
 
 
-def _check_inputs(pose, root, cameras, dts):
+def _check_pose(pose, root) -> np.ndarray:
+    """q (16,): the pose (13,) rad and root (3,) m, checked."""
     p = np.asarray(pose, dtype=np.float64)
     r = np.asarray(root, dtype=np.float64)
     if p.shape != (13,) or r.shape != (3,):
         raise ValueError(f"pose must have shape (13,) (rad) and root (3,) (m); got {p.shape} and {r.shape}")
     if not (np.isfinite(p).all() and np.isfinite(r).all()):
         raise ValueError("pose and root must be finite")
+    return np.r_[p, r]
+
+
+def _check_inputs(pose, root, cameras, dts):
+    q = _check_pose(pose, root)
     if len(cameras) != len(dts) or len(cameras) == 0:
         raise ValueError(
             f"need one distance transform per camera and at least one camera; got {len(cameras)} "
@@ -157,7 +163,7 @@ def _check_inputs(pose, root, cameras, dts):
                 "distance transform of that camera's foreground edges"
             )
         out.append(np.ascontiguousarray(a, dtype=np.float32))
-    return np.r_[p, r], out
+    return q, out
 
 
 def optimise_pose(
@@ -279,8 +285,8 @@ def optimise_candidates(
     k = min(p.shape[0], int(config.k_pos_ver_rdr_opt))
     if k == 0:
         return []
-    qs = [_check_inputs(p[j], r[j], cameras, dts)[0] for j in range(k)]
-    _, dts = _check_inputs(p[0], r[0], cameras, dts)
+    q0, dts = _check_inputs(p[0], r[0], cameras, dts)  # the views once; the other poses alone
+    qs = [q0] + [_check_pose(p[j], r[j]) for j in range(1, k)]
     _check_rim_every(rim_every)
     a = _initial_step(initial_step)
     # Once for all hypotheses: the camera arrays, the typed list of DTs and the sampler's arrays.
