@@ -63,9 +63,17 @@ class CascadeConfig:
     #: Image → rendered half of eq. 9's chamfer: -1 counts every foreground edge pixel of the subject;
     #: a margin ≥ 0 (px, library scale) only those that close to each rendering's bounding box.
     rdr_edge_margin_px: int = field(default=-1, metadata=meta(unit="px", min=-1, max=10_000))
+    #: Tessellation of each body part for eq. 9's renderings: (latitude bands, longitudes) per superquadric.
+    #: The paper does not say.  At the library scale (a few px per part) 8 x 12 is within 0.04 px mean chamfer
+    #: of a 32 x 48 mesh (12 x 16: 0.02 px) and renders 1.5x faster (docs/estimate_speed.md).
+    rdr_mesh_resolution: tuple[int, int] = field(default=(8, 12), metadata=meta(min=3, max=256))
     #: Local optimisation (§3.6.3, eqs. 13–15): at most this many iterations, or ‖g‖ < epsilon.
     opt_max_iterations: int = field(default=80, metadata=meta(min=1, max=10_000))
     opt_epsilon: float = field(default=1e-4, metadata=meta(min=0.0, max=1.0))
+    #: Iterations between re-extractions of the rim vertices (eq. 12 holds them fixed in between).  The paper
+    #: does not say.  Every 10 instead of every 5 iterations moves the optimised poses by 0.03° and 0.02 cm on
+    #: average (they move 1.8° and 0.9 cm in all) and takes 1.5x less time (docs/estimate_speed.md).
+    opt_rim_every: int = field(default=10, metadata=meta(min=1, max=10_000))
     #: μ_g, λ_g of the step-size adaptation (eqs. 14–15).
     opt_mu: float = field(default=0.01, metadata=meta(min=0.0, max=10.0))
     opt_lambda: float = field(default=0.9, metadata=meta(min=0.0, max=1.0))

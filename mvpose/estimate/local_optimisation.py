@@ -35,8 +35,9 @@ Choices of this implementation (not fixed by the paper):
 * After each step the angles are clamped to the anatomical bounds
   :data:`mvpose.motion.retarget.ANGLE_BOUNDS` (ψt free).
 * The rim vertices (:class:`~mvpose.render.rim_vertices.ContourSampler`)
-  are re-extracted at q_i every ``rim_every`` iterations (default 5) and
-  held fixed within the gradient of eq. 12 and in between.  Extracting the
+  are re-extracted at q_i every ``rim_every`` iterations
+  (``config.opt_rim_every``, default 10) and held fixed within the gradient
+  of eq. 12 and in between.  Extracting the
   rims of 3 views costs ≈ 1.1 ms, a gradient ≈ 0.1 ms, so re-extraction
   dominates.  Measured (80 iterations, 3 views 640×480, 8 starts; mean /
   worst final eq. 7 error; time per optimisation on a 2-core machine, with
@@ -49,6 +50,14 @@ Choices of this implementation (not fixed by the paper):
   5           1.64 / 3.21 cm      4.21 / 8.06 cm      ~31 ms
   80 (never)  1.63 / 2.96 cm      4.79 / 7.92 cm      ~11 ms
   ==========  ==================  ==================  ======
+
+  Later, with the one-kernel descent, on the 50 hypotheses each of three
+  platform-12 frames (balanced preset, standard library, one thread):
+  every 5 iterations 17.6 ms per hypothesis, every 10 11.8 ms, every 20
+  8.9 ms; against every 5 the optimised poses differ by 0.02–0.03° and
+  0.01–0.02 cm (every 10), 0.05–0.06° and 0.02–0.03 cm (every 20), while the
+  optimisation moves them by 1.8° and 0.9 cm on average; every 3 differs
+  from every 5 as much as every 10 does.  Hence the default of 10.
 
   With ``rim_every > 1`` the D_C of an iteration may be scored with the rims
   of an earlier pose; the kept best is therefore re-scored with its own rims
@@ -176,25 +185,29 @@ def optimise_pose(
     config: CascadeConfig,
     *,
     initial_step=None,
-    rim_every: int = 5,
+    rim_every: int | None = None,
 ) -> OptimisationResult:
     """Refine one pose hypothesis (π (13,) rad, x (3,) m) by eqs. 13–15 on D_C (eq. 10).
 
     ``cameras[c]`` (PinholeCamera) and ``dts[c]`` (float32 (H, W) full-resolution
     distance transform of the foreground edges, px) belong to view c;
     ``sampler`` is the body's ContourSampler.  See the module docstring for the
-    step sizes, the trust limit, the bounds and the rim re-extraction.
+    step sizes, the trust limit, the bounds and the rim re-extraction
+    (``rim_every`` None: ``config.opt_rim_every``).
     """
     q, dts = _check_inputs(pose, root, cameras, dts)
-    _check_rim_every(rim_every)
+    rim_every = _check_rim_every(config.opt_rim_every if rim_every is None else rim_every)
     return _descend(
         model, q, _initial_step(initial_step), _views(cameras, dts), _sampler_arrays(sampler), config, rim_every
     )
 
 
-def _check_rim_every(rim_every) -> None:
-    if int(rim_every) < 1:
-        raise ValueError(f"rim_every must be >= 1 (iterations between rim re-extractions), got {rim_every}")
+def _check_rim_every(rim_every) -> int:
+    """The iterations between rim re-extractions, checked."""
+    n = int(rim_every)
+    if n < 1:
+        raise ValueError(f"rim_every must be >= 1 (iterations between rim re-extractions), got {n}")
+    return n
 
 
 def _descend(model, q, a, views: tuple, sampler_arrays: tuple, config: CascadeConfig, rim_every) -> OptimisationResult:
@@ -268,7 +281,7 @@ def optimise_candidates(
     config: CascadeConfig,
     *,
     initial_step=None,
-    rim_every: int = 5,
+    rim_every: int | None = None,
     n_threads: int = 1,
 ) -> list[OptimisationResult]:
     """Optimise the ``config.k_pos_ver_rdr_opt`` best hypotheses (§3.6.3).
@@ -287,7 +300,7 @@ def optimise_candidates(
         return []
     q0, dts = _check_inputs(p[0], r[0], cameras, dts)  # the views once; the other poses alone
     qs = [q0] + [_check_pose(p[j], r[j]) for j in range(1, k)]
-    _check_rim_every(rim_every)
+    rim_every = _check_rim_every(config.opt_rim_every if rim_every is None else rim_every)
     a = _initial_step(initial_step)
     # Once for all hypotheses: the camera arrays, the typed list of DTs and the sampler's arrays.
     views, sampler_arrays = _views(cameras, dts), _sampler_arrays(sampler)

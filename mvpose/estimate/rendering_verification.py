@@ -71,8 +71,9 @@ DEFAULT_SIGMA_PX = 2.0
 EMPTY_RENDER_PENALTY_PX = 20.0
 #: A box margin (px) beyond any image: every image edge pixel counts for image → rendered.
 ALL_EDGES_MARGIN = 1 << 30
-#: Default mesh resolution (n_u, n_v samples per part) of the verification renders.
-DEFAULT_MESH_RESOLUTION = (12, 16)
+#: Default mesh resolution (n_u latitude bands, n_v longitudes per part) of the verification renders, as
+#: ``CascadeConfig.rdr_mesh_resolution``.
+DEFAULT_MESH_RESOLUTION = (8, 12)
 
 
 @dataclass(frozen=True, eq=False)

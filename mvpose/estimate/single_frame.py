@@ -91,7 +91,6 @@ class SingleFramePipeline:
     ):
         from mvpose.estimate.hierarchical_matching import matcher_from_library
         from mvpose.estimate.pose_selection import LeafDistanceTransforms
-        from mvpose.estimate.rendering_verification import DEFAULT_MESH_RESOLUTION
         from mvpose.library.build import open_library
         from mvpose.library.exemplars import ExemplarRenderer
         from mvpose.library.library_config import ExemplarConfig
@@ -121,7 +120,7 @@ class SingleFramePipeline:
         )
         self.sampler = ContourSampler.from_model(self.model, 0.01)
         # Eq. 9's rendering mesh, tessellated once (not per call).
-        self.render_mesh = BodyMesh.from_model(self.model, *DEFAULT_MESH_RESOLUTION)
+        self.render_mesh = BodyMesh.from_model(self.model, *config.cascade.rdr_mesh_resolution)
         from mvpose.preprocess.background_model import SegmentationConfig
         from mvpose.preprocess.blobs import BlobCriteria
 

@@ -149,10 +149,11 @@ def test_kernel_descent_equals_the_python_descent_with_rim_re_extraction(scene):
     """The one-kernel descent (80 iterations, rims every 5) against the same loop on the public functions."""
     model, cams, dts, sampler = scene
     rng = np.random.default_rng(17)
+    config = replace(CascadeConfig(), opt_rim_every=5)  # the configuration's value reaches the kernel
     for _ in range(3):
         pose, root = _perturbed(rng, deg=12.0, cm=4.0)
-        res = optimise_pose(model, pose, root, cams, dts, sampler, CascadeConfig())
-        want_q, want_d, want_hist = _reference_descent(model, pose, root, cams, dts, sampler, CascadeConfig(), 5)
+        res = optimise_pose(model, pose, root, cams, dts, sampler, config)
+        want_q, want_d, want_hist = _reference_descent(model, pose, root, cams, dts, sampler, config, 5)
         # numpy's vectorised exp and libm's differ in the last bit, so the iterates drift apart slowly.
         # Late iterates oscillate about the minimum and amplify that (4e-5 by iteration 70); the kept best
         # and its D_C agree to 1e-9.
@@ -163,6 +164,22 @@ def test_kernel_descent_equals_the_python_descent_with_rim_re_extraction(scene):
         assert res.d_c_end == pytest.approx(want_d, rel=1e-7)
         assert res.d_c_start == pytest.approx(want_hist[0], rel=1e-12)
         assert res.d_c_end < 0.6 * res.d_c_start
+
+
+def test_rim_every_comes_from_the_config_unless_given(scene):
+    model, cams, dts, sampler = scene
+    pose, root = _perturbed(np.random.default_rng(21), deg=12.0, cm=4.0)
+    config = replace(CascadeConfig(), opt_max_iterations=30)
+    assert config.opt_rim_every == 10
+    by_config = optimise_pose(model, pose, root, cams, dts, sampler, config)
+    given = optimise_pose(model, pose, root, cams, dts, sampler, config, rim_every=10)
+    np.testing.assert_array_equal(by_config.history, given.history)
+    every_3 = optimise_pose(model, pose, root, cams, dts, sampler, config, rim_every=3)
+    assert not np.array_equal(every_3.history, given.history)  # the argument wins over the config
+    batch = optimise_candidates(
+        model, pose[None], root[None], cams, dts, sampler, replace(config, opt_rim_every=3, k_pos_ver_rdr_opt=1)
+    )
+    np.testing.assert_array_equal(batch[0].history, every_3.history)
 
 
 def test_bounds_are_respected(scene):

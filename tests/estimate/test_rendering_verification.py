@@ -182,6 +182,26 @@ def test_truth_ranks_first_among_perturbed_candidates(model, mesh, scene):
     assert (res.n_rendered_edges > 0).all()
 
 
+def test_default_mesh_scores_like_a_fine_one(model, scene):
+    """The default tessellation (DEFAULT_MESH_RESOLUTION, the config's default) against a 32 x 48 mesh of the
+    same superquadrics at the library scale: eq. 9's O_c within a small fraction of a pixel, the same ranking."""
+    from mvpose.estimate.estimate_config import CascadeConfig
+    from mvpose.estimate.rendering_verification import DEFAULT_MESH_RESOLUTION
+
+    assert CascadeConfig().rdr_mesh_resolution == DEFAULT_MESH_RESOLUTION
+    cams, feats = scene
+    poses, roots = _candidates(np.random.default_rng(8))
+    default = verify_by_rendering(model, poses, roots, cams, feats, k_keep=len(poses))
+    fine = verify_by_rendering(
+        model, poses, roots, cams, feats, k_keep=len(poses), mesh=BodyMesh.from_model(model, 32, 48)
+    )
+    diff = np.abs(default.chamfer - fine.chamfer)
+    print(f"\n|O_c(default) - O_c(32 x 48)|: mean {diff.mean():.3f} px, max {diff.max():.3f} px")
+    assert diff.mean() < 0.12 and diff.max() < 0.25  # 12 x 16: 0.04 / 0.09 px, 8 x 12: 0.08 / 0.16, 6 x 10: 0.17 / 0.32
+    assert default.order[0] == fine.order[0] == 0
+    assert np.corrcoef(default.shape_log_likelihood, fine.shape_log_likelihood)[0, 1] > 0.995
+
+
 def test_eq9_product_is_sum_of_camera_logs(model, mesh, scene):
     cams, feats = scene
     poses, roots = _candidates(np.random.default_rng(8), 6)
