@@ -118,7 +118,8 @@ class SingleFramePipeline:
         self.leaf_dts = LeafDistanceTransforms(
             ExemplarRenderer(self.model, self.exemplar_config), self.grid, self.tree, n_threads=n_jobs
         )
-        self.sampler = ContourSampler.from_model(self.model, 0.01)
+        # Eq. 10's surface samples, spaced in library pixels (the optimisation runs at the library scale).
+        self.sampler = ContourSampler.from_model(self.model, config.cascade.opt_contour_spacing_px / self.library_scale)
         # Eq. 9's rendering mesh, tessellated once (not per call).
         self.render_mesh = BodyMesh.from_model(self.model, *config.cascade.rdr_mesh_resolution)
         from mvpose.preprocess.background_model import SegmentationConfig

@@ -185,3 +185,16 @@ def test_start_position_picks_the_subject_and_is_validated(setup, tmp_path):
     assert report.n_found == 1
     with pytest.raises(MvposeError, match="start_xy must be two finite numbers"):
         estimate_sequence(seq, lib, tmp_path / "bad", config=quick, frames=(0, 1), start_xy=(float("nan"), 0.0))
+
+
+def test_pipeline_takes_its_render_mesh_and_contour_samples_from_the_config(setup):
+    from mvpose.estimate.single_frame import SingleFramePipeline
+    from mvpose.render.body_mesh import BodyMesh
+    from mvpose.sequence.sequence_folder import open_sequence
+
+    _, lib, seq, config, _ = setup
+    cas = dataclasses.replace(config.cascade, rdr_mesh_resolution=(6, 9), opt_contour_spacing_px=2.0)
+    with open_sequence(seq) as s:
+        p = SingleFramePipeline(lib, s, dataclasses.replace(config, cascade=cas))
+    assert p.render_mesh.triangles.shape == BodyMesh.from_model(p.model, 6, 9).triangles.shape
+    assert p.sampler.spacing == pytest.approx(2.0 / p.library_scale)  # px at the library scale -> m
