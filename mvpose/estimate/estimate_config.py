@@ -76,8 +76,8 @@ class CascadeConfig:
     opt_rim_every: int = field(default=10, metadata=meta(min=1, max=10_000))
     #: Spacing of the surface samples whose rims enter eq. 10 (px at the library scale, where the optimisation
     #: compares them with the DT).  The paper does not say.  One sample per pixel instead of 0.6 (1 cm at
-    #: 60 px/m) halves the samples and takes a third less time; the best of the top 10 / 50 after optimisation
-    #: moved by 0.01 cm (docs/estimate_speed.md).
+    #: 60 px/m) keeps 37 % of the samples and halves the optimisation's time; the best of the top 10 / 50 after
+    #: optimisation moved by 0.01 cm (docs/estimate_speed.md).
     opt_contour_spacing_px: float = field(default=1.0, metadata=meta(unit="px", min=0.05, max=20.0))
     #: μ_g, λ_g of the step-size adaptation (eqs. 14–15).
     opt_mu: float = field(default=0.01, metadata=meta(min=0.0, max=10.0))
