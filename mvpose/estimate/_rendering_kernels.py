@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
-from mvpose.render._raster_kernels import render_perspective
+from mvpose.render._raster_kernels import render_perspective, render_perspective_mask
 
 
 @njit(cache=True, nogil=True)
@@ -206,7 +206,7 @@ def rendered_chamfer(
 
 @njit(cache=True, nogil=True)
 def render_and_match_poses(
-    vertices, vertex_part, triangles, triangle_part, transforms,
+    vertices, vertex_part, triangles, triangle_part, edge_table, use_polygons, transforms,
     R, t, fx, fy, cx, cy, dist, near, mask,
     ox, oy, cut_left, cut_top, cut_right, cut_bottom, dt, rx0, ry0, image_edges, margin, empty_penalty,
     chamfer_out, n_edges_out,
@@ -220,7 +220,10 @@ def render_and_match_poses(
     image edge pixels near the rendering, ``empty_penalty`` without any rendered edge pixel) and
     ``n_edges_out[i]`` = the rendered edge pixels of pose i.  One call per (camera, chunk of
     poses) instead of two kernel calls and a Python wrapper per pose; the values are the same.
+    ``use_polygons``: draw with :func:`~mvpose.render._raster_kernels.render_perspective_mask` (one polygon per
+    convex part, the same pixels) from ``edge_table`` (``BodyMesh.edge_table``), else triangle by triangle.
     """
+    vo, to, eo, ev0, ev1, eta, etb = edge_table
     h, w = mask.shape
     old = np.array([0, 0, w, h], np.int64)
     bbox = np.zeros(4, np.int64)
@@ -228,10 +231,16 @@ def render_and_match_poses(
     depth = np.empty((1, 1), np.float32)
     edge_buf = np.empty((w * h, 2), np.int32)
     for i in range(transforms.shape[0]):
-        render_perspective(
-            vertices, vertex_part, triangles, triangle_part, transforms[i], R, t, fx, fy, cx, cy, dist, near,
-            old, mask, labels, depth, bbox, True,
-        )  # fmt: skip
+        if use_polygons:
+            render_perspective_mask(
+                vertices, vertex_part, triangles, vo, to, eo, ev0, ev1, eta, etb, transforms[i], R, t, fx, fy, cx,
+                cy, dist, near, old, mask, bbox,
+            )  # fmt: skip
+        else:
+            render_perspective(
+                vertices, vertex_part, triangles, triangle_part, transforms[i], R, t, fx, fy, cx, cy, dist, near,
+                old, mask, labels, depth, bbox, True,
+            )  # fmt: skip
         for j in range(4):
             old[j] = bbox[j]
         d_ri, n_r, d_ir, n_i = rendered_chamfer(

@@ -76,6 +76,12 @@ ALL_EDGES_MARGIN = 1 << 30
 DEFAULT_MESH_RESOLUTION = (8, 12)
 
 
+#: Stand-in for ``BodyMesh.edge_table`` of a mesh without one (the kernel then draws triangle by triangle).
+_NO_EDGE_TABLE = tuple(np.zeros(1, np.int64) for _ in range(7))
+for _a in _NO_EDGE_TABLE:
+    _a.flags.writeable = False  # the same numba type as a mesh's read-only table: one compilation
+
+
 @dataclass(frozen=True, eq=False)
 class EdgeFeatures:
     """Foreground edges of one camera in the pixels of ``camera`` (arrays cover ``roi`` only).
@@ -200,8 +206,10 @@ def _verify_camera(
     K = cam.K
     col_chamfer = np.empty(int(stop) - int(start))
     col_edges = np.empty(int(stop) - int(start), dtype=np.int64)
+    table = mesh.edge_table
     _k.render_and_match_poses(
-        mesh.vertices, mesh.vertex_part, mesh.triangles, mesh.triangle_part, transforms[int(start) : int(stop)],
+        mesh.vertices, mesh.vertex_part, mesh.triangles, mesh.triangle_part,
+        _NO_EDGE_TABLE if table is None else table, table is not None, transforms[int(start) : int(stop)],
         np.ascontiguousarray(cam.R, dtype=np.float64), np.ascontiguousarray(cam.t, dtype=np.float64),
         float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]),
         np.ascontiguousarray(cam.dist, dtype=np.float64), DEFAULT_NEAR, np.empty((h, w), dtype=np.uint8),

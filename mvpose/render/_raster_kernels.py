@@ -378,3 +378,229 @@ def render_orthographic(
     vertex_bbox(xy, ok, mask.shape[1], mask.shape[0], bbox_out)
     clear_boxes(mask, labels, depth, old_bbox, bbox_out)
     return rasterize_triangles(xy, z, ok, triangles, triangle_part, False, bbox_out, mask, labels, depth)
+
+
+@njit(cache=True, nogil=True)
+def fill_convex_mask(qx0, qy0, qx1, qy1, m, bbox, mask):
+    """Set ``mask`` to 255 on the pixel centres inside a convex polygon, by the rasteriser's fill rule.
+
+    The polygon's m directed edges q0 -> q1 (fixed-point, ``SUBPIXEL``) are positively oriented: inside is
+    where every edge function E = dx (py - q0y) - dy (px - q0x) is >= 0, an edge owning its pixels (E = 0
+    drawn) when dy < 0 or (dy == 0 and dx > 0), as in :func:`rasterize_triangles`.  The same fill rule as the
+    triangles' (it decides E = 0 as the point nudged right and a little further down would be), so a convex
+    polygon tiled by triangles covers exactly their pixels.  Each row tests only the edges whose closed
+    y-range holds the row (the others hold the polygon, so they cannot cut its span).  Clipped to ``bbox``.
+    Returns the number of rows with pixels.
+    """
+    S = SUBPIXEL
+    if m == 0:
+        return 0
+    xmin = qx0[0]
+    xmax = qx0[0]
+    ymin = qy0[0]
+    ymax = qy0[0]
+    for e in range(m):
+        xmin = min(xmin, qx0[e], qx1[e])
+        xmax = max(xmax, qx0[e], qx1[e])
+        ymin = min(ymin, qy0[e], qy1[e])
+        ymax = max(ymax, qy0[e], qy1[e])
+    x0 = max(bbox[0], _ceil_div(xmin, S))
+    x1 = min(bbox[2] - 1, xmax // S)
+    y0 = max(bbox[1], _ceil_div(ymin, S))
+    y1 = min(bbox[3] - 1, ymax // S)
+    if x0 > x1 or y0 > y1:
+        return 0
+    px0 = x0 * S
+    rows = 0
+    for i in range(y0, y1 + 1):
+        py = i * S
+        kmin = 0
+        kmax = x1 - x0
+        for e in range(m):
+            ay = qy0[e]
+            by = qy1[e]
+            if (ay < py and by < py) or (ay > py and by > py):
+                continue
+            dx = qx1[e] - qx0[e]
+            dy = by - ay
+            t = 0 if (dy < 0 or (dy == 0 and dx > 0)) else 1
+            kmin, kmax = _span(dx * (py - ay) - dy * (px0 - qx0[e]), -dy * S, t, kmin, kmax)
+            if kmin > kmax:
+                break
+        if kmin <= kmax:
+            mask[i, x0 + kmin : x0 + kmax + 1] = 255
+            rows += 1
+    return rows
+
+
+@njit(cache=True, nogil=True)
+def fill_parts_mask(
+    xy, ok, triangles, vertex_offsets, triangle_offsets, edge_offsets, edge_v0, edge_v1, edge_ta, edge_tb, bbox, mask
+):
+    """Mask-only fill of the front-facing triangles of closed convex parts: one convex polygon per part.
+
+    The same pixels as :func:`rasterize_triangles` with ``mask_only`` (same fixed point, culling and fill
+    rule).  Part p owns vertices ``vertex_offsets[p]:…[p + 1]``, triangles and undirected edges likewise;
+    edge k joins ``edge_v0[k]`` -> ``edge_v1[k]`` in triangle ``edge_ta[k]``'s winding and the reverse in
+    ``edge_tb[k]``'s (:meth:`mvpose.render.body_mesh.BodyMesh.edge_table`).
+
+    The front-facing triangles, oriented positively, cover each point as often as the winding number of
+    their boundary chain, the edges between a front-facing and another triangle.  When that chain is one
+    closed cycle that turns one way and goes down and up once, it is a convex polygon and the triangles
+    tile it: filling it is filling them.  Otherwise (a vertex behind the camera, a fold near the outline,
+    a part that is not convex in the image) the part's triangles are filled one by one.
+    Returns the number of parts filled as polygons.
+    """
+    S = SUBPIXEL
+    nv = xy.shape[0]
+    fxy = np.empty((nv, 2), dtype=np.int64)
+    for v in range(nv):
+        if ok[v]:
+            fxy[v, 0] = np.int64(np.rint(xy[v, 0] * S))
+            fxy[v, 1] = np.int64(np.rint(xy[v, 1] * S))
+    n_tri = triangles.shape[0]
+    front = np.zeros(n_tri, dtype=np.bool_)
+    for tri in range(n_tri):
+        a = triangles[tri, 0]
+        b = triangles[tri, 1]
+        c = triangles[tri, 2]
+        if ok[a] and ok[b] and ok[c]:
+            area = (fxy[b, 0] - fxy[a, 0]) * (fxy[c, 1] - fxy[a, 1]) - (fxy[c, 0] - fxy[a, 0]) * (fxy[b, 1] - fxy[a, 1])
+            front[tri] = area < 0
+    nxt = np.full(nv, -1, dtype=np.int64)
+    n_edges_max = 0
+    for p in range(edge_offsets.size - 1):
+        n_edges_max = max(n_edges_max, edge_offsets[p + 1] - edge_offsets[p])
+    qx0 = np.empty(n_edges_max + 3, dtype=np.int64)
+    qy0 = np.empty(n_edges_max + 3, dtype=np.int64)
+    qx1 = np.empty(n_edges_max + 3, dtype=np.int64)
+    qy1 = np.empty(n_edges_max + 3, dtype=np.int64)
+    n_poly = 0
+    for p in range(vertex_offsets.size - 1):
+        simple = True
+        for v in range(vertex_offsets[p], vertex_offsets[p + 1]):
+            if not ok[v]:
+                simple = False
+                break
+        n_chain = 0
+        start = -1
+        n_front = 0
+        if simple:
+            for tri in range(triangle_offsets[p], triangle_offsets[p + 1]):
+                if front[tri]:
+                    n_front += 1
+            for k in range(edge_offsets[p], edge_offsets[p + 1]):
+                fa = front[edge_ta[k]]
+                if fa == front[edge_tb[k]]:
+                    continue
+                # positive orientation is the reverse of the front triangle's winding
+                s = edge_v1[k] if fa else edge_v0[k]
+                t = edge_v0[k] if fa else edge_v1[k]
+                if nxt[s] >= 0:
+                    simple = False  # two chain edges leave one vertex: not a simple cycle
+                    break
+                nxt[s] = t
+                n_chain += 1
+                start = s
+            if simple and n_front > 0 and n_chain < 3:
+                simple = False
+        if simple and n_chain > 0:
+            v = start
+            for k in range(n_chain):
+                w = nxt[v]
+                if w < 0 or (w == start and k < n_chain - 1):
+                    simple = False
+                    break
+                qx0[k] = fxy[v, 0]
+                qy0[k] = fxy[v, 1]
+                qx1[k] = fxy[w, 0]
+                qy1[k] = fxy[w, 1]
+                v = w
+            if simple and v != start:
+                simple = False
+        if simple and n_chain > 0:
+            # one turning direction (E >= 0 inside: every turn to the left in image coordinates) ...
+            changes = 0
+            last = 0
+            for k in range(n_chain):
+                j = k + 1 if k + 1 < n_chain else 0
+                dx = qx1[k] - qx0[k]
+                dy = qy1[k] - qy0[k]
+                turn = dx * (qy1[j] - qy0[j]) - dy * (qx1[j] - qx0[j])
+                # (a zero-length edge, or one that turns straight back, would be a spike of no area)
+                if (
+                    turn < 0
+                    or (dx == 0 and dy == 0)
+                    or (turn == 0 and dx * (qx1[j] - qx0[j]) + dy * (qy1[j] - qy0[j]) < 0)
+                ):
+                    simple = False
+                    break
+                sgn = 1 if dy > 0 else (-1 if dy < 0 else 0)
+                if sgn != 0:
+                    if last != 0 and sgn != last:
+                        changes += 1
+                    last = sgn
+            if simple:
+                # ... and once down and once up around the cycle: winding number one
+                first = 0
+                for k in range(n_chain):
+                    dy = qy1[k] - qy0[k]
+                    if dy != 0:
+                        first = 1 if dy > 0 else -1
+                        break
+                if first != 0 and last != first:
+                    changes += 1
+                simple = changes == 2
+        for k in range(edge_offsets[p], edge_offsets[p + 1]):
+            nxt[edge_v0[k]] = -1
+            nxt[edge_v1[k]] = -1
+        if simple:
+            if n_chain > 0:
+                fill_convex_mask(qx0, qy0, qx1, qy1, n_chain, bbox, mask)
+            n_poly += 1
+            continue
+        # the part's triangles one by one (positively oriented: the reverse of the mesh winding)
+        for tri in range(triangle_offsets[p], triangle_offsets[p + 1]):
+            if not front[tri]:
+                continue
+            a = triangles[tri, 0]
+            b = triangles[tri, 1]
+            c = triangles[tri, 2]
+            qx0[0] = fxy[b, 0]
+            qy0[0] = fxy[b, 1]
+            qx1[0] = fxy[a, 0]
+            qy1[0] = fxy[a, 1]
+            qx0[1] = fxy[c, 0]
+            qy0[1] = fxy[c, 1]
+            qx1[1] = fxy[b, 0]
+            qy1[1] = fxy[b, 1]
+            qx0[2] = fxy[a, 0]
+            qy0[2] = fxy[a, 1]
+            qx1[2] = fxy[c, 0]
+            qy1[2] = fxy[c, 1]
+            fill_convex_mask(qx0, qy0, qx1, qy1, 3, bbox, mask)
+    return n_poly
+
+
+@njit(cache=True, nogil=True)
+def render_perspective_mask(
+    local, vertex_part, triangles, vertex_offsets, triangle_offsets, edge_offsets, edge_v0, edge_v1, edge_ta,
+    edge_tb, part_transforms, R, t, fx, fy, cx, cy, dist, near, old_bbox, mask, bbox_out,
+):  # fmt: skip
+    """The mask of :func:`render_perspective` with ``mask_only`` (the same pixels), one polygon per convex part
+    (:func:`fill_parts_mask`).  Returns the number of parts filled as polygons."""
+    nv = local.shape[0]
+    xy = np.empty((nv, 2))
+    z = np.empty(nv)
+    ok = np.empty(nv, dtype=np.bool_)
+    project_vertices_perspective(local, vertex_part, part_transforms, R, t, fx, fy, cx, cy, dist, near, xy, z, ok)
+    vertex_bbox(xy, ok, mask.shape[1], mask.shape[0], bbox_out)
+    labels = np.empty((1, 1), np.int8)
+    depth = np.empty((1, 1), np.float32)
+    clear_boxes(mask, labels, depth, old_bbox, bbox_out, True)
+    if bbox_out[2] <= bbox_out[0] or bbox_out[3] <= bbox_out[1]:
+        return 0
+    return fill_parts_mask(
+        xy, ok, triangles, vertex_offsets, triangle_offsets, edge_offsets, edge_v0, edge_v1, edge_ta, edge_tb,
+        bbox_out, mask,
+    )  # fmt: skip

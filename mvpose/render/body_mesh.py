@@ -11,6 +11,7 @@ their part's local frame: a pose only changes the per-part transforms
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -70,6 +71,46 @@ class BodyMesh:
         ):
             object.__setattr__(self, name, a)
         object.__setattr__(self, "n_parts", n_parts)
+
+    @cached_property
+    def edge_table(self) -> tuple[np.ndarray, ...] | None:
+        """Per-part edge adjacency for the one-polygon-per-part silhouette fill, or None where it does not apply.
+
+        (vertex_offsets, triangle_offsets, edge_offsets, edge_v0, edge_v1, edge_ta, edge_tb): part p owns
+        vertices ``vertex_offsets[p]:vertex_offsets[p + 1]`` and likewise triangles and edges; undirected edge
+        k runs ``edge_v0[k]`` -> ``edge_v1[k]`` in triangle ``edge_ta[k]``'s winding and the other way in
+        ``edge_tb[k]``'s.  None unless every part's vertices and triangles are contiguous and every part is
+        closed and consistently wound (each edge used once in each direction), as
+        :meth:`from_params` builds them.
+        """
+        vp, tp, tr = self.vertex_part, self.triangle_part, self.triangles
+        if np.any(np.diff(vp) < 0) or np.any(np.diff(tp) < 0) or tr.shape[0] == 0:
+            return None
+        vertex_offsets = np.searchsorted(vp, np.arange(self.n_parts + 1)).astype(np.int64)
+        triangle_offsets = np.searchsorted(tp, np.arange(self.n_parts + 1)).astype(np.int64)
+        # Directed edges a->b, b->c, c->a of every triangle; sorted by their undirected key.
+        start = tr.ravel().astype(np.int64)
+        end = tr[:, [1, 2, 0]].ravel().astype(np.int64)
+        tri = np.repeat(np.arange(tr.shape[0], dtype=np.int64), 3)
+        lo, hi = np.minimum(start, end), np.maximum(start, end)
+        order = np.lexsort((start > end, hi, lo))
+        lo, hi, forward, tri = lo[order], hi[order], (start < end)[order], tri[order]
+        if lo.size % 2 or np.any(lo[0::2] != lo[1::2]) or np.any(hi[0::2] != hi[1::2]):
+            return None  # an edge not shared by exactly two triangles
+        if not (np.all(forward[0::2]) and not np.any(forward[1::2])):
+            return None  # an edge used twice in one direction: inconsistent winding
+        edge_v0, edge_v1, edge_ta, edge_tb = lo[0::2], hi[0::2], tri[0::2], tri[1::2]
+        edge_part = vp[edge_v0]
+        if np.any(np.diff(edge_part) < 0):
+            return None
+        edge_offsets = np.searchsorted(edge_part, np.arange(self.n_parts + 1)).astype(np.int64)
+        out = tuple(
+            np.ascontiguousarray(a, dtype=np.int64)
+            for a in (vertex_offsets, triangle_offsets, edge_offsets, edge_v0, edge_v1, edge_ta, edge_tb)
+        )
+        for a in out:
+            a.flags.writeable = False
+        return out
 
     @property
     def n_vertices(self) -> int:

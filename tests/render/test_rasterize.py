@@ -7,6 +7,7 @@ from mvpose.cameras.orthographic import OrthographicCamera
 from mvpose.render.body_mesh import BodyMesh
 from mvpose.render.edges import silhouette_edges
 from mvpose.render.rasterize import Rendering, render_silhouette
+from tests.render.conftest import ROOT as ROOT_T
 from tests.render.conftest import pinhole_at
 from tests.render.naive_render import painter_mask, ray_cast
 
@@ -183,3 +184,99 @@ def test_input_errors(mesh, fk, pinhole, ortho):
         render_silhouette(mesh, fk.part_transforms[0], pinhole, near=0.0)
     assert isinstance(r, Rendering) and r.size == (128, 128)
     assert r.mask[r.crop()].any()
+
+
+def _mask_both_ways(mesh, T, cam):
+    """(triangle-by-triangle mask, polygon-per-part mask, boxes, parts filled as polygons) of one pinhole render."""
+    from mvpose.render import _raster_kernels as rk
+    from mvpose.render.rasterize import DEFAULT_NEAR
+
+    w, h = cam.size
+    K = cam.K
+    args = (np.ascontiguousarray(cam.R), np.ascontiguousarray(cam.t), K[0, 0], K[1, 1], K[0, 2], K[1, 2])
+    dist = np.ascontiguousarray(cam.dist, dtype=np.float64)
+    tri, poly = np.full((h, w), 7, np.uint8), np.full((h, w), 7, np.uint8)  # stale content: cleared by the renders
+    b_tri, b_poly = np.zeros(4, np.int64), np.zeros(4, np.int64)
+    full = np.array([0, 0, w, h], np.int64)
+    rk.render_perspective(
+        mesh.vertices, mesh.vertex_part, mesh.triangles, mesh.triangle_part, T, *args, dist, DEFAULT_NEAR,
+        full.copy(), tri, np.empty((1, 1), np.int8), np.empty((1, 1), np.float32), b_tri, True,
+    )  # fmt: skip
+    n_poly = rk.render_perspective_mask(
+        mesh.vertices, mesh.vertex_part, mesh.triangles, *mesh.edge_table, T, *args, dist, DEFAULT_NEAR,
+        full.copy(), poly, b_poly,
+    )  # fmt: skip
+    return tri, poly, b_tri, b_poly, n_poly
+
+
+@pytest.mark.parametrize("resolution", [(8, 12), (16, 24)])
+def test_one_polygon_per_part_fills_the_same_pixels_as_the_triangles(model, resolution):
+    """The mask-only fill of rendering verification: each convex part's outline as one polygon, bit for bit
+    the triangles' pixels, over random poses, distances, image scales and lens distortion."""
+    from mvpose.body.kinematics import forward_kinematics
+
+    mesh = BodyMesh.from_model(model, *resolution)
+    rng = np.random.default_rng(4)
+    n_poly = n_parts = 0
+    for trial in range(120):
+        a = rng.uniform(0.0, 2.0 * np.pi)
+        centre = ROOT_T + rng.uniform(1.0, 6.0) * np.array([np.cos(a), np.sin(a), rng.uniform(-0.3, 0.6)])
+        dist = np.array([-0.25, 0.08, 1e-3, -5e-4, -0.01]) if trial % 3 == 0 else None
+        cam = pinhole_at(centre, ROOT_T + rng.normal(0.0, 0.2, 3), dist=dist).scaled(rng.choice([0.15, 0.3, 1.0]))
+        pose = np.radians(rng.uniform(-60.0, 120.0, 13))
+        pose[2] = rng.uniform(-np.pi, np.pi)
+        T = forward_kinematics(model, pose, ROOT_T + rng.normal(0.0, 0.3, 3)).part_transforms[0]
+        tri, poly, b_tri, b_poly, n = _mask_both_ways(mesh, T, cam)
+        np.testing.assert_array_equal(poly, tri)
+        np.testing.assert_array_equal(b_poly, b_tri)
+        n_poly, n_parts = n_poly + n, n_parts + mesh.n_parts
+    assert n_poly > 0.6 * n_parts  # the polygons, not the fallback, drew most parts (8 x 12: 90 %, 16 x 24: 67 %)
+
+
+def test_polygon_fill_falls_back_where_a_part_is_not_convex_or_behind_the_camera(model, fk):
+    from mvpose.render import _raster_kernels as rk
+
+    mesh = BodyMesh.from_model(model, 8, 12)
+    # An hourglass torso: one ring pulled in to a third, a non-convex outline from the side.
+    v = mesh.vertices.copy()
+    torso = np.flatnonzero(mesh.vertex_part == 0)
+    ring = torso[1 + 3 * 12 : 1 + 4 * 12]
+    v[ring, :2] *= 0.3
+    waisted = BodyMesh(v, mesh.vertex_part, mesh.triangles, mesh.triangle_part, mesh.n_parts)
+    T = fk.part_transforms[0]
+    cam = pinhole_at(T[0, :3, 3] + [4.0, 0.3, 0.2], target=T[0, :3, 3])
+    tri, poly, b_tri, b_poly, n = _mask_both_ways(waisted, T, cam)
+    np.testing.assert_array_equal(poly, tri)
+    np.testing.assert_array_equal(b_poly, b_tri)
+    assert n < waisted.n_parts and tri.any()
+    # A camera inside the torso: vertices behind the near plane, those parts drawn triangle by triangle.
+    inside = pinhole_at(T[0, :3, 3] + [0.0, 0.0, 0.01], target=[5.0, 0.0, 1.2])
+    tri, poly, b_tri, b_poly, n = _mask_both_ways(mesh, T, inside)
+    np.testing.assert_array_equal(poly, tri)
+    np.testing.assert_array_equal(b_poly, b_tri)
+    assert n < mesh.n_parts
+    # The convex polygon fill alone: a square with corners on pixel centres, by the top-left rule.
+    q = np.array([0, 0, 4, 4]) * rk.SUBPIXEL  # (x, y) corners (0,0) (4,0) (4,4) (0,4), positively oriented
+    x0, y0 = q[[0, 2, 2, 0]], q[[0, 0, 2, 2]]
+    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+    m = np.zeros((8, 8), np.uint8)
+    assert rk.fill_convex_mask(x0, y0, x1, y1, 4, np.array([0, 0, 8, 8]), m) == 4
+    expected = np.zeros((8, 8), bool)
+    expected[0:4, 0:4] = True
+    np.testing.assert_array_equal(m > 0, expected)
+
+
+def test_edge_table_of_closed_and_broken_meshes(model):
+    mesh = BodyMesh.from_model(model, 8, 12)
+    vo, to, eo, v0, v1, ta, tb = mesh.edge_table
+    assert vo[-1] == mesh.n_vertices and to[-1] == mesh.n_triangles and eo[-1] == 3 * mesh.n_triangles // 2
+    tris = mesh.triangles
+    for k in range(0, eo[-1], 97):  # edge k runs v0 -> v1 in ta's winding and back in tb's
+        for t, (a, b) in ((ta[k], (v0[k], v1[k])), (tb[k], (v1[k], v0[k]))):
+            cyc = [*tris[t], tris[t][0]]
+            assert any(cyc[i] == a and cyc[i + 1] == b for i in range(3))
+    open_mesh = BodyMesh(mesh.vertices, mesh.vertex_part, tris[1:], mesh.triangle_part[1:], mesh.n_parts)
+    assert open_mesh.edge_table is None  # a hole: edges with one triangle
+    flipped = tris.copy()
+    flipped[0] = flipped[0, ::-1]
+    assert BodyMesh(mesh.vertices, mesh.vertex_part, flipped, mesh.triangle_part, mesh.n_parts).edge_table is None
