@@ -59,7 +59,7 @@ from mvpose.body.kinematics import as_pose_batch, forward_kinematics
 from mvpose.cameras.pinhole import PinholeCamera
 from mvpose.estimate import _rendering_kernels as _k
 from mvpose.estimate.thread_jobs import camera_chunks, run_jobs
-from mvpose.render.body_mesh import BodyMesh
+from mvpose.render.body_mesh import NO_EDGE_TABLE, BodyMesh
 from mvpose.render.edges import distance_transform, silhouette_edges
 from mvpose.render.rasterize import DEFAULT_NEAR
 
@@ -74,12 +74,6 @@ ALL_EDGES_MARGIN = 1 << 30
 #: Default mesh resolution (n_u latitude bands, n_v longitudes per part) of the verification renders, as
 #: ``CascadeConfig.rdr_mesh_resolution``.
 DEFAULT_MESH_RESOLUTION = (8, 12)
-
-
-#: Stand-in for ``BodyMesh.edge_table`` of a mesh without one (the kernel then draws triangle by triangle).
-_NO_EDGE_TABLE = tuple(np.zeros(1, np.int64) for _ in range(7))
-for _a in _NO_EDGE_TABLE:
-    _a.flags.writeable = False  # the same numba type as a mesh's read-only table: one compilation
 
 
 @dataclass(frozen=True, eq=False)
@@ -209,7 +203,7 @@ def _verify_camera(
     table = mesh.edge_table
     _k.render_and_match_poses(
         mesh.vertices, mesh.vertex_part, mesh.triangles, mesh.triangle_part,
-        _NO_EDGE_TABLE if table is None else table, table is not None, transforms[int(start) : int(stop)],
+        NO_EDGE_TABLE if table is None else table, table is not None, transforms[int(start) : int(stop)],
         np.ascontiguousarray(cam.R, dtype=np.float64), np.ascontiguousarray(cam.t, dtype=np.float64),
         float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]),
         np.ascontiguousarray(cam.dist, dtype=np.float64), DEFAULT_NEAR, np.empty((h, w), dtype=np.uint8),

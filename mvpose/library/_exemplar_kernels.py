@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from mvpose.render._distance_kernels import edge_distance_transform, quantised_sqrt_table
-from mvpose.render._raster_kernels import render_orthographic
+from mvpose.render._raster_kernels import render_orthographic, render_orthographic_mask
 
 
 @njit(cache=True, nogil=True)
@@ -98,6 +98,8 @@ def render_exemplars(
     vertex_part,
     triangles,
     triangle_part,
+    edge_table,
+    use_polygons,
     transforms,
     R,
     scale,
@@ -118,7 +120,10 @@ def render_exemplars(
     ``pts_out`` (N, max_points, 2) int16 and ``counts_out`` (N,) receive the
     subsampled contour of each pose.  ``masks_out``/``dts_out`` are written
     only when ``want_masks``/``want_dts`` (pass (1, H, W) dummies otherwise).
+    ``use_polygons``: the silhouette from :func:`~mvpose.render._raster_kernels.render_orthographic_mask` (one
+    polygon per convex part, ``edge_table`` = ``BodyMesh.edge_table``; the same pixels, no z-buffer).
     """
+    vo, to, eo, ev0, ev1, eta, etb = edge_table
     h = masks_out.shape[1]
     w = masks_out.shape[2]
     mask = np.zeros((h, w), dtype=np.uint8)
@@ -133,22 +138,16 @@ def render_exemplars(
     stamp = np.zeros(((h + 1) // 2) * ((w + 1) // 2), dtype=np.int64)
     lut = quantised_sqrt_table((h - 1) * (h - 1) + (w - 1) * (w - 1) + 1 if q_per_px > 0.0 else 0, q_per_px)
     for i in range(transforms.shape[0]):
-        render_orthographic(
-            local,
-            vertex_part,
-            triangles,
-            triangle_part,
-            transforms[i],
-            R,
-            scale,
-            cx,
-            cy,
-            old,
-            mask,
-            labels,
-            depth,
-            bbox,
-        )
+        if use_polygons:
+            render_orthographic_mask(
+                local, vertex_part, triangles, vo, to, eo, ev0, ev1, eta, etb, transforms[i], R, scale, cx, cy, old,
+                mask, bbox,
+            )  # fmt: skip
+        else:
+            render_orthographic(
+                local, vertex_part, triangles, triangle_part, transforms[i], R, scale, cx, cy, old, mask, labels,
+                depth, bbox,
+            )  # fmt: skip
         for r in range(old[1], old[3]):  # clear last edges
             for c in range(old[0], old[2]):
                 edges[r, c] = 0

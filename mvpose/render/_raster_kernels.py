@@ -604,3 +604,27 @@ def render_perspective_mask(
         xy, ok, triangles, vertex_offsets, triangle_offsets, edge_offsets, edge_v0, edge_v1, edge_ta, edge_tb,
         bbox_out, mask,
     )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def render_orthographic_mask(
+    local, vertex_part, triangles, vertex_offsets, triangle_offsets, edge_offsets, edge_v0, edge_v1, edge_ta,
+    edge_tb, part_transforms, R, scale, cx, cy, old_bbox, mask, bbox_out,
+):  # fmt: skip
+    """The mask of :func:`render_orthographic` (the same pixels, no z-buffer), one polygon per convex part
+    (:func:`fill_parts_mask`).  Returns the number of parts filled as polygons."""
+    nv = local.shape[0]
+    xy = np.empty((nv, 2))
+    z = np.empty(nv)
+    ok = np.empty(nv, dtype=np.bool_)
+    project_vertices_orthographic(local, vertex_part, part_transforms, R, scale, cx, cy, xy, z, ok)
+    vertex_bbox(xy, ok, mask.shape[1], mask.shape[0], bbox_out)
+    labels = np.empty((1, 1), np.int8)
+    depth = np.empty((1, 1), np.float32)
+    clear_boxes(mask, labels, depth, old_bbox, bbox_out, True)
+    if bbox_out[2] <= bbox_out[0] or bbox_out[3] <= bbox_out[1]:
+        return 0
+    return fill_parts_mask(
+        xy, ok, triangles, vertex_offsets, triangle_offsets, edge_offsets, edge_v0, edge_v1, edge_ta, edge_tb,
+        bbox_out, mask,
+    )  # fmt: skip

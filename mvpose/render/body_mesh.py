@@ -22,6 +22,11 @@ def _readonly(a: np.ndarray, dtype) -> np.ndarray:
     return a
 
 
+#: Stand-in for :attr:`BodyMesh.edge_table` where a mesh has none, for kernels that take the table and a flag
+#: (read-only like a mesh's table: the same numba type, one compilation).
+NO_EDGE_TABLE = tuple(_readonly(np.zeros(1), np.int64) for _ in range(7))
+
+
 @dataclass(frozen=True, eq=False)
 class BodyMesh:
     """Concatenated per-part meshes (read-only contiguous arrays).

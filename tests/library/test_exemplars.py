@@ -54,6 +54,19 @@ def test_masks_equal_render_silhouette(model, renderer, poses):
         assert np.array_equal(masks[i], ref)
 
 
+def test_masks_from_one_polygon_per_part_equal_the_triangle_z_buffer_over_many_poses(model, renderer):
+    """The exemplars' silhouettes come from the polygon fill (BodyMesh.edge_table); the library's contours,
+    DTs and trained models all rest on them being the triangles' pixels."""
+    assert renderer.mesh.edge_table is not None
+    poses = random_poses(np.random.default_rng(8), 300)
+    masks = renderer.masks(poses)
+    fk = forward_kinematics(model, poses, np.zeros((len(poses), 3)))
+    for i in range(len(poses)):
+        np.testing.assert_array_equal(
+            masks[i], render_silhouette(renderer.mesh, fk.part_transforms[i], renderer.camera).mask
+        )
+
+
 def test_contour_points_lie_on_the_silhouette_edge_and_cover_it(renderer, poses):
     masks = renderer.masks(poses)
     contours = renderer.contours(poses)
