@@ -140,33 +140,42 @@ NMS_MAX_BINS_PER_AXIS = 250
 
 
 @njit(cache=True, nogil=True)
-def nms_pose_distance(keypoints, threshold_m, max_keep, keep_out):
+def nms_pose_distance(keypoints, threshold_m, max_keep, bin_weights, keep_out):
     """Greedy non-maximum suppression with the pose distance of eq. 7.
 
-    keypoints (N, 8, 3) in rank order (best first, metres, root-aligned);
-    a candidate is kept when its mean keypoint distance to every kept pose is
-    >= threshold_m.  Kept poses are binned by their mean keypoint s (3,) in a
-    dense grid of cells at least ``threshold_m`` wide: since |s1 - s2| <=
-    d_x(π1, π2), only kept poses in the 27 neighbouring cells can be closer
-    than the threshold (cells are widened when the candidates spread over more
-    than :data:`NMS_MAX_BINS_PER_AXIS` thresholds; the argument still holds).
-    Returns the number kept; keep_out[:n] holds their indices.
+    keypoints (N, K, 3) in rank order (best first, metres); a candidate is kept
+    when its mean keypoint distance d to every kept pose is >= threshold_m.
+    Any weights w (K,) in [-1, 1] give a lower bound of d: with
+    t = (1/K) Σ_j w_j k_j, |t1 - t2| <= (1/K) Σ_j |k1j - k2j| = d.  Kept poses are
+    binned by t for ``bin_weights`` in a dense grid of cells at least
+    ``threshold_m`` wide, so only kept poses in the 27 neighbouring cells can
+    be closer than the threshold (cells are widened when the candidates spread
+    over more than :data:`NMS_MAX_BINS_PER_AXIS` thresholds; the argument
+    still holds); within them, the mean keypoint (w = 1) rules out most pairs
+    before eq. 7 itself is evaluated.  A pair is ruled out only when its bound
+    exceeds the threshold by a relative 1e-9, beyond any rounding, so the kept
+    set is that of comparing every pair.  Returns the number kept;
+    keep_out[:n] holds their indices.
     """
     n = keypoints.shape[0]
     nk = keypoints.shape[1]
     if n == 0:
         return 0
-    s = np.empty((n, 3))
+    g = np.empty((n, 3))  # the grid's feature
+    s = np.empty((n, 3))  # the mean keypoint
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
     for i in range(n):
         for a in range(3):
             acc = 0.0
+            acc_w = 0.0
             for j in range(nk):
                 acc += keypoints[i, j, a]
+                acc_w += bin_weights[j] * keypoints[i, j, a]
             s[i, a] = acc / nk
-            lo[a] = min(lo[a], s[i, a])
-            hi[a] = max(hi[a], s[i, a])
+            g[i, a] = acc_w / nk
+            lo[a] = min(lo[a], g[i, a])
+            hi[a] = max(hi[a], g[i, a])
     extent = max(hi[0] - lo[0], max(hi[1] - lo[1], hi[2] - lo[2]))
     cell = max(threshold_m, 1e-9, extent / NMS_MAX_BINS_PER_AXIS)
     # One cell of margin on each side, so the 27 neighbours of every candidate are inside the array.
@@ -175,13 +184,14 @@ def nms_pose_distance(keypoints, threshold_m, max_keep, keep_out):
         dims[a] = int(np.floor((hi[a] - lo[a]) / cell)) + 3
     heads = np.full((dims[0], dims[1], dims[2]), -1, np.int64)
     nxt = np.full(n, -1, np.int64)
+    far2 = threshold_m * threshold_m * (1.0 + 1e-9)
     kept = 0
     for i in range(n):
         if kept >= max_keep:
             break
-        c0 = int(np.floor((s[i, 0] - lo[0]) / cell)) + 1
-        c1 = int(np.floor((s[i, 1] - lo[1]) / cell)) + 1
-        c2 = int(np.floor((s[i, 2] - lo[2]) / cell)) + 1
+        c0 = int(np.floor((g[i, 0] - lo[0]) / cell)) + 1
+        c1 = int(np.floor((g[i, 1] - lo[1]) / cell)) + 1
+        c2 = int(np.floor((g[i, 2] - lo[2]) / cell)) + 1
         ok = True
         if threshold_m > 0.0:
             for e0 in range(c0 - 1, c0 + 2):
@@ -189,7 +199,10 @@ def nms_pose_distance(keypoints, threshold_m, max_keep, keep_out):
                     for e2 in range(c2 - 1, c2 + 2):
                         m = heads[e0, e1, e2]
                         while m >= 0 and ok:
-                            if _mean_distance(keypoints, i, m) < threshold_m:
+                            dx = s[i, 0] - s[m, 0]
+                            dy = s[i, 1] - s[m, 1]
+                            dz = s[i, 2] - s[m, 2]
+                            if dx * dx + dy * dy + dz * dz < far2 and _mean_distance(keypoints, i, m) < threshold_m:
                                 ok = False
                             m = nxt[m]
                         if not ok:

@@ -230,7 +230,7 @@ def verify_by_exemplars(
         )  # fmt: skip
 
     # (camera, chunk of candidates) jobs (the kernel releases the GIL): 3 cameras keep 2 threads busy.
-    run_jobs(search, camera_chunks([k] * n_cam, n_threads), n_threads)
+    run_jobs(search, camera_chunks([k] * n_cam, 4 * n_threads), n_threads)
     for c, (best, bx, by) in enumerate(found):
         f = feats[c]
         ok = np.isfinite(best)

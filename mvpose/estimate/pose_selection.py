@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mvpose.body.body_model import KEYPOINT_NAMES
 from mvpose.body.kinematics import keypoints as body_keypoints
 from mvpose.estimate import _selection_kernels as _k
 from mvpose.estimate.camera_relative import world_pose_from_relative
@@ -188,11 +189,23 @@ def _rank_order(score: np.ndarray, n_poses: np.ndarray, limit: int) -> np.ndarra
     return np.argsort(-score, kind="stable")
 
 
+def _nms_bin_weights(n_keypoints: int) -> np.ndarray:
+    """Weights of the eq. 7 NMS grid's feature: the left arm's keypoints minus the right arm's.
+
+    Poses that pass the NMS differ mostly in their arms, so this spreads them over many more cells than the
+    mean keypoint does (seq05 frames, 37 000 poses of K_PosSel: 10 instead of 51 kept poses visited per
+    candidate).  Other keypoint sets: the mean keypoint.
+    """
+    if n_keypoints != len(KEYPOINT_NAMES):
+        return np.ones(n_keypoints)
+    return np.array([1.0 if k.startswith("l_") else -1.0 if k.startswith("r_") else 0.0 for k in KEYPOINT_NAMES])
+
+
 def nms_pose_distance(keypoints: np.ndarray, threshold_cm: float, max_keep: int) -> np.ndarray:
     """Indices kept by greedy eq. 7 non-maximum suppression (keypoints (N, 8, 3) m, best first)."""
     kp = np.ascontiguousarray(keypoints, dtype=np.float64)
     keep = np.empty(min(kp.shape[0], int(max_keep)), np.int64)
-    n = _k.nms_pose_distance(kp, float(threshold_cm) / 100.0, int(max_keep), keep)
+    n = _k.nms_pose_distance(kp, float(threshold_cm) / 100.0, int(max_keep), _nms_bin_weights(kp.shape[1]), keep)
     return keep[:n]
 
 

@@ -49,6 +49,25 @@ def test_eq7_nms_equals_brute_force_greedy():
     # Poses kilometres apart: the bins widen beyond the threshold to keep the grid small.
     far = np.concatenate([kp, kp[:30] + np.array([4000.0, -3000.0, 2000.0])])
     np.testing.assert_array_equal(nms_pose_distance(far, 1.25, 1000), _greedy_nms(far, 0.0125, 1000))
+    # Another number of keypoints: binned by the mean keypoint.
+    np.testing.assert_array_equal(nms_pose_distance(kp[:, :5], 1.25, 1000), _greedy_nms(kp[:, :5], 0.0125, 1000))
+
+
+def test_eq7_nms_equals_brute_force_on_body_poses():
+    """Root-aligned keypoints of the body, as pose selection suppresses them: the grid on the arms' difference
+    and the mean-keypoint test in front of eq. 7 keep what comparing every pair keeps."""
+    from mvpose.body.body_model import load_body_model
+    from mvpose.body.kinematics import keypoints
+
+    rng = np.random.default_rng(2)
+    base = np.radians(rng.uniform(-40.0, 130.0, size=(150, 13)))
+    poses = np.concatenate([base, base + np.radians(rng.normal(scale=0.6, size=base.shape)), base[:60]])
+    poses = poses[rng.permutation(len(poses))]
+    kp = keypoints(load_body_model(), poses, np.zeros((len(poses), 3)))
+    for thr_cm, k in ((1.25, 10_000), (4.0, 10_000), (1.25, 120)):
+        want = _greedy_nms(kp, thr_cm / 100, k)
+        assert 0 < want.size < len(kp)
+        np.testing.assert_array_equal(nms_pose_distance(kp, thr_cm, k), want)
 
 
 def _scan_chamfer(image, d, scale, slot, xs, ys, ax, ay, penalty):
