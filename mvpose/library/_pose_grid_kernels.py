@@ -141,3 +141,22 @@ def nearest_pair_kernel(arm_vals, head_vals, q_head, q_left, q_right, pair_key, 
                         best = c
                         best_p = p
         out[m] = best_p
+
+
+@njit(cache=True, nogil=True)
+def snap_kernel(values, x, circular, out):
+    """out[n] = index of the table value nearest x[n] (radians), the first on ties; the circular distance
+    wrap(x - v) = ((x - v + π) mod 2π) - π when ``circular`` (Python's float modulo, as numpy's)."""
+    two_pi = 2.0 * np.pi
+    for n in range(x.shape[0]):
+        best = np.inf
+        arg = 0
+        for k in range(values.shape[0]):
+            d = x[n] - values[k]
+            if circular:
+                d = (d + np.pi) % two_pi - np.pi
+            d = abs(d)
+            if d < best:
+                best = d
+                arg = k
+        out[n] = arg

@@ -93,11 +93,10 @@ def _is_circle(v: np.ndarray) -> bool:
 
 
 def _snap(values: np.ndarray, x: np.ndarray, circular: bool) -> np.ndarray:
-    """Index of the nearest table value per x (radians); circular distance when ``circular``."""
-    d = x[:, None] - values[None, :]
-    if circular:
-        d = (d + np.pi) % _TWO_PI - np.pi
-    return np.argmin(np.abs(d), axis=1)
+    """Index of the nearest table value per x (radians), the first on ties; circular distance when ``circular``."""
+    out = np.empty(x.shape[0], dtype=np.int64)
+    _k.snap_kernel(np.ascontiguousarray(values, np.float64), np.ascontiguousarray(x, np.float64), bool(circular), out)
+    return out
 
 
 @dataclass(frozen=True, eq=False)

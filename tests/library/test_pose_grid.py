@@ -170,6 +170,26 @@ def test_nearest_is_the_closest_grid_pose_brute_force(body):
         assert g == best
 
 
+@pytest.mark.parametrize("circular", [False, True])
+def test_snap_kernel_equals_numpy_argmin(circular):
+    """The nearest table value as numpy computes it (first minimum of |wrapped difference|), on random values,
+    exact ties halfway between table values, and angles beyond ±π."""
+    from mvpose.library import _pose_grid_kernels as gk
+
+    table = np.radians(np.arange(-180.0, 180.0, 22.5))
+    rng = np.random.default_rng(1)
+    x = np.concatenate(
+        [rng.uniform(-8.0, 8.0, 5000), table + np.radians(11.25), table - np.radians(11.25), table, [np.pi, -np.pi]]
+    )
+    d = x[:, None] - table[None, :]
+    if circular:
+        d = (d + np.pi) % (2 * np.pi) - np.pi
+    want = np.argmin(np.abs(d), axis=1)
+    got = np.empty(x.size, np.int64)
+    gk.snap_kernel(table, x, circular, got)
+    np.testing.assert_array_equal(got, want)
+
+
 def test_nearest_with_hint_equals_the_search(small):
     """A hint whose head and arms equal the query's gives the searched nearest pose; other hints are ignored."""
     rng = np.random.default_rng(12)
