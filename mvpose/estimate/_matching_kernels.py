@@ -84,15 +84,17 @@ def sum_eight(padded, lin, a, b, loc_x, loc_y, i, pad, stride, bound, out):
     while j < b:
         stop = min(b, j + 8)
         for jj in range(j, stop):
+            # Unsigned indices (the callers keep every read inside the buffer): numba then leaves out the
+            # negative-index wrap-around of each read.
             q = lin[jj]
-            s0 += padded[b0 + q]
-            s1 += padded[b1 + q]
-            s2 += padded[b2 + q]
-            s3 += padded[b3 + q]
-            s4 += padded[b4 + q]
-            s5 += padded[b5 + q]
-            s6 += padded[b6 + q]
-            s7 += padded[b7 + q]
+            s0 += padded[np.uint64(b0 + q)]
+            s1 += padded[np.uint64(b1 + q)]
+            s2 += padded[np.uint64(b2 + q)]
+            s3 += padded[np.uint64(b3 + q)]
+            s4 += padded[np.uint64(b4 + q)]
+            s5 += padded[np.uint64(b5 + q)]
+            s6 += padded[np.uint64(b6 + q)]
+            s7 += padded[np.uint64(b7 + q)]
         j = stop
         if bounded and min(min(min(s0, s1), min(s2, s3)), min(min(s4, s5), min(s6, s7))) > bound:
             break
@@ -155,7 +157,7 @@ def chamfer_candidates_padded(dt, padded, pad, stride, lin, box, offsets, points
         if inside_padded(x0, y0, n, pad, box, stride, rows):
             base = (y0 + pad) * stride + x0 + pad
             for p in range(a, b):
-                s += padded[base + lin[p]]
+                s += padded[np.uint64(base + lin[p])]
         else:
             s = sum_checked(dt, points, a, b, x0, y0, penalty, np.inf)
         out[k] = s / (b - a)

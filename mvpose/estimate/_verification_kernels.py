@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from mvpose.estimate._matching_kernels import inside_padded, sum_checked, sum_eight
+from mvpose.estimate._matching_kernels import inside_padded, sum_checked
 
 
 @njit(cache=True, nogil=True)
@@ -22,12 +22,49 @@ def _location_sum(dt, padded, pad, stride, rows, lin, box, pts, n, a, b, x, y, p
         while j < b:
             stop = min(b, j + 8)
             for jj in range(j, stop):
-                acc += padded[base + lin[jj]]
+                acc += padded[np.uint64(base + lin[jj])]
             if acc > bound:
                 break
             j = stop
         return acc
     return sum_checked(dt, pts, a, b, x, y, penalty, bound)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _row_sums(padded, lin, a, b, base, out):
+    """Chamfer sums at eight neighbouring anchors of one row (base, base + 1, …, base + 7 of the padded buffer).
+
+    Each sum adds contour points a … b - 1 in order, as a sequential sum does (the same float result); the
+    eight reads of one contour point are adjacent, so they share a cache line and vectorise.
+    """
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    s4 = 0.0
+    s5 = 0.0
+    s6 = 0.0
+    s7 = 0.0
+    for jj in range(a, b):
+        # Unsigned: the caller keeps every read inside the buffer, and numba then skips the negative-index
+        # wrap-around code that keeps LLVM from vectorising (2x faster alone).
+        q = np.uint64(base + lin[jj])
+        s0 += padded[q]
+        s1 += padded[q + np.uint64(1)]
+        s2 += padded[q + np.uint64(2)]
+        s3 += padded[q + np.uint64(3)]
+        s4 += padded[q + np.uint64(4)]
+        s5 += padded[q + np.uint64(5)]
+        s6 += padded[q + np.uint64(6)]
+        s7 += padded[q + np.uint64(7)]
+    out[0] = s0
+    out[1] = s1
+    out[2] = s2
+    out[3] = s3
+    out[4] = s4
+    out[5] = s5
+    out[6] = s6
+    out[7] = s7
 
 
 @njit(cache=True, nogil=True)
@@ -73,8 +110,6 @@ def best_chamfer_locations(
     loc_y = np.empty(side * side, np.int64)
     val = np.empty(side * side)
     todo = np.empty(side * side, np.int64)
-    tx = np.empty(8, np.int64)
-    ty = np.empty(8, np.int64)
     acc8 = np.empty(8)
     for t in range(order.size):
         k = order[t]
@@ -113,41 +148,46 @@ def best_chamfer_locations(
                         todo[n_todo] = n_loc
                         n_todo += 1
                     n_loc += 1
-            # Score the rest eight (or one) at a time under the bound of the moment, then decide every location
-            # up to the last one scored, in order, under the bound as it tightens: a sum above an older, looser
-            # bound is above the current one too, and a sum that completes is the sequential one.
+            # Score the rest a row at a time (the full sums of up to eight neighbours side by side) or one at a
+            # time under the bound of the moment, then decide every location up to the last one scored, in
+            # order, under the bound as it tightens: a sum above an older, looser bound is above the current one
+            # too, and a sum that completes is the sequential one.
             i_dec = 0
             ti = 0
             while i_dec < n_loc:
                 if ti < n_todo:
                     bound = best * n_pts
-                    cnt = min(8, n_todo - ti)
-                    batch = cnt == 8
-                    if batch:
-                        for j in range(8):
-                            tx[j] = loc_x[todo[ti + j]]
-                            ty[j] = loc_y[todo[ti + j]]
-                            if not inside_padded(tx[j], ty[j], n, pad, box, stride, rows):
-                                batch = False
-                    if batch:
-                        sum_eight(padded, lin, a, b, tx, ty, 0, pad, stride, bound, acc8)
+                    i0 = todo[ti]
+                    y_row = loc_y[i0]
+                    x_row = loc_x[i0]
+                    tj = ti + 1
+                    while tj < n_todo and loc_y[todo[tj]] == y_row and loc_x[todo[tj]] < x_row + 8:
+                        tj += 1
+                    if (
+                        tj - ti >= 2
+                        and inside_padded(x_row, y_row, n, pad, box, stride, rows)
+                        and inside_padded(x_row + 7, y_row, n, pad, box, stride, rows)
+                    ):
+                        _row_sums(padded, lin, a, b, (y_row + pad) * stride + x_row + pad, acc8)
+                        full = True
                     else:
-                        cnt = 1
+                        tj = ti + 1
                         acc8[0] = _location_sum(
-                            dt, padded, pad, stride, rows, lin, box, pts, n, a, b, loc_x[todo[ti]],
-                            loc_y[todo[ti]], penalty, bound,
-                        )  # fmt: skip
-                    for j in range(cnt):
-                        i = todo[ti + j]
-                        val[i] = acc8[j]
+                            dt, padded, pad, stride, rows, lin, box, pts, n, a, b, x_row, y_row, penalty, bound
+                        )
+                        full = acc8[0] <= bound  # a sum at or below its bound ran to the end
+                    for tk in range(ti, tj):
+                        i = todo[tk]
                         x = loc_x[i]
                         y = loc_y[i]
+                        v = acc8[x - x_row]
+                        val[i] = v
                         if 0 <= x < w and 0 <= y < h:
                             c_node[y, x] = n
-                            c_sum[y, x] = acc8[j]
-                            c_full[y, x] = acc8[j] <= bound  # a sum at or below its bound ran to the end
-                    last = todo[ti + cnt - 1]
-                    ti += cnt
+                            c_sum[y, x] = v
+                            c_full[y, x] = full
+                    last = todo[tj - 1]
+                    ti = tj
                 else:
                     last = n_loc - 1
                 while i_dec <= last:
