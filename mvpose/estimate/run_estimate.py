@@ -56,6 +56,50 @@ class UntrainedLibraryWarning(UserWarning):
     """The library holds no trained models; generic stand-ins are used."""
 
 
+class UncheckedResumeWarning(UserWarning):
+    """A resumed results folder records no settings (an older mvpose wrote it), so they cannot be compared."""
+
+
+def _flat_settings(table, prefix: str = "") -> dict:
+    """A nested settings table as {"section.key": value}."""
+    out = {}
+    for k, v in table.items():
+        if isinstance(v, dict):
+            out.update(_flat_settings(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _check_resumed_settings(h5, settings: str, out: Path) -> None:
+    """Refuse to resume ``out`` with other settings than those its finished frames were made with.
+
+    ``settings`` (JSON: the configuration table and the library's content hash) is stored in hypotheses.h5;
+    a file without it (written before settings were recorded) resumes with a warning.
+    """
+    old = h5.attrs.get("settings")
+    if old is None:
+        warnings.warn(
+            f"{out}/hypotheses.h5 records no settings (an older mvpose wrote it): its finished frames cannot be "
+            "checked against this configuration and library",
+            UncheckedResumeWarning,
+            stacklevel=3,
+        )
+        return
+    a, b = _flat_settings(json.loads(old)), _flat_settings(json.loads(settings))
+    diff = [
+        f"{k}: {a.get(k, '(unset)')!r} -> {b.get(k, '(unset)')!r}"
+        for k in sorted(set(a) | set(b))
+        if a.get(k) != b.get(k)
+    ]
+    if diff:
+        shown = "; ".join(diff[:6]) + (f"; and {len(diff) - 6} more" if len(diff) > 6 else "")
+        raise MvposeError(
+            f"{out} was started with other settings than these ({shown}); resume it with the configuration and "
+            "library it was started with, or choose another --out"
+        )
+
+
 @dataclass
 class EstimateReport:
     out_dir: Path
@@ -425,13 +469,19 @@ def estimate_sequence(
             contextlib.closing(source_h5) if source_h5 is not None else contextlib.nullcontext(),
             h5py.File(hyp_path, "a") as h5,
         ):
-            h5.attrs["detection_signature"] = pipeline.detection_signature()
+            settings = json.dumps(
+                {"config": config.to_dict(), "library": pipeline.library.attrs.get("content_sha256")}, sort_keys=True
+            )
             done = _read_frames(h5) if resume else {}
             if done and h5.attrs.get("mode", config.mode) != config.mode:
                 raise MvposeError(
                     f"{out} was started in mode {h5.attrs['mode']!r}; resume it with the same mode, not {config.mode!r}"
                 )
+            if done:
+                _check_resumed_settings(h5, settings, out)
+            h5.attrs["detection_signature"] = pipeline.detection_signature()
             h5.attrs["mode"] = config.mode
+            h5.attrs["settings"] = settings
             resumed = len([f for f in todo if f in done])
             results = dict(done)
             replay = True

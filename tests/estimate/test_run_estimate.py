@@ -75,9 +75,20 @@ def test_resume_keeps_finished_frames(setup, tmp_path):
     assert first.n_frames == 2
     with pytest.raises(MvposeError, match="--resume"):
         estimate_sequence(seq, lib, tmp_path / "o", config=quick, frames=(0, 3))
+    # Other settings than the finished frames': refused, naming what differs.
+    other = dataclasses.replace(quick, cascade=dataclasses.replace(quick.cascade, opt_rim_every=3))
+    with pytest.raises(MvposeError, match=r"cascade\.opt_rim_every: 10 -> 3"):
+        estimate_sequence(seq, lib, tmp_path / "o", config=other, frames=(0, 3), resume=True)
     again = estimate_sequence(seq, lib, tmp_path / "o", config=quick, frames=(0, 3), resume=True)
     assert again.resumed_frames == 2 and again.n_frames == 3
     assert len(read_pose_table(tmp_path / "o" / "poses.csv")) == 3
+    # A folder written before settings were recorded resumes, with a warning.
+    with h5py.File(tmp_path / "o" / "hypotheses.h5", "a") as h5:
+        del h5.attrs["settings"]
+    from mvpose.estimate.run_estimate import UncheckedResumeWarning
+
+    with pytest.warns(UncheckedResumeWarning, match="records no settings"):
+        estimate_sequence(seq, lib, tmp_path / "o", config=quick, frames=(0, 3), resume=True)
 
 
 def test_estimate_command(setup, tmp_path):
