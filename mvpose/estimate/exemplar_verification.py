@@ -189,12 +189,18 @@ def verify_by_exemplars(
         contours = PaddedContours.from_tree(tree, (w, h))
     leaf_of_pose = np.asarray(tree.leaf_of_pose)
 
-    # (1) Sampled 3D roots along each candidate's ray (library-scale camera of the proposing camera).
-    samples = np.empty((k, int(depth_samples), 3))
-    for c in np.unique(cam_of):
-        sel = cam_of == c
+    # (1) Sampled 3D roots along each candidate's ray (library-scale camera of the proposing camera).  The
+    # candidates proposed at one pixel of one camera share them (some 500 distinct of 30 000 per frame): each
+    # distinct (camera, pixel) is sampled and projected once, row by row as for every candidate.
+    key = np.concatenate([cam_of[:, None].astype(np.float64), np.asarray(candidates.root_px, np.float64)], axis=1)
+    ukey, urow = np.unique(key, axis=0, return_inverse=True)
+    urow = urow.reshape(-1)
+    ucam = ukey[:, 0].astype(np.int64)
+    samples = np.empty((ukey.shape[0], int(depth_samples), 3))
+    for c in np.unique(ucam):
+        sel = ucam == c
         f = feats[int(c)]
-        lib_px = (np.asarray(candidates.root_px, dtype=np.float64)[sel] + 0.5) * f.factor - 0.5
+        lib_px = (ukey[sel, 1:] + 0.5) * f.factor - 0.5
         samples[sel] = _depth_samples(f.camera, lib_px, root0, int(depth_samples), float(depth_range_m))
     flat = samples.reshape(-1, 3)
 
@@ -208,10 +214,10 @@ def verify_by_exemplars(
         # Only ψt changed: the candidate's own grid pose gives the head and arms (the same nearest pose).
         node = np.ascontiguousarray(leaf_of_pose[grid.nearest(rel, hint=pose_id)], dtype=np.int64)
         # (3) Local chamfer search at the projections of the sampled roots.
-        uv = np.asarray(f.camera.project(flat)).reshape(k, -1, 2)
-        ahead = (np.asarray(f.camera.depth(flat)) > 0.05).reshape(k, -1)
-        ax = np.ascontiguousarray(np.where(ahead, uv[..., 0] - f.roi[0] - frac[0], -1e9))
-        ay = np.ascontiguousarray(np.where(ahead, uv[..., 1] - f.roi[1] - frac[1], -1e9))
+        uv = np.asarray(f.camera.project(flat)).reshape(samples.shape[0], -1, 2)
+        ahead = (np.asarray(f.camera.depth(flat)) > 0.05).reshape(samples.shape[0], -1)
+        ax = np.ascontiguousarray(np.where(ahead, uv[..., 0] - f.roi[0] - frac[0], -1e9)[urow])
+        ay = np.ascontiguousarray(np.where(ahead, uv[..., 1] - f.roi[1] - frac[1], -1e9)[urow])
         dt = np.ascontiguousarray(f.dt, dtype=np.float32)
         padded, stride, lin = contours.padded(dt, OUTSIDE_ROI_PX)
         # Candidates of one exemplar together: the kernel reuses the sums at their common locations.
