@@ -223,7 +223,6 @@ def render_and_match_poses(
     ``use_polygons``: draw with :func:`~mvpose.render._raster_kernels.render_perspective_mask` (one polygon per
     convex part, the same pixels) from ``edge_table`` (``BodyMesh.edge_table``), else triangle by triangle.
     """
-    vo, to, eo, ev0, ev1, eta, etb = edge_table
     h, w = mask.shape
     old = np.array([0, 0, w, h], np.int64)
     bbox = np.zeros(4, np.int64)
@@ -233,8 +232,8 @@ def render_and_match_poses(
     for i in range(transforms.shape[0]):
         if use_polygons:
             render_perspective_mask(
-                vertices, vertex_part, triangles, vo, to, eo, ev0, ev1, eta, etb, transforms[i], R, t, fx, fy, cx,
-                cy, dist, near, old, mask, bbox,
+                vertices, vertex_part, triangles, edge_table, transforms[i], R, t, fx, fy, cx, cy, dist, near, old,
+                mask, bbox,
             )  # fmt: skip
         else:
             render_perspective(

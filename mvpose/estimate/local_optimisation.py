@@ -196,15 +196,15 @@ def optimise_pose(
     (``rim_every`` None: ``config.opt_rim_every``).
     """
     q, dts = _check_inputs(pose, root, cameras, dts)
-    rim_every = _check_rim_every(config.opt_rim_every if rim_every is None else rim_every)
+    rim_every = _check_rim_every(rim_every, config)
     return _descend(
         model, q, _initial_step(initial_step), _views(cameras, dts), _sampler_arrays(sampler), config, rim_every
     )
 
 
-def _check_rim_every(rim_every) -> int:
-    """The iterations between rim re-extractions, checked."""
-    n = int(rim_every)
+def _check_rim_every(rim_every, config: CascadeConfig) -> int:
+    """The iterations between rim re-extractions (``rim_every``, or ``config.opt_rim_every`` for None), checked."""
+    n = int(config.opt_rim_every if rim_every is None else rim_every)
     if n < 1:
         raise ValueError(f"rim_every must be >= 1 (iterations between rim re-extractions), got {n}")
     return n
@@ -300,7 +300,7 @@ def optimise_candidates(
         return []
     q0, dts = _check_inputs(p[0], r[0], cameras, dts)  # the views once; the other poses alone
     qs = [q0] + [_check_pose(p[j], r[j]) for j in range(1, k)]
-    rim_every = _check_rim_every(config.opt_rim_every if rim_every is None else rim_every)
+    rim_every = _check_rim_every(rim_every, config)
     a = _initial_step(initial_step)
     # Once for all hypotheses: the camera arrays, the typed list of DTs and the sampler's arrays.
     views, sampler_arrays = _views(cameras, dts), _sampler_arrays(sampler)

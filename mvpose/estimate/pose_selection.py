@@ -189,6 +189,12 @@ def _rank_order(score: np.ndarray, n_poses: np.ndarray, limit: int) -> np.ndarra
     return np.argsort(-score, kind="stable")
 
 
+#: Weights of the eq. 7 NMS grid's feature for the keypoints B: the left arm's keypoints minus the right arm's.
+_ARMS_DIFFERENCE = np.array(
+    [1.0 if k.startswith("l_") else -1.0 if k.startswith("r_") else 0.0 for k in KEYPOINT_NAMES]
+)
+
+
 def _nms_bin_weights(n_keypoints: int) -> np.ndarray:
     """Weights of the eq. 7 NMS grid's feature: the left arm's keypoints minus the right arm's.
 
@@ -196,9 +202,7 @@ def _nms_bin_weights(n_keypoints: int) -> np.ndarray:
     mean keypoint does (seq05 frames, 37 000 poses of K_PosSel: 10 instead of 51 kept poses visited per
     candidate).  Other keypoint sets: the mean keypoint.
     """
-    if n_keypoints != len(KEYPOINT_NAMES):
-        return np.ones(n_keypoints)
-    return np.array([1.0 if k.startswith("l_") else -1.0 if k.startswith("r_") else 0.0 for k in KEYPOINT_NAMES])
+    return _ARMS_DIFFERENCE if n_keypoints == _ARMS_DIFFERENCE.size else np.ones(n_keypoints)
 
 
 def nms_pose_distance(keypoints: np.ndarray, threshold_cm: float, max_keep: int) -> np.ndarray:

@@ -59,7 +59,7 @@ from mvpose.body.kinematics import as_pose_batch, forward_kinematics
 from mvpose.cameras.pinhole import PinholeCamera
 from mvpose.estimate import _rendering_kernels as _k
 from mvpose.estimate.thread_jobs import camera_chunks, run_jobs
-from mvpose.render.body_mesh import NO_EDGE_TABLE, BodyMesh
+from mvpose.render.body_mesh import BodyMesh
 from mvpose.render.edges import distance_transform, silhouette_edges
 from mvpose.render.rasterize import DEFAULT_NEAR
 
@@ -200,10 +200,9 @@ def _verify_camera(
     K = cam.K
     col_chamfer = np.empty(int(stop) - int(start))
     col_edges = np.empty(int(stop) - int(start), dtype=np.int64)
-    table = mesh.edge_table
     _k.render_and_match_poses(
-        mesh.vertices, mesh.vertex_part, mesh.triangles, mesh.triangle_part,
-        NO_EDGE_TABLE if table is None else table, table is not None, transforms[int(start) : int(stop)],
+        mesh.vertices, mesh.vertex_part, mesh.triangles, mesh.triangle_part, *mesh.polygon_fill_args,
+        transforms[int(start) : int(stop)],
         np.ascontiguousarray(cam.R, dtype=np.float64), np.ascontiguousarray(cam.t, dtype=np.float64),
         float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]),
         np.ascontiguousarray(cam.dist, dtype=np.float64), DEFAULT_NEAR, np.empty((h, w), dtype=np.uint8),

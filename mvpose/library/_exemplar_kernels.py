@@ -123,7 +123,6 @@ def render_exemplars(
     ``use_polygons``: the silhouette from :func:`~mvpose.render._raster_kernels.render_orthographic_mask` (one
     polygon per convex part, ``edge_table`` = ``BodyMesh.edge_table``; the same pixels, no z-buffer).
     """
-    vo, to, eo, ev0, ev1, eta, etb = edge_table
     h = masks_out.shape[1]
     w = masks_out.shape[2]
     mask = np.zeros((h, w), dtype=np.uint8)
@@ -140,9 +139,8 @@ def render_exemplars(
     for i in range(transforms.shape[0]):
         if use_polygons:
             render_orthographic_mask(
-                local, vertex_part, triangles, vo, to, eo, ev0, ev1, eta, etb, transforms[i], R, scale, cx, cy, old,
-                mask, bbox,
-            )  # fmt: skip
+                local, vertex_part, triangles, edge_table, transforms[i], R, scale, cx, cy, old, mask, bbox
+            )
         else:
             render_orthographic(
                 local, vertex_part, triangles, triangle_part, transforms[i], R, scale, cx, cy, old, mask, labels,

@@ -29,7 +29,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from mvpose.library import _exemplar_kernels as _k
-from mvpose.render.body_mesh import NO_EDGE_TABLE
 
 
 def _readonly(a, dtype) -> np.ndarray:
@@ -266,11 +265,9 @@ class ExemplarRenderer:
         counts = np.empty(n, dtype=np.int64)
         cam = self.camera
         mesh = self.mesh
-        table = mesh.edge_table
         _k.render_exemplars(
-            mesh.vertices, mesh.vertex_part, mesh.triangles, mesh.triangle_part,
-            NO_EDGE_TABLE if table is None else table, table is not None, T, cam.R, cam.scale,
-            cam.centre[0], cam.centre[1], m, self._q, math.hypot(w, h), want_masks, want_dts,
+            mesh.vertices, mesh.vertex_part, mesh.triangles, mesh.triangle_part, *mesh.polygon_fill_args, T,
+            cam.R, cam.scale, cam.centre[0], cam.centre[1], m, self._q, math.hypot(w, h), want_masks, want_dts,
             masks, dts, pts, counts,
         )  # fmt: skip
         off = np.zeros(n + 1, dtype=np.int64)

@@ -434,15 +434,14 @@ def fill_convex_mask(qx0, qy0, qx1, qy1, m, bbox, mask):
 
 
 @njit(cache=True, nogil=True)
-def fill_parts_mask(
-    xy, ok, triangles, vertex_offsets, triangle_offsets, edge_offsets, edge_v0, edge_v1, edge_ta, edge_tb, bbox, mask
-):
+def fill_parts_mask(xy, ok, triangles, edge_table, bbox, mask):
     """Mask-only fill of the front-facing triangles of closed convex parts: one convex polygon per part.
 
     The same pixels as :func:`rasterize_triangles` with ``mask_only`` (same fixed point, culling and fill
-    rule).  Part p owns vertices ``vertex_offsets[p]:…[p + 1]``, triangles and undirected edges likewise;
-    edge k joins ``edge_v0[k]`` -> ``edge_v1[k]`` in triangle ``edge_ta[k]``'s winding and the reverse in
-    ``edge_tb[k]``'s (:meth:`mvpose.render.body_mesh.BodyMesh.edge_table`).
+    rule).  ``edge_table`` = (vertex_offsets, triangle_offsets, edge_offsets, edge_v0, edge_v1, edge_ta,
+    edge_tb) (:attr:`mvpose.render.body_mesh.BodyMesh.edge_table`): part p owns vertices
+    ``vertex_offsets[p]:…[p + 1]``, triangles and undirected edges likewise; edge k joins ``edge_v0[k]`` ->
+    ``edge_v1[k]`` in triangle ``edge_ta[k]``'s winding and the reverse in ``edge_tb[k]``'s.
 
     The front-facing triangles, oriented positively, cover each point as often as the winding number of
     their boundary chain, the edges between a front-facing and another triangle.  When that chain is one
@@ -451,6 +450,7 @@ def fill_parts_mask(
     a part that is not convex in the image) the part's triangles are filled one by one.
     Returns the number of parts filled as polygons.
     """
+    vertex_offsets, triangle_offsets, edge_offsets, edge_v0, edge_v1, edge_ta, edge_tb = edge_table
     S = SUBPIXEL
     nv = xy.shape[0]
     fxy = np.empty((nv, 2), dtype=np.int64)
@@ -583,48 +583,41 @@ def fill_parts_mask(
 
 
 @njit(cache=True, nogil=True)
+def _fill_projected_mask(xy, ok, triangles, edge_table, old_bbox, mask, bbox_out):
+    """The mask renders' common part after projection: the box, clearing the old and new boxes, the fill."""
+    vertex_bbox(xy, ok, mask.shape[1], mask.shape[0], bbox_out)
+    clear_boxes(mask, np.empty((1, 1), np.int8), np.empty((1, 1), np.float32), old_bbox, bbox_out, True)
+    if bbox_out[2] <= bbox_out[0] or bbox_out[3] <= bbox_out[1]:
+        return 0
+    return fill_parts_mask(xy, ok, triangles, edge_table, bbox_out, mask)
+
+
+@njit(cache=True, nogil=True)
 def render_perspective_mask(
-    local, vertex_part, triangles, vertex_offsets, triangle_offsets, edge_offsets, edge_v0, edge_v1, edge_ta,
-    edge_tb, part_transforms, R, t, fx, fy, cx, cy, dist, near, old_bbox, mask, bbox_out,
+    local, vertex_part, triangles, edge_table, part_transforms, R, t, fx, fy, cx, cy, dist, near, old_bbox, mask,
+    bbox_out,
 ):  # fmt: skip
     """The mask of :func:`render_perspective` with ``mask_only`` (the same pixels), one polygon per convex part
-    (:func:`fill_parts_mask`).  Returns the number of parts filled as polygons."""
+    (:func:`fill_parts_mask`; ``edge_table`` = ``BodyMesh.edge_table``).  Returns the number of parts filled
+    as polygons."""
     nv = local.shape[0]
     xy = np.empty((nv, 2))
     z = np.empty(nv)
     ok = np.empty(nv, dtype=np.bool_)
     project_vertices_perspective(local, vertex_part, part_transforms, R, t, fx, fy, cx, cy, dist, near, xy, z, ok)
-    vertex_bbox(xy, ok, mask.shape[1], mask.shape[0], bbox_out)
-    labels = np.empty((1, 1), np.int8)
-    depth = np.empty((1, 1), np.float32)
-    clear_boxes(mask, labels, depth, old_bbox, bbox_out, True)
-    if bbox_out[2] <= bbox_out[0] or bbox_out[3] <= bbox_out[1]:
-        return 0
-    return fill_parts_mask(
-        xy, ok, triangles, vertex_offsets, triangle_offsets, edge_offsets, edge_v0, edge_v1, edge_ta, edge_tb,
-        bbox_out, mask,
-    )  # fmt: skip
+    return _fill_projected_mask(xy, ok, triangles, edge_table, old_bbox, mask, bbox_out)
 
 
 @njit(cache=True, nogil=True)
 def render_orthographic_mask(
-    local, vertex_part, triangles, vertex_offsets, triangle_offsets, edge_offsets, edge_v0, edge_v1, edge_ta,
-    edge_tb, part_transforms, R, scale, cx, cy, old_bbox, mask, bbox_out,
-):  # fmt: skip
+    local, vertex_part, triangles, edge_table, part_transforms, R, scale, cx, cy, old_bbox, mask, bbox_out
+):
     """The mask of :func:`render_orthographic` (the same pixels, no z-buffer), one polygon per convex part
-    (:func:`fill_parts_mask`).  Returns the number of parts filled as polygons."""
+    (:func:`fill_parts_mask`; ``edge_table`` = ``BodyMesh.edge_table``).  Returns the number of parts filled
+    as polygons."""
     nv = local.shape[0]
     xy = np.empty((nv, 2))
     z = np.empty(nv)
     ok = np.empty(nv, dtype=np.bool_)
     project_vertices_orthographic(local, vertex_part, part_transforms, R, scale, cx, cy, xy, z, ok)
-    vertex_bbox(xy, ok, mask.shape[1], mask.shape[0], bbox_out)
-    labels = np.empty((1, 1), np.int8)
-    depth = np.empty((1, 1), np.float32)
-    clear_boxes(mask, labels, depth, old_bbox, bbox_out, True)
-    if bbox_out[2] <= bbox_out[0] or bbox_out[3] <= bbox_out[1]:
-        return 0
-    return fill_parts_mask(
-        xy, ok, triangles, vertex_offsets, triangle_offsets, edge_offsets, edge_v0, edge_v1, edge_ta, edge_tb,
-        bbox_out, mask,
-    )  # fmt: skip
+    return _fill_projected_mask(xy, ok, triangles, edge_table, old_bbox, mask, bbox_out)

@@ -118,6 +118,13 @@ class BodyMesh:
         return out
 
     @property
+    def polygon_fill_args(self) -> tuple[tuple[np.ndarray, ...], bool]:
+        """(edge table, use polygons) as the mask kernels take them: :attr:`edge_table` and True, or
+        :data:`NO_EDGE_TABLE` and False for a mesh without one (filled triangle by triangle)."""
+        table = self.edge_table
+        return (NO_EDGE_TABLE, False) if table is None else (table, True)
+
+    @property
     def n_vertices(self) -> int:
         return int(self.vertices.shape[0])
 

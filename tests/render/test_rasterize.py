@@ -203,7 +203,7 @@ def _mask_both_ways(mesh, T, cam):
         full.copy(), tri, np.empty((1, 1), np.int8), np.empty((1, 1), np.float32), b_tri, True,
     )  # fmt: skip
     n_poly = rk.render_perspective_mask(
-        mesh.vertices, mesh.vertex_part, mesh.triangles, *mesh.edge_table, T, *args, dist, DEFAULT_NEAR,
+        mesh.vertices, mesh.vertex_part, mesh.triangles, mesh.edge_table, T, *args, dist, DEFAULT_NEAR,
         full.copy(), poly, b_poly,
     )  # fmt: skip
     return tri, poly, b_tri, b_poly, n_poly
