@@ -230,3 +230,18 @@ def _mean_distance(keypoints, i, m):
         dz = keypoints[i, j, 2] - keypoints[m, j, 2]
         dist += np.sqrt(dx * dx + dy * dy + dz * dz)
     return dist / nk
+
+
+@njit(cache=True, nogil=True)
+def first_unseen(keys, seen, out):
+    """Indices (ascending) of the first occurrence of each key of ``keys`` (K,) int64 not yet marked in
+    ``seen`` (bool, indexed by key); marks them.  Writes ``out[:n]``, returns n.  One pass instead of a sort
+    (``np.unique(..., return_index=True)``) and a set test against the keys of earlier calls."""
+    n = 0
+    for i in range(keys.shape[0]):
+        k = keys[i]
+        if not seen[k]:
+            seen[k] = True
+            out[n] = i
+            n += 1
+    return n

@@ -128,6 +128,20 @@ def _depth_samples(camera, root_lib_px: np.ndarray, approx_root: np.ndarray, n: 
     return origin[:, None, :] + t[..., None] * d[:, None, :]
 
 
+def _unique_rows(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct rows of ``key`` (K, D) in lexicographic order and each row's index among them: what
+    ``np.unique(key, axis=0, return_inverse=True)`` returns, 7x faster (4 against 31 ms for 30 000 rows:
+    that sorts the rows as opaque records, this by a lexsort of the columns)."""
+    order = np.lexsort(key.T[::-1])
+    ordered = key[order]
+    first = np.empty(len(key), dtype=bool)
+    first[:1] = True
+    np.any(ordered[1:] != ordered[:-1], axis=1, out=first[1:])
+    inverse = np.empty(len(key), dtype=np.int64)
+    inverse[order] = np.cumsum(first) - 1
+    return ordered[first], inverse
+
+
 def verify_by_exemplars(
     candidates: PoseCandidates,
     features: Sequence,
@@ -193,8 +207,7 @@ def verify_by_exemplars(
     # candidates proposed at one pixel of one camera share them (some 500 distinct of 30 000 per frame): each
     # distinct (camera, pixel) is sampled and projected once, row by row as for every candidate.
     key = np.concatenate([cam_of[:, None].astype(np.float64), np.asarray(candidates.root_px, np.float64)], axis=1)
-    ukey, urow = np.unique(key, axis=0, return_inverse=True)
-    urow = urow.reshape(-1)
+    ukey, urow = _unique_rows(key)
     ucam = ukey[:, 0].astype(np.int64)
     samples = np.empty((ukey.shape[0], int(depth_samples), 3))
     for c in np.unique(ucam):

@@ -103,24 +103,33 @@ class LeafDistanceTransforms:
                     break
                 self._free.append(slot_of.pop(old))
             poses = self.grid.poses(self.tree.prototype[np.asarray(missing)])
+            w, h = (int(s) for s in self.renderer.image_size)
+            new_slots = np.array([self._take_slot((h, w), self.renderer.dt_dtype) for _ in missing], np.int64)
+            slab = self._slab
+
+            def render(a: int, b: int) -> None:
+                # Straight into the slab: no list of chunks to concatenate and copy again under the GIL.
+                slab[new_slots[a:b]] = self.renderer.distance_transforms(poses[a:b])
+
             # The exemplar kernel releases the GIL: chunks of at least 32 leaves side by side.
             chunks = chunk_bounds(len(poses), min(self.n_threads, max(1, len(poses) // 32)))
-            parts = run_jobs(lambda a, b: self.renderer.distance_transforms(poses[a:b]), chunks, self.n_threads)
+            run_jobs(render, chunks, self.n_threads)
             self.dt_scale = float(self.renderer.dt_scale)
-            for leaf, dt in zip(missing, np.concatenate(parts), strict=True):
-                slot_of[leaf] = slot = self._take_slot(dt)
-                self._slab[slot] = dt
+            for leaf, slot in zip(missing, new_slots.tolist(), strict=True):
+                slot_of[leaf] = slot
         slots = np.fromiter((slot_of[u] for u in uniq.tolist()), np.int64, uniq.size)
         return self._slab, slots[inv]
 
-    def _take_slot(self, dt: np.ndarray) -> int:
+    def _take_slot(self, shape: tuple[int, int], dtype) -> int:
         if self._free:
             return self._free.pop()
         n = self._used
         if n >= self._slab.shape[0]:
-            # Grow by doubling (amortised copies), to at most the capacity unless one call needs more.
-            size = max(16, min(2 * n, max(self.capacity, n + 1)), n + 1)
-            slab = np.empty((size, *dt.shape), dtype=dt.dtype)
+            # The whole capacity at once: np.empty only reserves the memory, and a page is committed when a
+            # DT is first written to it.  Growing by doubling instead copied the slab (8 192 -> 16 384 slots:
+            # 0.3 s in one frame).  Only a call that needs more leaves than the capacity grows it (doubling).
+            size = max(self.capacity, n + 1) if n < self.capacity else 2 * n
+            slab = np.empty((size, *shape), dtype=dtype)
             slab[:n] = self._slab[:n]
             self._slab = slab
         self._used = n + 1
@@ -292,7 +301,7 @@ def select_poses(
     n_done = 0  # matches of the ranking expanded so far
     rep = np.zeros(0, np.int64)
     pose_id = np.zeros(0, np.int64)
-    keys = np.zeros(0, np.int64)
+    seen = np.zeros(len(features) * int(grid.n_poses), dtype=np.bool_)  # (camera, pose) keys expanded so far
     world = np.zeros((0, 13))
     kp = np.zeros((0, 8, 3))
     while True:
@@ -310,12 +319,10 @@ def select_poses(
             # finds them at distance 0 < u_PosSel: a repeat is suppressed by its first copy or by what
             # suppressed that copy.  Only first copies go on (the same kept poses; ~85 % of the expansion
             # repeats a pose).
-            key_n = cam[rep_n] * np.int64(grid.n_poses) + pid_n
-            _, first = np.unique(key_n, return_index=True)
-            first.sort()
-            first = first[~np.isin(key_n[first], keys)]
-            rep_n, pid_n, key_n = rep_n[first], pid_n[first], key_n[first]
-            keys = np.concatenate([keys, key_n])
+            key_n = np.ascontiguousarray(cam[rep_n] * np.int64(grid.n_poses) + pid_n, dtype=np.int64)
+            first = np.empty(key_n.size, np.int64)
+            first = first[: _k.first_unseen(key_n, seen, first)]
+            rep_n, pid_n = rep_n[first], pid_n[first]
         rel = grid.poses(pid_n)
         world_n = np.empty_like(rel)
         for c in np.unique(cam[rep_n]):

@@ -13,6 +13,7 @@ from mvpose.estimate.camera_relative import camera_azimuth, camera_relative_pose
 from mvpose.estimate.estimate_config import CascadeConfig
 from mvpose.estimate.exemplar_verification import (
     OUTSIDE_ROI_PX,
+    _unique_rows,
     optical_axis_azimuth,
     torso_correction_angle,
     verify_by_exemplars,
@@ -120,6 +121,19 @@ def test_best_chamfer_kernel_equals_the_sequential_search_bit_for_bit(grouped):
                         want = (m, x, y)
         assert best[k] == want[0], k
         assert (bx[k], by[k]) == want[1:], k
+
+
+def test_unique_rows_is_numpys_unique_over_rows():
+    rng = np.random.default_rng(3)
+    cams, xs, ys = rng.integers(0, 3, 40), rng.integers(0, 9, 40) * 1.5 - 4.25, rng.integers(0, 9, 40) / 3
+    distinct = np.column_stack([cams, xs, ys])
+    for n in (1, 2, 500):
+        key = distinct[rng.integers(0, len(distinct), n)]
+        want, want_inverse = np.unique(key, axis=0, return_inverse=True)
+        got, got_inverse = _unique_rows(key)
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(got_inverse, want_inverse.reshape(-1))
+        np.testing.assert_array_equal(got[got_inverse], key)
 
 
 def test_torso_correction_angle_closed_form_and_sign():

@@ -86,6 +86,22 @@ def _scan_chamfer(image, d, scale, slot, xs, ys, ax, ay, penalty):
     return out
 
 
+def test_first_unseen_is_unique_first_occurrences_minus_earlier_keys():
+    rng = np.random.default_rng(5)
+    seen = np.zeros(50, dtype=np.bool_)
+    earlier = np.zeros(0, np.int64)
+    for n in (0, 1, 30, 300):  # successive batches, as the lazy expansion of select_poses calls it
+        keys = rng.integers(0, 50, n).astype(np.int64)
+        _, first = np.unique(keys, return_index=True)
+        first.sort()
+        want = first[~np.isin(keys[first], earlier)]
+        out = np.empty(n, np.int64)
+        got = out[: sk.first_unseen(keys, seen, out)]
+        np.testing.assert_array_equal(got, want)
+        earlier = np.concatenate([earlier, keys])
+        np.testing.assert_array_equal(np.flatnonzero(seen), np.unique(earlier))
+
+
 def test_image_to_exemplar_chamfer_matches_a_scan_over_all_edges():
     """The kernel equals the plain scan bit for bit, in any visiting order: windows past every image
     border, empty windows, and windows holding every edge point (its linear-offset path)."""
