@@ -71,7 +71,8 @@ def main() -> None:
                 stages = ", ".join(f"{k} {1000 * v:.0f} ms" for k, v in r.stage_seconds.items())
                 print(
                     f"estimate ({preset} preset, {Path(lib).name}, {Path(seq).name}, {r.n_frames} frames, "
-                    f"-j {args.jobs}): {r.seconds_per_frame:.2f} s per frame [{stages}]"
+                    f"-j {args.jobs}): {r.wall_seconds_per_frame:.2f} s per frame (wall), stages "
+                    f"{r.seconds_per_frame:.2f} s [{stages}]"
                 )
                 warm = _warm_frame_rows(r.out_dir / "hypotheses.h5")
                 rows += warm
@@ -81,28 +82,32 @@ def main() -> None:
                 _print_mean(f"all {len(seqs)} sequences, frames 1+ ({len(rows)} frames)", rows)
 
 
-def _print_mean(label: str, rows: list[dict[str, float]]) -> None:
+def _print_mean(label: str, rows: list[tuple[float, dict[str, float]]]) -> None:
+    """Wall time per frame (mean, median, 90th percentile) and the mean of each stage's time.
+
+    With -j > 1 pre-processing runs one frame ahead (mvpose.estimate.preprocess_ahead): its time overlaps the
+    cascade's, and the stage times add up to more than the wall time."""
     import numpy as np
 
-    keys = list(dict.fromkeys(k for r in rows for k in r))
-    mean = {k: sum(r.get(k, 0.0) for r in rows) / len(rows) for k in keys}
-    totals = [sum(r.values()) for r in rows]
+    walls = np.array([w for w, _ in rows])
+    keys = list(dict.fromkeys(k for _, r in rows for k in r))
+    mean = {k: sum(r.get(k, 0.0) for _, r in rows) / len(rows) for k in keys}
     stages = ", ".join(f"{k} {1000 * v:.0f} ms" for k, v in mean.items())
     print(
-        f"{label}: {sum(mean.values()):.2f} s per frame (median {np.median(totals):.2f}, "
-        f"90th percentile {np.percentile(totals, 90):.2f}) [{stages}]"
+        f"{label}: {walls.mean():.2f} s per frame (wall; median {np.median(walls):.2f}, 90th percentile "
+        f"{np.percentile(walls, 90):.2f}), stages {sum(mean.values()):.2f} s [{stages}]"
     )
 
 
-def _warm_frame_rows(hypotheses: Path) -> list[dict[str, float]]:
-    """Seconds per stage of each frame after the first (whose leaf-DT cache starts cold)."""
+def _warm_frame_rows(hypotheses: Path) -> list[tuple[float, dict[str, float]]]:
+    """(wall seconds, seconds per stage) of each frame after the first (whose leaf-DT cache starts cold)."""
     import json
 
     import h5py
 
     with h5py.File(hypotheses, "r") as h5:
-        names = sorted(h5["frames"])[1:]
-        return [json.loads(h5["frames"][n].attrs["timings"]) for n in names]
+        frames = [h5["frames"][n] for n in sorted(h5["frames"])[1:]]
+        return [(float(g.attrs["wall_seconds"]), json.loads(g.attrs["timings"])) for g in frames]
 
 
 if __name__ == "__main__":

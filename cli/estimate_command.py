@@ -207,6 +207,9 @@ def estimate_command(
     click.echo(
         f"[{report.mode}] {report.n_frames} frames ({report.resumed_frames} resumed), subject found in "
         f"{report.n_found}; "
-        f"{elapsed:.1f} s, {report.seconds_per_frame:.2f} s per frame -> {report.out_dir}"
+        f"{elapsed:.1f} s, {getattr(report, 'wall_seconds_per_frame', 0.0) or report.seconds_per_frame:.2f} s per "
+        f"frame -> {report.out_dir}"
     )
-    click.echo("  per stage (s/frame): " + ", ".join(f"{k} {v:.3f}" for k, v in report.stage_seconds.items()))
+    ahead = method != "papf" and jobs > 1
+    overlap = " (pre-processing runs one frame ahead, so they overlap)" if ahead else ""
+    click.echo(f"  per stage (s/frame){overlap}: " + ", ".join(f"{k} {v:.3f}" for k, v in report.stage_seconds.items()))

@@ -40,6 +40,7 @@ import numpy as np
 from mvpose import __version__
 from mvpose.errors import MvposeError
 from mvpose.estimate.estimate_config import EstimateConfig
+from mvpose.estimate.preprocess_ahead import PreprocessAhead
 from mvpose.estimate.single_frame import STAGES, FrameResult, SingleFramePipeline
 
 #: Stages of temporal integration and texture adaptation timed per frame (Table 4).
@@ -109,6 +110,9 @@ class EstimateReport:
     stage_seconds: dict[str, float] = field(default_factory=dict)
     resumed_frames: int = 0
     mode: str = "full"
+    #: Mean wall time per computed frame (decoding and writing included; the first left out when there are
+    #: more).  With -j > 1 pre-processing runs one frame ahead, so the stage times overlap.
+    wall_seconds_per_frame: float = 0.0
 
 
 def _write_frame(h5, r: FrameResult, online: int | None, trajectories, detections=None) -> None:
@@ -140,6 +144,15 @@ def _write_frame(h5, r: FrameResult, online: int | None, trajectories, detection
     g.attrs["counts"] = json.dumps(r.counts)
     g.attrs["timings"] = json.dumps(r.timings)
     h5.flush()
+
+
+def _record_wall(h5, frame: int, since: float) -> float:
+    """Store and return the seconds since ``since`` (the end of the previous frame) as the frame's
+    ``wall_seconds``: decoding, every stage and writing it.  With pre-processing run ahead the stage times
+    overlap, and their sum exceeds this."""
+    wall = time.perf_counter() - since
+    h5["frames"][f"{frame:06d}"].attrs["wall_seconds"] = wall
+    return wall
 
 
 def _read_frames(h5) -> dict[int, FrameResult]:
@@ -485,39 +498,56 @@ def estimate_sequence(
             resumed = len([f for f in todo if f in done])
             results = dict(done)
             replay = True
-            for i, (f, images) in enumerate(seq.iter_frames()):
-                if f in done and replay:
-                    # Rebuild the trellis from the stored frame (no images needed).
-                    r = None
-                    temporal.push(done[f])
-                    node = temporal.tracker.online_best()
-                    if node is not None:
-                        online[f] = node
-                else:
-                    if replay and done:
-                        temporal.restore_texture(h5)
-                    replay = False
-                    t = time.perf_counter()
-                    preds = temporal.predictions(f)
-                    t_pred = time.perf_counter() - t
-                    reused = _stored_detections(source_h5, f, detections_from)
-                    r = pipeline.process(
-                        f, images, predictions=preds, texture=temporal.texture_hook(), detections=reused
-                    )
-                    t = time.perf_counter()
-                    traj, node = temporal.push(r)
-                    r.timings["temporal_integration"] = time.perf_counter() - t
-                    r.timings["prediction"] = t_pred
-                    t = time.perf_counter()
-                    if temporal.update_texture(r, node):
-                        _write_texture(h5, temporal.texture, f)
-                    r.timings["texture"] = time.perf_counter() - t
-                    _write_frame(h5, r, node, traj, pipeline.last_detections)
-                    results[f] = r
-                    if node is not None:
-                        online[f] = node
-                if progress is not None:
-                    progress(i + 1, len(todo), r)
+            # The finished frames at the start are replayed from the file; every frame from the first other
+            # one on is computed (and pre-processed, one frame ahead when there are threads to spare).
+            first = next((i for i, f in enumerate(todo) if f not in done), len(todo))
+            computed_frames = set(todo[first:])
+            ahead = PreprocessAhead(
+                seq.iter_frames(), pipeline.preprocess, computed_frames.__contains__, ahead=n_jobs > 1
+            )
+            walls = []
+            with ahead:
+                t_last = time.perf_counter()
+                for i, (f, images, pre) in enumerate(ahead):
+                    if f in done and replay:
+                        # Rebuild the trellis from the stored frame (no images needed).
+                        r = None
+                        temporal.push(done[f])
+                        node = temporal.tracker.online_best()
+                        if node is not None:
+                            online[f] = node
+                    else:
+                        if replay and done:
+                            temporal.restore_texture(h5)
+                        replay = False
+                        t = time.perf_counter()
+                        preds = temporal.predictions(f)
+                        t_pred = time.perf_counter() - t
+                        reused = _stored_detections(source_h5, f, detections_from)
+                        r = pipeline.process(
+                            f,
+                            images,
+                            predictions=preds,
+                            texture=temporal.texture_hook(),
+                            detections=reused,
+                            preprocessed=pre,
+                        )
+                        t = time.perf_counter()
+                        traj, node = temporal.push(r)
+                        r.timings["temporal_integration"] = time.perf_counter() - t
+                        r.timings["prediction"] = t_pred
+                        t = time.perf_counter()
+                        if temporal.update_texture(r, node):
+                            _write_texture(h5, temporal.texture, f)
+                        r.timings["texture"] = time.perf_counter() - t
+                        _write_frame(h5, r, node, traj, pipeline.last_detections)
+                        results[f] = r
+                        if node is not None:
+                            online[f] = node
+                        walls.append(_record_wall(h5, f, t_last))
+                    if progress is not None:
+                        progress(i + 1, len(todo), r)
+                    t_last = time.perf_counter()
         ordered = [results[f] for f in todo]
         best_path = temporal.tracker.best_whole_path()
         table = _pose_table(ordered, best_path, seq.frame_rate, pipeline)
@@ -558,6 +588,8 @@ def estimate_sequence(
             },
             "seconds_per_frame_mean_by_stage": stage_seconds,
             "seconds_per_frame": float(sum(stage_seconds.values())),
+            # Decoding included, the first computed frame (cold caches) left out when there are more.
+            "wall_seconds_per_frame": float(np.mean(walls[1:] if len(walls) > 1 else walls)) if walls else 0.0,
             "wall_seconds": elapsed,
             "counts_mean_by_stage": {
                 s: float(np.mean([r.counts.get(s, 0) for r in computed])) if computed else 0.0
@@ -565,4 +597,7 @@ def estimate_sequence(
             },
         }
         (out / "run.json").write_text(json.dumps(run, indent=2))
-    return EstimateReport(out, len(todo), n_found, run["seconds_per_frame"], stage_seconds, resumed, config.mode)
+    return EstimateReport(
+        out, len(todo), n_found, run["seconds_per_frame"], stage_seconds, resumed, config.mode,
+        run["wall_seconds_per_frame"],
+    )  # fmt: skip

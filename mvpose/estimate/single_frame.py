@@ -160,6 +160,7 @@ class SingleFramePipeline:
         predictions: tuple[np.ndarray, np.ndarray] | None = None,
         texture: Callable[[list, list, np.ndarray, np.ndarray], np.ndarray] | None = None,
         detections: tuple[np.ndarray, np.ndarray] | None = None,
+        preprocessed: tuple | None = None,
     ) -> FrameResult:
         """Run the cascade on one multi-view frame.
 
@@ -169,7 +170,8 @@ class SingleFramePipeline:
         with the full-resolution images and cameras of the cameras that see the subject; None: shape only.
         ``detections`` : (pose, root) of this frame's exemplar-verified detections from an earlier run with the
         same library and detection settings (see :func:`detection_signature`); matching, selection and exemplar
-        verification are then skipped.
+        verification are then skipped.  ``preprocessed`` : what :meth:`preprocess` returned for this frame
+        (pre-processing run ahead, :mod:`mvpose.estimate.preprocess_ahead`); None: pre-process it here.
         """
         from mvpose.estimate.rendering_verification import verify_by_rendering
 
@@ -182,9 +184,7 @@ class SingleFramePipeline:
         self.last_detections = None
         pred_pose = np.zeros((0, 13)) if predictions is None else np.asarray(predictions[0], np.float64).reshape(-1, 13)
         pred_root = np.zeros((0, 3)) if predictions is None else np.asarray(predictions[1], np.float64).reshape(-1, 3)
-        t = time.perf_counter()
-        ff = self.preprocessor.process(frame, images)
-        timings["preprocess"] = time.perf_counter() - t
+        ff, timings["preprocess"] = self.preprocess(frame, images) if preprocessed is None else preprocessed
         feats = [cf for cf in ff.cameras]
         usable = [c for c, cf in enumerate(feats) if cf is not None]
         if not ff.found or len(usable) < 2:
@@ -255,6 +255,13 @@ class SingleFramePipeline:
         counts["optimisation"] = int(k_opt)
         stages["optimisation"] = (pose[:STAGE_KEEP], root[:STAGE_KEEP])
         return FrameResult(frame, True, pose, root, score, counts, timings, stages, source, optimised)
+
+    def preprocess(self, frame: int, images: list[np.ndarray]) -> tuple:
+        """Pre-processing (§3.3) of one frame: (FrameFeatures, seconds).  Frames must come in order, each once
+        (the background models and the tracking prior carry over); nothing here depends on the cascade."""
+        t = time.perf_counter()
+        ff = self.preprocessor.process(frame, images)
+        return ff, time.perf_counter() - t
 
     def _detect(self, sub, approx_root, timings, counts) -> tuple[np.ndarray, np.ndarray]:
         """Hypothesis generation, pose selection and exemplar verification (§3.4.3–3.6.1): the detections."""

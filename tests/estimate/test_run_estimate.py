@@ -91,6 +91,21 @@ def test_resume_keeps_finished_frames(setup, tmp_path):
         estimate_sequence(seq, lib, tmp_path / "o", config=quick, frames=(0, 3), resume=True)
 
 
+def test_threads_and_preprocessing_ahead_give_the_same_frames(setup, tmp_path):
+    # -j 2 pre-processes each frame while the cascade runs on the one before; with a resume in between
+    # (replayed frames are not pre-processed) the hypotheses are still those of the one-thread run.
+    root, lib, seq, config, _ = setup
+    estimate_sequence(seq, lib, tmp_path / "j2", config=config, frames=(0, 2), n_jobs=2)
+    report = estimate_sequence(seq, lib, tmp_path / "j2", config=config, frames=(0, 4), n_jobs=2, resume=True)
+    assert report.resumed_frames == 2 and report.wall_seconds_per_frame > 0
+    with h5py.File(root / "out" / "hypotheses.h5") as one, h5py.File(tmp_path / "j2" / "hypotheses.h5") as two:
+        assert sorted(two["frames"]) == sorted(one["frames"])[:4]
+        for name in two["frames"]:
+            for key in ("pose", "root", "score"):
+                np.testing.assert_array_equal(two["frames"][name][key][()], one["frames"][name][key][()])
+            assert two["frames"][name].attrs["wall_seconds"] > 0
+
+
 def test_estimate_command(setup, tmp_path):
     from mvpose_cli.main import cli
 
