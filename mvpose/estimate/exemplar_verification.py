@@ -220,12 +220,15 @@ def verify_by_exemplars(
     obs = np.full((k, n_cam), EMPTY_CHAMFER_PX)
     loc = np.full((k, n_cam, 2), np.nan)  # library-scale pixels of each camera's scaled camera
 
+    # (2) The pose as each camera sees it → nearest grid pose → its leaf exemplar.  Only ψt differs between
+    # the cameras, and from the candidate's own grid pose (which gives the head and arms): the rest of the
+    # nearest pose is found once for all cameras.
+    psi_rel = np.stack([camera_relative_pose(pose, root0, f.camera)[:, 2] for f in feats], axis=1)
+    nodes = leaf_of_pose[grid.nearest_turned(pose, psi_rel, hint=pose_id)]
+
     def prepare(c: int):
-        # (2) The pose as camera c sees it → nearest grid pose → its leaf exemplar.
         f = feats[c]
-        rel = camera_relative_pose(pose, root0, f.camera)
-        # Only ψt changed: the candidate's own grid pose gives the head and arms (the same nearest pose).
-        node = np.ascontiguousarray(leaf_of_pose[grid.nearest(rel, hint=pose_id)], dtype=np.int64)
+        node = np.ascontiguousarray(nodes[:, c], dtype=np.int64)
         # (3) Local chamfer search at the projections of the sampled roots.
         uv = np.asarray(f.camera.project(flat)).reshape(samples.shape[0], -1, 2)
         ahead = (np.asarray(f.camera.depth(flat)) > 0.05).reshape(samples.shape[0], -1)

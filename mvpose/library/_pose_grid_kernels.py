@@ -143,6 +143,30 @@ def nearest_pair_kernel(arm_vals, head_vals, q_head, q_left, q_right, pair_key, 
         out[m] = best_p
 
 
+@njit(cache=True, nogil=True, inline="always")
+def python_mod(a, b):
+    """``a % b`` for b > 0 with Python's (and numpy's) float semantics, bit for bit, without libm's ``fmod``
+    where |a| < 2 b.
+
+    There fmod(a, b) is a, a - b or a + b, and the subtraction is exact (Sterbenz: the operands are within a
+    factor 2); Python then adds b once to a negative remainder (rounded, as here) and returns +0.0 for a zero
+    one.  Elsewhere (and for NaN) it is ``a % b`` itself.  Five times faster for the circular ψt snap.
+    """
+    if 0.0 < a < b:
+        return a
+    if a == 0.0:
+        return 0.0
+    if b <= a < 2.0 * b:
+        r = a - b
+        return r if r != 0.0 else 0.0
+    if -b < a < 0.0:
+        return a + b
+    if -2.0 * b < a <= -b:
+        r = a + b
+        return r + b if r != 0.0 else 0.0
+    return a % b
+
+
 @njit(cache=True, nogil=True)
 def snap_kernel(values, x, circular, out):
     """out[n] = index of the table value nearest x[n] (radians), the first on ties; the circular distance
@@ -154,7 +178,7 @@ def snap_kernel(values, x, circular, out):
         for k in range(values.shape[0]):
             d = x[n] - values[k]
             if circular:
-                d = (d + np.pi) % two_pi - np.pi
+                d = python_mod(d + np.pi, two_pi) - np.pi
             d = abs(d)
             if d < best:
                 best = d

@@ -315,13 +315,6 @@ class PoseGrid:
             raise ValueError(f"poses must be a finite (M, 13) array in radians (eq. 3 order), got {np.shape(poses)}")
         return p
 
-    def _torso_index(self, p: np.ndarray) -> np.ndarray:
-        v = self.values
-        i0 = _snap(v[0], p[:, 0], False)
-        i1 = _snap(v[1], p[:, 1], False)
-        i2 = _snap(v[2], p[:, 2], self.psi_t_wraps)
-        return (i0 * v[1].size + i1) * v[2].size + i2
-
     def nearest(self, poses, hint=None) -> np.ndarray:
         """(M,) indices of the allowable grid poses nearest to continuous poses (M, 13) rad.
 
@@ -335,9 +328,23 @@ class PoseGrid:
         distinct), so only its torso is snapped (a grid pose turned to another camera, §3.6.1).
         """
         p = self._check_poses(poses)
+        return self.nearest_turned(p, p[:, 2:3], hint)[:, 0]
+
+    def nearest_turned(self, poses, psi_t, hint=None) -> np.ndarray:
+        """(M, C) :meth:`nearest` of ``poses`` (M, 13) rad with ψt replaced by each column of ``psi_t`` (M, C) rad.
+
+        Column c equals ``nearest(poses with ψt = psi_t[:, c], hint)``: the torso angles snap independently,
+        so only ψt is snapped per column, and the head and arms (with the ``hint`` check) are found once for
+        all columns (one pose seen from C cameras, §3.6.1).
+        """
+        p = self._check_poses(poses)
+        psi = np.asarray(psi_t, dtype=np.float64)
+        if psi.ndim != 2 or psi.shape[0] != p.shape[0] or not np.isfinite(psi).all():
+            raise ValueError(f"psi_t must be a finite ({p.shape[0]}, C) array in radians, got shape {psi.shape}")
         if self.n_poses == 0:
-            return np.full(p.shape[0], -1, dtype=np.int64)
-        t = self._torso_index(p)
+            return np.full(psi.shape, -1, dtype=np.int64)
+        v = self.values
+        tilt = _snap(v[0], p[:, 0], False) * v[1].size + _snap(v[1], p[:, 1], False)
         out = np.empty(p.shape[0], dtype=np.int64)
         todo = np.ones(p.shape[0], dtype=bool)
         if hint is not None:
@@ -367,7 +374,11 @@ class PoseGrid:
                 found,
             )
             out[todo] = found
-        return t * self.n_pairs + out
+        result = np.empty(psi.shape, dtype=np.int64)
+        for c in range(psi.shape[1]):
+            torso = tilt * v[2].size + _snap(v[2], np.ascontiguousarray(psi[:, c]), self.psi_t_wraps)
+            result[:, c] = torso * self.n_pairs + out
+        return result
 
     def encode_poses(self, poses, atol: float = 1e-9) -> np.ndarray:
         """(M,) indices of poses that lie exactly (within ``atol`` rad) on this grid's allowed set; -1 otherwise."""

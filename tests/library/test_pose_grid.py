@@ -190,6 +190,32 @@ def test_snap_kernel_equals_numpy_argmin(circular):
     np.testing.assert_array_equal(got, want)
 
 
+def test_python_mod_is_numpys_remainder_bit_for_bit():
+    """The fmod-free modulo of the circular snap against numpy's remainder, on the edges of its fast paths."""
+    from numba import njit
+
+    from mvpose.library._pose_grid_kernels import python_mod
+
+    @njit
+    def apply(a, b, out):
+        for i in range(a.size):
+            out[i] = python_mod(a[i], b)
+
+    b = 2.0 * np.pi
+    rng = np.random.default_rng(4)
+    special = [0.0, -0.0, b, -b, 2 * b, -2 * b, 5e-324, -5e-324, 1e-300, -1e-300, 1e20, -1e20, np.inf, -np.inf]
+    near = [np.nextafter(v, t) for v in (b, -b, 2 * b, -2 * b) for t in (-np.inf, np.inf)]
+    multiples = b * rng.integers(-3, 4, 2000) + rng.normal(0.0, 1e-15, 2000)
+    a = np.concatenate([special, near, multiples, rng.uniform(-30.0, 30.0, 20000), rng.uniform(-1e-3, 1e-3, 2000)])
+    got = np.empty_like(a)
+    apply(a, b, got)
+    with np.errstate(invalid="ignore"):
+        want = np.remainder(a, b)
+    assert np.isnan(got).tolist() == np.isnan(want).tolist()
+    ok = ~np.isnan(want)
+    np.testing.assert_array_equal(got[ok].view(np.int64), want[ok].view(np.int64))  # signs of zeros included
+
+
 def test_nearest_with_hint_equals_the_search(small):
     """A hint whose head and arms equal the query's gives the searched nearest pose; other hints are ignored."""
     rng = np.random.default_rng(12)
@@ -203,6 +229,24 @@ def test_nearest_with_hint_equals_the_search(small):
     assert_array_equal(want[:400] % small.n_pairs, idx % small.n_pairs)  # the hint's head and arms
     with pytest.raises(ValueError, match="one grid index per pose"):
         small.nearest(queries, hint=hint[:3])
+
+
+def test_nearest_turned_is_nearest_per_column(small):
+    """Each column of nearest_turned is nearest() of the poses with that column's ψt, hint or not."""
+    rng = np.random.default_rng(13)
+    idx = rng.integers(0, small.n_poses, 300)
+    poses = np.concatenate([small.poses(idx), rng.uniform(-1.5, 1.5, (100, 13))])
+    hint = np.concatenate([idx, rng.integers(-1, small.n_poses, 100)])
+    psi = rng.uniform(-4.0, 4.0, (400, 3))  # beyond ±π too: the wrap
+    for h in (None, hint):
+        got = small.nearest_turned(poses, psi, hint=h)
+        assert got.shape == (400, 3)
+        for c in range(3):
+            turned = poses.copy()
+            turned[:, 2] = psi[:, c]
+            assert_array_equal(got[:, c], small.nearest(turned, hint=h))
+    with pytest.raises(ValueError, match=r"psi_t must be a finite \(400, C\)"):
+        small.nearest_turned(poses, psi[:3])
 
 
 def test_psi_t_shift_wraps(small):
