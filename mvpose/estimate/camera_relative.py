@@ -82,6 +82,13 @@ def camera_relative_pose(pose, root, camera) -> np.ndarray:
     return out
 
 
+def camera_relative_psi_t(psi_t, root, camera) -> np.ndarray:
+    """(N,) torso azimuths ψt (rad) as ``camera`` sees them for poses that share one root (3,) m: column 2 of
+    :func:`camera_relative_pose`, without copying the other twelve angles."""
+    psi = np.asarray(psi_t, dtype=np.float64).reshape(-1)
+    return _wrap(psi - camera_azimuth(camera, np.asarray(root, dtype=np.float64).reshape(1, 3))[0])
+
+
 def world_pose_from_relative(rel_pose, root, camera) -> np.ndarray:
     """(N, 13) world poses of camera-relative poses: ψt = wrap(ψt_rel + azimuth); inverse of
     :func:`camera_relative_pose`."""

@@ -59,7 +59,7 @@ import numpy as np
 from mvpose.body.kinematics import keypoints as body_keypoints
 from mvpose.cameras.triangulation import triangulate_points
 from mvpose.estimate import _verification_kernels as _k
-from mvpose.estimate.camera_relative import _wrap, camera_azimuth, camera_relative_pose
+from mvpose.estimate.camera_relative import _wrap, camera_azimuth, camera_relative_psi_t
 from mvpose.estimate.padded_contours import PaddedContours
 from mvpose.estimate.pose_selection import PoseCandidates, nms_pose_distance
 from mvpose.estimate.thread_jobs import camera_chunks, run_jobs
@@ -223,7 +223,7 @@ def verify_by_exemplars(
     # (2) The pose as each camera sees it → nearest grid pose → its leaf exemplar.  Only ψt differs between
     # the cameras, and from the candidate's own grid pose (which gives the head and arms): the rest of the
     # nearest pose is found once for all cameras.
-    psi_rel = np.stack([camera_relative_pose(pose, root0, f.camera)[:, 2] for f in feats], axis=1)
+    psi_rel = np.stack([camera_relative_psi_t(pose[:, 2], root0, f.camera) for f in feats], axis=1)
     nodes = leaf_of_pose[grid.nearest_turned(pose, psi_rel, hint=pose_id)]
 
     def prepare(c: int):

@@ -7,6 +7,7 @@ from mvpose.errors import CalibrationError
 from mvpose.estimate.camera_relative import (
     camera_azimuth,
     camera_relative_pose,
+    camera_relative_psi_t,
     image_scale,
     library_scale_factor,
     root_pixel,
@@ -50,6 +51,11 @@ def test_round_trip_and_azimuth():
     p[0, 2] = 0.3
     assert camera_relative_pose(p, [0, 0, 1.2], on_x)[0, 2] == pytest.approx(0.3)
     assert camera_relative_pose(p, [0, 0, 1.2], on_y)[0, 2] == pytest.approx(0.3 - np.pi / 2)
+    # one root for every pose: the ψt column alone, bit for bit
+    root = roots[3]
+    np.testing.assert_array_equal(
+        camera_relative_psi_t(poses[:, 2], root, cam), camera_relative_pose(poses, root, cam)[:, 2]
+    )
 
 
 def test_scale_and_root_pixel_against_opencv():
