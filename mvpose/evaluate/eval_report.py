@@ -232,14 +232,17 @@ def _groundtruth_file(seq_dir: Path) -> Path:
 
 
 def read_run_times(pred_dir: str | Path) -> RunTimes | None:
-    """Time per frame (total and by stage, s) from ``run.json`` in ``pred_dir``; None when there is none."""
+    """Time per frame (total and by stage, s) from ``run.json`` in ``pred_dir``; None when there is none.
+
+    The total is the wall time per frame where the run recorded it (``wall_seconds_per_frame``: with
+    pre-processing run one frame ahead the stage times overlap), else the sum of the stages."""
     path = Path(pred_dir) / "run.json"
     if not path.is_file():
         return None
     try:
         run = json.loads(path.read_text(encoding="utf-8"))
         stages = {str(k): float(v) for k, v in dict(run.get("seconds_per_frame_mean_by_stage", {})).items()}
-        total = float(run.get("seconds_per_frame", sum(stages.values())))
+        total = float(run.get("wall_seconds_per_frame") or run.get("seconds_per_frame", sum(stages.values())))
         frames = dict(run.get("frames", {}))
         n = int(frames.get("computed", frames.get("count", 0)) or 0)
     except (ValueError, TypeError, AttributeError) as exc:

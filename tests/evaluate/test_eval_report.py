@@ -15,7 +15,7 @@ import pytest
 from mvpose.body.body_model import load_body_model
 from mvpose.body.kinematics import keypoints
 from mvpose.errors import MvposeError
-from mvpose.evaluate.eval_report import EvalCase, evaluate, load_cases_file
+from mvpose.evaluate.eval_report import EvalCase, evaluate, load_cases_file, read_run_times
 from mvpose.sequence.pose_table import PoseTable, write_pose_table
 from tests.evaluate.test_pose_errors import random_poses, write_hypotheses
 
@@ -221,6 +221,10 @@ def test_a_pose_table_of_the_folder_can_be_scored_instead_of_poses_csv(data, tmp
     assert by_label["poses_single_frame"].summary.mean_cm == pytest.approx(CM_A_SHAPE.mean())
     # run.json and hypotheses.h5 come from beside the table.
     assert by_label["poses_single_frame"].times.seconds_per_frame == 2.0
+    # A run that recorded its wall time per frame (stage times overlapping) is reported by it.
+    run = json.loads((folder / "run.json").read_text())
+    (folder / "run.json").write_text(json.dumps({**run, "wall_seconds_per_frame": 1.5}))
+    assert read_run_times(folder).seconds_per_frame == 1.5
     assert by_label["poses_single_frame"].top_k_frames == {"exemplar_verification": 10, "optimisation": 10}
 
 
