@@ -116,7 +116,8 @@ class FrameRange(click.ParamType):
     type=click.IntRange(min=1),
     default=2,
     show_default=True,
-    help="Threads for the cameras and candidates of every stage (results do not depend on it).",
+    help="Threads for the cameras and candidates of every stage; with 2 or more the next frame is also "
+    "decoded and pre-processed while the cascade works on this one (results do not depend on it).",
 )
 @user_errors
 def estimate_command(
