@@ -85,8 +85,8 @@ def main() -> None:
 def _print_mean(label: str, rows: list[tuple[float, dict[str, float]]]) -> None:
     """Wall time per frame (mean, median, 90th percentile) and the mean of each stage's time.
 
-    With -j > 1 pre-processing runs one frame ahead (mvpose.estimate.preprocess_ahead): its time overlaps the
-    cascade's, and the stage times add up to more than the wall time."""
+    With -j > 1 the next frame is prepared ahead (mvpose.estimate.frames_ahead): its stages overlap this
+    frame's, and the stage times add up to more than the wall time."""
     import numpy as np
 
     walls = np.array([w for w, _ in rows])

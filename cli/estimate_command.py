@@ -117,7 +117,7 @@ class FrameRange(click.ParamType):
     default=2,
     show_default=True,
     help="Threads for the cameras and candidates of every stage; with 2 or more the next frame is also "
-    "decoded and pre-processed while the cascade works on this one (results do not depend on it).",
+    "decoded, pre-processed and matched while this one finishes (results do not depend on it).",
 )
 @user_errors
 def estimate_command(
@@ -212,5 +212,5 @@ def estimate_command(
         f"frame -> {report.out_dir}"
     )
     ahead = method != "papf" and jobs > 1
-    overlap = " (pre-processing runs one frame ahead, so they overlap)" if ahead else ""
+    overlap = " (the next frame is prepared while this one finishes, so they overlap)" if ahead else ""
     click.echo(f"  per stage (s/frame){overlap}: " + ", ".join(f"{k} {v:.3f}" for k, v in report.stage_seconds.items()))

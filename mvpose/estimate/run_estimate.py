@@ -40,7 +40,7 @@ import numpy as np
 from mvpose import __version__
 from mvpose.errors import MvposeError
 from mvpose.estimate.estimate_config import EstimateConfig
-from mvpose.estimate.preprocess_ahead import PreprocessAhead
+from mvpose.estimate.frames_ahead import FramesAhead, parallel_kernels_threadsafe
 from mvpose.estimate.single_frame import STAGES, FrameResult, SingleFramePipeline
 
 #: Stages of temporal integration and texture adaptation timed per frame (Table 4).
@@ -111,7 +111,7 @@ class EstimateReport:
     resumed_frames: int = 0
     mode: str = "full"
     #: Mean wall time per computed frame (decoding and writing included; the first left out when there are
-    #: more).  With -j > 1 pre-processing runs one frame ahead, so the stage times overlap.
+    #: more).  With -j > 1 the next frame is prepared ahead (frames_ahead), so the stage times overlap.
     wall_seconds_per_frame: float = 0.0
 
 
@@ -148,8 +148,8 @@ def _write_frame(h5, r: FrameResult, online: int | None, trajectories, detection
 
 def _record_wall(h5, frame: int, since: float) -> float:
     """Store and return the seconds since ``since`` (the end of the previous frame) as the frame's
-    ``wall_seconds``: decoding, every stage and writing it.  With pre-processing run ahead the stage times
-    overlap, and their sum exceeds this."""
+    ``wall_seconds``: decoding, every stage and writing it.  With the next frame prepared ahead the stage
+    times overlap, and their sum exceeds this."""
     wall = time.perf_counter() - since
     h5["frames"][f"{frame:06d}"].attrs["wall_seconds"] = wall
     return wall
@@ -499,12 +499,18 @@ def estimate_sequence(
             results = dict(done)
             replay = True
             # The finished frames at the start are replayed from the file; every frame from the first other
-            # one on is computed (and pre-processed, one frame ahead when there are threads to spare).
+            # one on is computed.  With threads to spare, each is prepared (pre-processing and detections, or
+            # pre-processing alone where numba's threading layer cannot take two threads' parallel kernels)
+            # while the frame before it finishes.
             first = next((i for i, f in enumerate(todo) if f not in done), len(todo))
             computed_frames = set(todo[first:])
-            ahead = PreprocessAhead(
-                seq.iter_frames(), pipeline.preprocess, computed_frames.__contains__, ahead=n_jobs > 1
-            )
+            detect_ahead = n_jobs > 1 and parallel_kernels_threadsafe()
+
+            def prepare(f: int, images):
+                reused = _stored_detections(source_h5, f, detections_from)
+                return pipeline.prepare(f, images, reused, detect=detect_ahead)
+
+            ahead = FramesAhead(seq.iter_frames(), prepare, computed_frames.__contains__, ahead=n_jobs > 1)
             walls = []
             with ahead:
                 t_last = time.perf_counter()
@@ -523,14 +529,8 @@ def estimate_sequence(
                         t = time.perf_counter()
                         preds = temporal.predictions(f)
                         t_pred = time.perf_counter() - t
-                        reused = _stored_detections(source_h5, f, detections_from)
                         r = pipeline.process(
-                            f,
-                            images,
-                            predictions=preds,
-                            texture=temporal.texture_hook(),
-                            detections=reused,
-                            preprocessed=pre,
+                            f, images, predictions=preds, texture=temporal.texture_hook(), prepared=pre
                         )
                         t = time.perf_counter()
                         traj, node = temporal.push(r)

@@ -35,6 +35,33 @@ STAGE_KEEP = 100
 STAGES = ("preprocess", "matching", "selection", "exemplar_verification", "rendering_verification", "optimisation")
 
 
+@dataclass(frozen=True, eq=False)
+class PreparedFrame:
+    """What :meth:`SingleFramePipeline.prepare` made of one frame: its features and, when run, its detections.
+
+    features : the FrameFeatures of pre-processing; cameras_in_view / features_in_view : the cameras with
+    features and theirs (None when the subject is not found in two of them); approx_root (3,) m the blob's
+    upper-body centre; detections : (pose (N, 13) rad, root (N, 3) m) after exemplar verification, best first
+    (None: not run yet); timings / counts : per stage, as in :class:`FrameResult`.
+    """
+
+    frame: int
+    features: object
+    cameras_in_view: list[int]
+    features_in_view: list | None
+    approx_root: np.ndarray | None
+    detections: tuple[np.ndarray, np.ndarray] | None
+    timings: dict[str, float]
+    counts: dict[str, int]
+
+
+def _as_detections(detections) -> tuple[np.ndarray, np.ndarray]:
+    return (
+        np.asarray(detections[0], np.float64).reshape(-1, 13),
+        np.asarray(detections[1], np.float64).reshape(-1, 3),
+    )
+
+
 @dataclass
 class FrameResult:
     """The cascade's output for one frame: the ranked final poses and per-stage counts and times."""
@@ -160,7 +187,7 @@ class SingleFramePipeline:
         predictions: tuple[np.ndarray, np.ndarray] | None = None,
         texture: Callable[[list, list, np.ndarray, np.ndarray], np.ndarray] | None = None,
         detections: tuple[np.ndarray, np.ndarray] | None = None,
-        preprocessed: tuple | None = None,
+        prepared: PreparedFrame | None = None,
     ) -> FrameResult:
         """Run the cascade on one multi-view frame.
 
@@ -170,36 +197,38 @@ class SingleFramePipeline:
         with the full-resolution images and cameras of the cameras that see the subject; None: shape only.
         ``detections`` : (pose, root) of this frame's exemplar-verified detections from an earlier run with the
         same library and detection settings (see :func:`detection_signature`); matching, selection and exemplar
-        verification are then skipped.  ``preprocessed`` : what :meth:`preprocess` returned for this frame
-        (pre-processing run ahead, :mod:`mvpose.estimate.preprocess_ahead`); None: pre-process it here.
+        verification are then skipped.  ``prepared`` : what :meth:`prepare` returned for this frame (run ahead,
+        :mod:`mvpose.estimate.frames_ahead`); None: prepare it here.
         """
         from mvpose.estimate.rendering_verification import verify_by_rendering
 
         cas = self.config.cascade
-        timings: dict[str, float] = {}
-        counts: dict[str, int] = {}
         self.last_features = None
         self.last_full_cameras = None
         self.last_full_images = None
         self.last_detections = None
+        if prepared is None:
+            prepared = self.prepare(frame, images, detections)
+        elif prepared.frame != frame:
+            raise ValueError(f"prepared holds frame {prepared.frame}, not frame {frame}")
+        timings = dict(prepared.timings)
+        counts = dict(prepared.counts)
         pred_pose = np.zeros((0, 13)) if predictions is None else np.asarray(predictions[0], np.float64).reshape(-1, 13)
         pred_root = np.zeros((0, 3)) if predictions is None else np.asarray(predictions[1], np.float64).reshape(-1, 3)
-        ff, timings["preprocess"] = self.preprocess(frame, images) if preprocessed is None else preprocessed
-        feats = [cf for cf in ff.cameras]
-        usable = [c for c, cf in enumerate(feats) if cf is not None]
-        if not ff.found or len(usable) < 2:
+        if prepared.features_in_view is None:
             return self._empty(frame, timings, counts)
-        sub = [feats[c] for c in usable]
+        sub = prepared.features_in_view
+        usable = prepared.cameras_in_view
         self.last_features = sub
         self.last_full_cameras = [self.full_cameras[c] for c in usable]
         self.last_full_images = [images[c] for c in usable]
-        approx_root = np.array([*ff.subject.ground_xy, max(ff.subject.height - self.head_top_above_root, 0.5)])
-        if detections is None:
-            ver_pose, ver_root = self._detect(sub, approx_root, timings, counts)
-        else:
-            ver_pose = np.asarray(detections[0], np.float64).reshape(-1, 13)
-            ver_root = np.asarray(detections[1], np.float64).reshape(-1, 3)
+        if prepared.detections is not None:
+            ver_pose, ver_root = prepared.detections
+        elif detections is not None:
+            ver_pose, ver_root = _as_detections(detections)
             counts["exemplar_verification"] = len(ver_pose)
+        else:
+            ver_pose, ver_root = self._detect(sub, prepared.approx_root, timings, counts)
         self.last_detections = (ver_pose, ver_root)
         stages = {}
         if len(ver_pose):
@@ -256,12 +285,39 @@ class SingleFramePipeline:
         stages["optimisation"] = (pose[:STAGE_KEEP], root[:STAGE_KEEP])
         return FrameResult(frame, True, pose, root, score, counts, timings, stages, source, optimised)
 
-    def preprocess(self, frame: int, images: list[np.ndarray]) -> tuple:
-        """Pre-processing (§3.3) of one frame: (FrameFeatures, seconds).  Frames must come in order, each once
-        (the background models and the tracking prior carry over); nothing here depends on the cascade."""
+    def prepare(
+        self,
+        frame: int,
+        images: list[np.ndarray],
+        detections: tuple[np.ndarray, np.ndarray] | None = None,
+        *,
+        detect: bool = True,
+    ) -> PreparedFrame:
+        """The frame-local stages of one frame: pre-processing (§3.3) and the detections (§3.4.3–3.6.1).
+
+        ``detections`` : stored detections of this frame (as :meth:`process` takes them), used instead of
+        matching, selection and exemplar verification; ``detect`` False leaves those to :meth:`process`.
+        Frames must come in order, each once (the background models, the tracking prior and the leaf-DT
+        cache carry over); nothing here depends on what :meth:`process` found for earlier frames, so the next
+        frame can be prepared while this one finishes (:mod:`mvpose.estimate.frames_ahead`).
+        """
+        timings: dict[str, float] = {}
+        counts: dict[str, int] = {}
         t = time.perf_counter()
         ff = self.preprocessor.process(frame, images)
-        return ff, time.perf_counter() - t
+        timings["preprocess"] = time.perf_counter() - t
+        usable = [c for c, cf in enumerate(ff.cameras) if cf is not None]
+        if not ff.found or len(usable) < 2:
+            return PreparedFrame(frame, ff, usable, None, None, None, timings, counts)
+        sub = [ff.cameras[c] for c in usable]
+        approx_root = np.array([*ff.subject.ground_xy, max(ff.subject.height - self.head_top_above_root, 0.5)])
+        found = None
+        if detections is not None:
+            found = _as_detections(detections)
+            counts["exemplar_verification"] = len(found[0])
+        elif detect:
+            found = self._detect(sub, approx_root, timings, counts)
+        return PreparedFrame(frame, ff, usable, sub, approx_root, found, timings, counts)
 
     def _detect(self, sub, approx_root, timings, counts) -> tuple[np.ndarray, np.ndarray]:
         """Hypothesis generation, pose selection and exemplar verification (§3.4.3–3.6.1): the detections."""

@@ -91,9 +91,14 @@ def test_resume_keeps_finished_frames(setup, tmp_path):
         estimate_sequence(seq, lib, tmp_path / "o", config=quick, frames=(0, 3), resume=True)
 
 
-def test_threads_and_preprocessing_ahead_give_the_same_frames(setup, tmp_path):
-    # -j 2 pre-processes each frame while the cascade runs on the one before; with a resume in between
-    # (replayed frames are not pre-processed) the hypotheses are still those of the one-thread run.
+@pytest.mark.parametrize("threadsafe", [True, False])
+def test_threads_and_frames_ahead_give_the_same_frames(setup, tmp_path, monkeypatch, threadsafe):
+    # -j 2 prepares each frame (pre-processing and detections; pre-processing alone where numba's threading
+    # layer is not thread-safe) while the one before finishes; with a resume in between (replayed frames are
+    # not prepared) the hypotheses are still those of the one-thread run.
+    import mvpose.estimate.run_estimate as run_estimate
+
+    monkeypatch.setattr(run_estimate, "parallel_kernels_threadsafe", lambda: threadsafe)
     root, lib, seq, config, _ = setup
     estimate_sequence(seq, lib, tmp_path / "j2", config=config, frames=(0, 2), n_jobs=2)
     report = estimate_sequence(seq, lib, tmp_path / "j2", config=config, frames=(0, 4), n_jobs=2, resume=True)
@@ -104,6 +109,14 @@ def test_threads_and_preprocessing_ahead_give_the_same_frames(setup, tmp_path):
             for key in ("pose", "root", "score"):
                 np.testing.assert_array_equal(two["frames"][name][key][()], one["frames"][name][key][()])
             assert two["frames"][name].attrs["wall_seconds"] > 0
+
+
+def test_numbas_threading_layer_is_probed():
+    import numba
+
+    from mvpose.estimate.frames_ahead import parallel_kernels_threadsafe
+
+    assert parallel_kernels_threadsafe() == (numba.threading_layer() in ("omp", "tbb"))
 
 
 def test_estimate_command(setup, tmp_path):
@@ -192,11 +205,14 @@ def test_detections_are_reused_exactly_and_mismatches_refused(setup, tmp_path):
     cfg = dataclasses.replace(config, mode="shape-detections")
     fresh = tmp_path / "fresh"
     estimate_sequence(seq, lib, fresh, config=cfg, frames=(0, 3))
-    reused = tmp_path / "reused"
-    report = estimate_sequence(seq, lib, reused, config=cfg, frames=(0, 3), detections_from=root / "out")
-    assert report.stage_seconds["matching"] == 0.0
-    a, b = read_pose_table(fresh / "poses.csv"), read_pose_table(reused / "poses.csv")
-    np.testing.assert_allclose(a.pose, b.pose, atol=1e-9)
+    for jobs in (1, 2):  # with -j 2 the stored detections are read while the frame before finishes
+        reused = tmp_path / f"reused{jobs}"
+        report = estimate_sequence(
+            seq, lib, reused, config=cfg, frames=(0, 3), detections_from=root / "out", n_jobs=jobs
+        )
+        assert report.stage_seconds["matching"] == 0.0
+        a, b = read_pose_table(fresh / "poses.csv"), read_pose_table(reused / "poses.csv")
+        np.testing.assert_allclose(a.pose, b.pose, atol=1e-9)
     other = dataclasses.replace(cfg, cascade=dataclasses.replace(cfg.cascade, k_pos_ver_ex=7))
     with pytest.raises(MvposeError, match="other detection settings"):
         estimate_sequence(seq, lib, tmp_path / "bad", config=other, frames=(0, 3), detections_from=root / "out")
