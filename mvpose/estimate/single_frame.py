@@ -198,7 +198,8 @@ class SingleFramePipeline:
         ``detections`` : (pose, root) of this frame's exemplar-verified detections from an earlier run with the
         same library and detection settings (see :func:`detection_signature`); matching, selection and exemplar
         verification are then skipped.  ``prepared`` : what :meth:`prepare` returned for this frame (run ahead,
-        :mod:`mvpose.estimate.frames_ahead`); None: prepare it here.
+        :mod:`mvpose.estimate.frames_ahead`; stored detections then go to :meth:`prepare`); None: prepare it
+        here (with ``detections``).
         """
         from mvpose.estimate.rendering_verification import verify_by_rendering
 
@@ -224,10 +225,7 @@ class SingleFramePipeline:
         self.last_full_images = [images[c] for c in usable]
         if prepared.detections is not None:
             ver_pose, ver_root = prepared.detections
-        elif detections is not None:
-            ver_pose, ver_root = _as_detections(detections)
-            counts["exemplar_verification"] = len(ver_pose)
-        else:
+        else:  # prepared with detect=False
             ver_pose, ver_root = self._detect(sub, prepared.approx_root, timings, counts)
         self.last_detections = (ver_pose, ver_root)
         stages = {}
