@@ -499,18 +499,24 @@ def estimate_sequence(
             results = dict(done)
             replay = True
             # The finished frames at the start are replayed from the file; every frame from the first other
-            # one on is computed.  With threads to spare, each is prepared (pre-processing and detections, or
-            # pre-processing alone where numba's threading layer cannot take two threads' parallel kernels)
-            # while the frame before it finishes.
+            # one on is computed.  With threads to spare, each is pre-processed two frames ahead on one
+            # thread and detected one frame ahead on another, while the frame before it finishes; where
+            # numba's threading layer cannot take two threads' parallel kernels only the pre-processing runs
+            # ahead (one frame) and the detections run here.
             first = next((i for i, f in enumerate(todo) if f not in done), len(todo))
             computed_frames = set(todo[first:])
             detect_ahead = n_jobs > 1 and parallel_kernels_threadsafe()
 
             def prepare(f: int, images):
-                reused = _stored_detections(source_h5, f, detections_from)
-                return pipeline.prepare(f, images, reused, detect=detect_ahead)
+                return pipeline.prepare(f, images, _stored_detections(source_h5, f, detections_from), detect=False)
 
-            ahead = FramesAhead(seq.iter_frames(), prepare, computed_frames.__contains__, ahead=n_jobs > 1)
+            ahead = FramesAhead(
+                seq.iter_frames(),
+                prepare,
+                computed_frames.__contains__,
+                then=(lambda f, pre: pipeline.detect(pre)) if detect_ahead else None,
+                ahead=n_jobs > 1,
+            )
             walls = []
             with ahead:
                 t_last = time.perf_counter()

@@ -317,6 +317,20 @@ class SingleFramePipeline:
             found = self._detect(sub, approx_root, timings, counts)
         return PreparedFrame(frame, ff, usable, sub, approx_root, found, timings, counts)
 
+    def detect(self, prepared: PreparedFrame) -> PreparedFrame:
+        """``prepared`` (from :meth:`prepare` with ``detect=False``) with its detections (§3.4.3–3.6.1) run.
+
+        Unchanged when it has them already (stored detections) or has no features.  Frames must come in
+        order, each once (the leaf-DT cache carries over); nothing here touches the pre-processor, so the
+        frame after can be pre-processed meanwhile (:mod:`mvpose.estimate.frames_ahead`).
+        """
+        if prepared.detections is not None or prepared.features_in_view is None:
+            return prepared
+        timings = dict(prepared.timings)
+        counts = dict(prepared.counts)
+        found = self._detect(prepared.features_in_view, prepared.approx_root, timings, counts)
+        return replace(prepared, detections=found, timings=timings, counts=counts)
+
     def _detect(self, sub, approx_root, timings, counts) -> tuple[np.ndarray, np.ndarray]:
         """Hypothesis generation, pose selection and exemplar verification (§3.4.3–3.6.1): the detections."""
         from mvpose.estimate.exemplar_verification import verify_by_exemplars

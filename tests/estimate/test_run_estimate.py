@@ -93,9 +93,9 @@ def test_resume_keeps_finished_frames(setup, tmp_path):
 
 @pytest.mark.parametrize("threadsafe", [True, False])
 def test_threads_and_frames_ahead_give_the_same_frames(setup, tmp_path, monkeypatch, threadsafe):
-    # -j 2 prepares each frame (pre-processing and detections; pre-processing alone where numba's threading
-    # layer is not thread-safe) while the one before finishes; with a resume in between (replayed frames are
-    # not prepared) the hypotheses are still those of the one-thread run.
+    # -j 2 pre-processes each frame two frames ahead and detects it one frame ahead, on two threads (one
+    # frame of pre-processing alone ahead where numba's threading layer is not thread-safe); with a resume
+    # in between (replayed frames are not prepared) the hypotheses are still those of the one-thread run.
     import mvpose.estimate.run_estimate as run_estimate
 
     monkeypatch.setattr(run_estimate, "parallel_kernels_threadsafe", lambda: threadsafe)
