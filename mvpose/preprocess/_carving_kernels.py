@@ -95,3 +95,70 @@ def splat_discs(uv, radius, x0, y0, mask):
                 du = col - u
                 if du * du + dv * dv <= r2:
                     mask[row, col] = 255
+
+
+@njit(cache=True, nogil=True)
+def occupied_bounds(occupancy, out):
+    """Write the inclusive index bounds (i0, i1, j0, j1, k0, k1) of the nonzero voxels of ``occupancy``
+    (nx, ny, nz) into ``out`` (6,) int64; returns False (``out`` untouched) when every voxel is zero."""
+    nx, ny, nz = occupancy.shape
+    i0, j0, k0 = nx, ny, nz
+    i1 = j1 = k1 = -1
+    for i in range(nx):
+        for j in range(ny):
+            row = occupancy[i, j]
+            first = -1
+            last = -1
+            for k in range(nz):
+                if row[k] != 0:
+                    if first < 0:
+                        first = k
+                    last = k
+            if first >= 0:
+                i0 = min(i0, i)
+                i1 = max(i1, i)
+                j0 = min(j0, j)
+                j1 = max(j1, j)
+                k0 = min(k0, first)
+                k1 = max(k1, last)
+    if i1 < 0:
+        return False
+    out[0] = i0
+    out[1] = i1
+    out[2] = j0
+    out[3] = j1
+    out[4] = k0
+    out[5] = k1
+    return True
+
+
+@njit(cache=True, nogil=True)
+def dilate_6(volume, iterations):
+    """``volume`` (nx, ny, nz) uint8 dilated in place ``iterations`` times by the 6-connected cross (a voxel
+    becomes 1 when it or a face neighbour is nonzero; outside the array counts as 0), as
+    ``scipy.ndimage.binary_dilation(volume, iterations=iterations)`` with its default structure."""
+    nx, ny, nz = volume.shape
+    src = np.empty((nx, ny, nz), np.uint8)
+    for _ in range(iterations):
+        for i in range(nx):
+            for j in range(ny):
+                for k in range(nz):
+                    src[i, j, k] = 1 if volume[i, j, k] != 0 else 0
+        for i in range(nx):
+            for j in range(ny):
+                for k in range(nz):
+                    v = src[i, j, k]
+                    if v == 0:
+                        if k > 0 and src[i, j, k - 1] != 0:
+                            v = 1
+                        elif k + 1 < nz and src[i, j, k + 1] != 0:
+                            v = 1
+                        elif j > 0 and src[i, j - 1, k] != 0:
+                            v = 1
+                        elif j + 1 < ny and src[i, j + 1, k] != 0:
+                            v = 1
+                        elif i > 0 and src[i - 1, j, k] != 0:
+                            v = 1
+                        elif i + 1 < nx and src[i + 1, j, k] != 0:
+                            v = 1
+                    volume[i, j, k] = v

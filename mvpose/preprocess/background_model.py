@@ -170,9 +170,10 @@ class BackgroundModel:
         if protect is None or not learn or not protect.any():
             return self._mog.apply(small, learningRate=rate)
         fg = self._mog.apply(small, learningRate=0.0)
+        # The frame with the model's background under the protected pixels (a masked copy, not boolean
+        # indexing: the same image, without gathering and scattering the pixels).
         taught = small.copy()
-        where = protect > 0
-        taught[where] = self._mog.getBackgroundImage()[where]
+        cv2.copyTo(self._mog.getBackgroundImage(), protect, taught)
         self._mog.apply(taught, learningRate=rate)
         return fg
 

@@ -17,7 +17,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from mvpose.cameras.pinhole import PinholeCamera
 from mvpose.errors import ConfigError
@@ -189,17 +188,22 @@ class VolumeCarver:
         if dilate and self.dilation > 0:
             box = occupied_box(occ, pad=self.dilation)
             if box is not None:
-                occ[box] = ndimage.binary_dilation(occ[box], iterations=self.dilation)
+                grown = np.ascontiguousarray(occ[box])
+                _k.dilate_6(grown, self.dilation)  # 6-connected, as ndimage.binary_dilation's default
+                occ[box] = grown
         return occ
 
 
 def occupied_box(occupancy: np.ndarray, pad: int = 0) -> tuple[slice, slice, slice] | None:
     """Slices of the bounding box of the nonzero voxels grown by ``pad`` (``None`` when empty)."""
-    flat = np.flatnonzero(occupancy)
-    if len(flat) == 0:
+    occ = np.ascontiguousarray(occupancy)
+    if occ.ndim != 3:
+        raise ValueError(f"occupancy must be a (nx, ny, nz) voxel array, got shape {occ.shape}")
+    if occ.dtype != np.uint8:
+        occ = (occ != 0).view(np.uint8)
+    b = np.empty(6, np.int64)
+    if not _k.occupied_bounds(occ, b):
         return None
-    ijk = np.unravel_index(flat, occupancy.shape)
     return tuple(
-        slice(max(0, int(a.min()) - pad), min(n, int(a.max()) + 1 + pad))
-        for a, n in zip(ijk, occupancy.shape, strict=True)
+        slice(max(0, int(b[2 * a]) - pad), min(n, int(b[2 * a + 1]) + 1 + pad)) for a, n in enumerate(occ.shape)
     )

@@ -125,3 +125,38 @@ def test_blank_frames_are_recognised():
     assert is_blank(np.zeros((48, 64, 3), np.uint8)) and is_blank(np.full((48, 64, 3), 200, np.uint8))
     assert is_blank(np.clip(100 + rng.normal(0, 0.8, (48, 64, 3)), 0, 255).astype(np.uint8))
     assert not is_blank(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8))
+
+
+def test_dilation_equals_scipys_6_connected_binary_dilation():
+    from scipy import ndimage
+
+    from mvpose.preprocess import _carving_kernels as _k
+
+    rng = np.random.default_rng(3)
+    for shape, density, iterations in [((7, 5, 9), 0.05, 1), ((12, 10, 8), 0.02, 2), ((4, 4, 4), 0.3, 3)]:
+        vol = (rng.random(shape) < density).astype(np.uint8) * rng.integers(1, 255, shape).astype(np.uint8)
+        vol[0, 0, 0] = 1  # a voxel on the border: growth past the array is dropped, as scipy's border value 0
+        want = ndimage.binary_dilation(vol, iterations=iterations)
+        got = vol.copy()
+        _k.dilate_6(got, iterations)
+        assert got.dtype == np.uint8 and set(np.unique(got)) <= {0, 1}
+        np.testing.assert_array_equal(got.astype(bool), want)
+
+
+def test_occupied_box_bounds_the_nonzero_voxels():
+    from mvpose.preprocess.volume_carving import occupied_box
+
+    rng = np.random.default_rng(4)
+    assert occupied_box(np.zeros((5, 6, 7), np.uint8)) is None
+    for _ in range(20):
+        occ = np.zeros((9, 8, 7), np.uint8)
+        n = int(rng.integers(1, 6))
+        idx = tuple(rng.integers(0, s, n) for s in occ.shape)
+        occ[idx] = rng.integers(1, 255, n)
+        pad = int(rng.integers(0, 3))
+        ijk = np.argwhere(occ)
+        want = tuple(
+            slice(max(0, int(ijk[:, a].min()) - pad), min(occ.shape[a], int(ijk[:, a].max()) + 1 + pad)) for a in range(3)
+        )
+        assert occupied_box(occ, pad=pad) == want
+        assert occupied_box(occ.astype(bool), pad=pad) == want
