@@ -156,7 +156,8 @@ def test_occupied_box_bounds_the_nonzero_voxels():
         pad = int(rng.integers(0, 3))
         ijk = np.argwhere(occ)
         want = tuple(
-            slice(max(0, int(ijk[:, a].min()) - pad), min(occ.shape[a], int(ijk[:, a].max()) + 1 + pad)) for a in range(3)
+            slice(max(0, int(ijk[:, a].min()) - pad), min(occ.shape[a], int(ijk[:, a].max()) + 1 + pad))
+            for a in range(3)
         )
         assert occupied_box(occ, pad=pad) == want
         assert occupied_box(occ.astype(bool), pad=pad) == want
