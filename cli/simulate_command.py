@@ -93,14 +93,14 @@ def simulate_command(
             raise ConfigError(
                 f"--only: no sequence named {', '.join(missing)} in {config_path}; it has: {', '.join(names)}"
             )
-        changes["sequences"] = tuple(s for s in config.sequences if s.name in only)
     config = dataclasses.replace(config, **changes)
-    total = sum(max(1, round(s.duration_s * config.frame_rate)) for s in config.sequences)
+    chosen = [s for s in config.sequences if not only or s.name in only]
+    total = sum(max(1, round(s.duration_s * config.frame_rate)) for s in chosen)
     start = time.perf_counter()
     done: dict[str, int] = {}
     with click.progressbar(
         length=total,
-        label=f"simulating {len(config.sequences)} sequence(s)",
+        label=f"simulating {len(chosen)} sequence(s)",
         show_eta=True,
         show_pos=True,
         file=sys.stderr,
@@ -119,6 +119,7 @@ def simulate_command(
             overwrite=overwrite,
             n_jobs=jobs,
             progress=progress,
+            only=only or None,
         )
     elapsed = time.perf_counter() - start
     for s in summaries:

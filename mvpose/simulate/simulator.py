@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -340,8 +340,12 @@ def simulate(
     overwrite: bool = False,
     n_jobs: int = 1,
     progress: ProgressCallback | None = None,
+    only: Collection[str] | None = None,
 ) -> list[SequenceSummary]:
     """Write every sequence of ``config`` under ``out_dir``; finished sequences are kept and skipped.
+
+    ``only``: names of the sequences to write (all when None).  Each keeps its place in ``config`` (its seed
+    and motion depend on it), so a sequence written alone is the one the whole preset writes.
 
     ``motion_bvh``: a folder of BVH takes; its benchmark split (see
     :func:`mvpose.motion.takes.split_takes`) animates the subjects instead of
@@ -358,8 +362,15 @@ def simulate(
 
         takes, training = split_takes(motion_bvh)
         write_motion_split(out / "motion_split.toml", motion_bvh, takes, training)
+    if only is not None:
+        names = [spec.name for spec in config.sequences]
+        missing = [n for n in only if n not in names]
+        if missing:
+            raise ConfigError(f"no sequence named {', '.join(missing)} in this preset; it has: {', '.join(names)}")
+    wanted = [i for i, spec in enumerate(config.sequences) if only is None or spec.name in only]
     todo, summaries = [], {}
-    for i, spec in enumerate(config.sequences):
+    for i in wanted:
+        spec = config.sequences[i]
         done = out / spec.name
         if done.is_dir() and (done / "sequence.toml").is_file() and not overwrite:
             summaries[i] = SequenceSummary(spec.name, done, 0, 0, (), 0.0, 0.0, skipped=True)
@@ -379,7 +390,7 @@ def simulate(
             summaries[i] = summary
             if progress is not None:
                 progress(summary.name, summary.n_frames, summary.n_frames)
-    return [summaries[i] for i in range(len(config.sequences))]
+    return [summaries[i] for i in wanted]
 
 
 def write_motion_split(path: Path, bvh_dir, benchmark: list[Path], training: list[Path]) -> None:

@@ -191,3 +191,18 @@ def test_malformed_bvh_is_a_clear_error_from_the_command_line(tmp_path):
     assert result.exit_code == 1
     assert "dataset-1_wave_normal_001.bvh" in result.output
     assert "Traceback" not in result.output
+
+
+def test_a_sequence_written_alone_is_the_one_the_whole_preset_writes(tiny_config, tmp_path):
+    # Its seed (and so its motion) follows its place in the preset, not its place among the ones asked for.
+    first = dataclasses.replace(tiny_config.sequences[0], duration_s=0.1)
+    second = dataclasses.replace(first, name="second", actor=2)
+    cfg = dataclasses.replace(tiny_config, sequences=(first, second))
+    whole = simulate(cfg, tmp_path / "whole", images=True)
+    (alone,) = simulate(cfg, tmp_path / "alone", images=True, only=["second"])
+    assert [s.name for s in whole] == ["tiny", "second"] and alone.name == "second"
+    assert not (tmp_path / "alone" / "tiny").exists()
+    for name in ("groundtruth.csv", "sequence.toml"):
+        assert (alone.path / name).read_bytes() == (whole[1].path / name).read_bytes()
+    with pytest.raises(ConfigError, match="no sequence named third"):
+        simulate(cfg, tmp_path / "x", only=["third"])
