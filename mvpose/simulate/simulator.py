@@ -354,6 +354,11 @@ def simulate(
     as frames finish (per sequence when parallel).
     """
     validate_activities(config)
+    if only is not None:
+        names = [spec.name for spec in config.sequences]
+        missing = [n for n in only if n not in names]
+        if missing:
+            raise ConfigError(f"no sequence named {', '.join(missing)} in this preset; it has: {', '.join(names)}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     takes = None
@@ -362,11 +367,6 @@ def simulate(
 
         takes, training = split_takes(motion_bvh)
         write_motion_split(out / "motion_split.toml", motion_bvh, takes, training)
-    if only is not None:
-        names = [spec.name for spec in config.sequences]
-        missing = [n for n in only if n not in names]
-        if missing:
-            raise ConfigError(f"no sequence named {', '.join(missing)} in this preset; it has: {', '.join(names)}")
     wanted = [i for i, spec in enumerate(config.sequences) if only is None or spec.name in only]
     todo, summaries = [], {}
     for i in wanted:

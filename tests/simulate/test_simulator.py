@@ -206,3 +206,4 @@ def test_a_sequence_written_alone_is_the_one_the_whole_preset_writes(tiny_config
         assert (alone.path / name).read_bytes() == (whole[1].path / name).read_bytes()
     with pytest.raises(ConfigError, match="no sequence named third"):
         simulate(cfg, tmp_path / "x", only=["third"])
+    assert not (tmp_path / "x").exists()
