@@ -212,6 +212,7 @@ class SingleFramePipeline:
             prepared = self.prepare(frame, images, detections)
         elif prepared.frame != frame:
             raise ValueError(f"prepared holds frame {prepared.frame}, not frame {frame}")
+        prepared = self.detect(prepared)  # prepared with detect=False: the detections run here
         timings = dict(prepared.timings)
         counts = dict(prepared.counts)
         pred_pose = np.zeros((0, 13)) if predictions is None else np.asarray(predictions[0], np.float64).reshape(-1, 13)
@@ -223,10 +224,7 @@ class SingleFramePipeline:
         self.last_features = sub
         self.last_full_cameras = [self.full_cameras[c] for c in usable]
         self.last_full_images = [images[c] for c in usable]
-        if prepared.detections is not None:
-            ver_pose, ver_root = prepared.detections
-        else:  # prepared with detect=False
-            ver_pose, ver_root = self._detect(sub, prepared.approx_root, timings, counts)
+        ver_pose, ver_root = prepared.detections
         self.last_detections = (ver_pose, ver_root)
         stages = {}
         if len(ver_pose):
@@ -313,9 +311,8 @@ class SingleFramePipeline:
         if detections is not None:
             found = _as_detections(detections)
             counts["exemplar_verification"] = len(found[0])
-        elif detect:
-            found = self._detect(sub, approx_root, timings, counts)
-        return PreparedFrame(frame, ff, usable, sub, approx_root, found, timings, counts)
+        prepared = PreparedFrame(frame, ff, usable, sub, approx_root, found, timings, counts)
+        return self.detect(prepared) if detect else prepared
 
     def detect(self, prepared: PreparedFrame) -> PreparedFrame:
         """``prepared`` (from :meth:`prepare` with ``detect=False``) with its detections (§3.4.3–3.6.1) run.
