@@ -56,7 +56,11 @@ class PoseCandidates:
 
 
 class LeafDistanceTransforms:
-    """Distance transforms of leaf exemplars, rendered on demand and kept in an LRU cache across frames.
+    """Distance transforms of leaf exemplars: the library's stored ones, or rendered on demand and cached.
+
+    With ``stored`` (the library's ``leaf_dts`` section, built with ``[build] store_leaf_dts``) a leaf's
+    DT is its row of the memory-mapped array.  Otherwise leaves are rendered when first needed and kept
+    in an LRU cache across frames; the DTs are the same (the same kernel rendered both).
 
     The cache holds as many DTs as fit in ``max_bytes`` (default 1 GiB: about 29 000 leaves of 96×96
     float32), at least 256 (or exactly ``capacity``).  Consecutive frames match mostly the same leaves,
@@ -64,8 +68,21 @@ class LeafDistanceTransforms:
     selection 0.66 → 0.23 s per frame against 4 096 slots).
     """
 
-    def __init__(self, renderer, grid, tree, max_bytes: int = 1 << 30, capacity: int | None = None, n_threads: int = 1):
+    def __init__(
+        self,
+        renderer,
+        grid,
+        tree,
+        max_bytes: int = 1 << 30,
+        capacity: int | None = None,
+        n_threads: int = 1,
+        stored: np.ndarray | None = None,
+    ):
         self.renderer = renderer
+        #: The library's DTs of every leaf ((n_leaves, h, w), :mod:`mvpose.library.leaf_distance_transforms`),
+        #: memory-mapped; with them nothing is rendered or cached.
+        self.stored = stored
+        self._leaf0 = int(tree.level_offsets[-2])
         #: Threads that render the missing leaves (in chunks; the same DTs for any value).
         self.n_threads = int(n_threads)
         self.grid = grid
@@ -87,6 +104,9 @@ class LeafDistanceTransforms:
         stays valid until a later call evicts it.
         """
         leaves = np.asarray(leaves, dtype=np.int64)
+        if self.stored is not None:
+            self.dt_scale = float(self.renderer.dt_scale)
+            return self.stored, leaves - self._leaf0
         uniq, inv = np.unique(leaves, return_inverse=True)
         slot_of = self._slot_of
         for u in uniq.tolist():

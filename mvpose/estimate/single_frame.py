@@ -120,6 +120,7 @@ class SingleFramePipeline:
         from mvpose.estimate.pose_selection import LeafDistanceTransforms
         from mvpose.library.build import open_library
         from mvpose.library.exemplars import ExemplarRenderer
+        from mvpose.library.leaf_distance_transforms import stored_leaf_distance_transforms
         from mvpose.library.library_config import ExemplarConfig
         from mvpose.preprocess.foreground_features import Preprocessor
         from mvpose.render.body_mesh import BodyMesh
@@ -142,9 +143,11 @@ class SingleFramePipeline:
             from mvpose.train.train import load_models
 
             self.selection_pdfs = load_models(library_path).selection
+        leaf_renderer = ExemplarRenderer(self.model, self.exemplar_config)
         self.leaf_dts = LeafDistanceTransforms(
-            ExemplarRenderer(self.model, self.exemplar_config), self.grid, self.tree, n_threads=n_jobs
-        )
+            leaf_renderer, self.grid, self.tree, n_threads=n_jobs,
+            stored=stored_leaf_distance_transforms(lib, self.tree, leaf_renderer),
+        )  # fmt: skip
         # Eq. 10's surface samples, spaced in library pixels (the optimisation runs at the library scale).
         self.sampler = ContourSampler.from_model(self.model, config.cascade.opt_contour_spacing_px / self.library_scale)
         # Eq. 9's rendering mesh, tessellated once (not per call).

@@ -6,7 +6,9 @@ Steps, each timed and reported through ``progress(step, done, total)``:
 2. the N* exemplars of the coarser grid (``tree.coarse_factor``);
 3. the exemplar tree: hybrid (Fig. 4, appearance-based) or the joint-angle
    k-means comparison tree of §4.1 (``tree.method``);
-4. the library file (:mod:`mvpose.library.library_file`) with the grid, the tree,
+4. the leaf prototypes' distance transforms, for pose selection (``[build] store_leaf_dts``,
+   :mod:`mvpose.library.leaf_distance_transforms`);
+5. the library file (:mod:`mvpose.library.library_file`) with the grid, the tree,
    the §3.6.1 look-up table (``leaf_of_pose``: any grid pose → its leaf
    exemplar; a pose seen from another camera is the same pose with ψt shifted,
    :meth:`PoseGrid.with_psi_t_shift`, so one table serves every camera pair)
@@ -132,11 +134,22 @@ def build_library(
         step("exemplar tree (k-means)", 1, 1)
     seconds["tree"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
-    step("writing", 0, 1)
     grid_arrays, grid_meta = grid.to_arrays()
     tree_arrays = tree.to_arrays()
     sections = {"grid": grid_arrays, "tree": tree_arrays}
+    if config.build.store_leaf_dts:
+        from mvpose.library.leaf_distance_transforms import SECTION, render_leaf_distance_transforms
+
+        t0 = time.perf_counter()
+
+        def leaf_step(done: int, total: int) -> None:
+            step("leaf distance transforms", done, total)
+
+        sections[SECTION] = render_leaf_distance_transforms(renderer, grid, tree, n_jobs=jobs, progress=leaf_step)
+        seconds["leaf_dts"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    step("writing", 0, 1)
     write_library(
         out,
         sections,

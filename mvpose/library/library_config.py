@@ -106,6 +106,11 @@ class BuildConfig:
 
     chunk_size: int = field(default=50_000, metadata=meta(min=100, max=10_000_000))
     n_jobs: int = field(default=2, metadata=meta(min=1, max=256))
+    #: Render every leaf prototype's distance transform at build time and store it in the library
+    #: (section ``leaf_dts``, memory-mapped by ``estimate``): pose selection then renders no leaf per frame.
+    #: W x H bytes per leaf with uint8 DTs (9 KB at 96 x 96: 184 MB for 20 000 leaves).  Off, ``estimate``
+    #: renders the leaves it meets on demand, with the same results.
+    store_leaf_dts: bool = True
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,7 @@ def _content_hash(sections: dict[str, dict[str, np.ndarray]]) -> str:
         for name in sorted(sections[sec]):
             a = np.ascontiguousarray(sections[sec][name])
             h.update(f"{sec}/{name}:{a.dtype.str}:{a.shape}".encode())
-            h.update(a.tobytes())
+            h.update(a.reshape(-1).view(np.uint8))  # the bytes in place: no copy of a large array
     return h.hexdigest()
 
 

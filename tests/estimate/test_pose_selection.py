@@ -20,6 +20,7 @@ from mvpose.estimate.pose_selection import (
 from mvpose.library.build import open_library
 from mvpose.library.exemplar_tree import ExemplarTree
 from mvpose.library.exemplars import ExemplarRenderer
+from mvpose.library.leaf_distance_transforms import stored_leaf_distance_transforms
 from mvpose.library.library_config import load_library_config
 from mvpose.library.pose_grid import PoseGrid
 from mvpose.render.body_mesh import BodyMesh
@@ -200,6 +201,14 @@ def test_true_pose_is_among_the_selected_candidates(tiny):
         if sel.any():
             err = np.linalg.norm(cands.root_px[sel][:5] - cam.project(root[None])[0], axis=1)
             assert np.median(err) < 15.0
+    # The library's stored leaf DTs (memory-mapped, nothing rendered) give the same candidates.
+    stored = stored_leaf_distance_transforms(lib, tree, renderer)
+    assert stored is not None
+    from_file = LeafDistanceTransforms(renderer, grid, tree, stored=stored)
+    same = select_poses(matches, feats, **{**selection, "leaf_dts": from_file})
+    for name in ("pose_id", "camera", "root_px", "pose", "score"):
+        np.testing.assert_array_equal(getattr(same, name), getattr(cands, name), err_msg=name)
+    assert not from_file._slot_of  # nothing went through the render cache
     # Cameras scored on threads give the same candidates.
     threaded = select_poses(matches, feats, **selection, n_threads=2)
     np.testing.assert_array_equal(threaded.pose_id, cands.pose_id)

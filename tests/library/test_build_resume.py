@@ -48,7 +48,15 @@ def reference(tmp_path_factory):
 def test_progress_advances_per_chunk_in_every_phase(reference):
     path, log = reference
     steps = list(dict.fromkeys(s for s, _, _ in log))
-    assert steps == ["pose grid", "coarse exemplars", "top tree", "assignment", "sub-trees", "writing"]
+    assert steps == [
+        "pose grid",
+        "coarse exemplars",
+        "top tree",
+        "assignment",
+        "sub-trees",
+        "leaf distance transforms",
+        "writing",
+    ]
     for s in steps:
         mine = [(d, n) for name, d, n in log if name == s]
         assert mine[0][0] == 0 and mine[-1][0] == mine[-1][1]  # starts at 0, ends at its total

@@ -64,7 +64,8 @@ def test_library_holds_models_and_load_returns_them(setup, trained):
     f = open_library(into, verify=True)  # content hash over every section still matches
     assert "models" in f.sections()
     orig = open_library(lib)
-    for sec in ("grid", "tree"):  # every other section and attribute kept
+    assert set(orig.sections()) == set(f.sections()) - {"models"}
+    for sec in ("grid", "tree", "leaf_dts"):  # every other section and attribute kept
         for name, a in orig.arrays(sec).items():
             np.testing.assert_array_equal(f.array(sec, name), a)
     for key in ("identity_fingerprint", "body_fingerprint", "grid_meta", "grid_stats", "config"):

@@ -1,0 +1,78 @@
+"""The leaf DTs stored at build time (``[build] store_leaf_dts``) are the ones pose selection renders on demand."""
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mvpose.body.body_model import load_body_model
+from mvpose.errors import LibraryError
+from mvpose.estimate.pose_selection import LeafDistanceTransforms
+from mvpose.library.build import build_library, open_library
+from mvpose.library.exemplars import ExemplarRenderer
+from mvpose.library.leaf_distance_transforms import SECTION, stored_leaf_distance_transforms
+from mvpose.library.library_config import load_library_config
+from mvpose.library.library_file import write_library
+
+TINY = Path(__file__).resolve().parents[2] / "configs" / "library" / "tiny.toml"
+
+
+def _open(path):
+    lib = open_library(path)
+    return lib, lib.pose_grid(), lib.exemplar_tree()
+
+
+def test_stored_leaf_dts_equal_the_on_demand_renders(tiny_library_path):
+    config = load_library_config(TINY)
+    lib, grid, tree = _open(tiny_library_path)
+    renderer = ExemplarRenderer(load_body_model(), config.exemplars)
+    stored = stored_leaf_distance_transforms(lib, tree, renderer)
+    leaf0 = int(tree.level_offsets[-2])
+    assert stored.shape == (tree.n_nodes - leaf0, config.exemplars.height_px, config.exemplars.width_px)
+    assert stored.dtype == np.uint8 and not stored.flags.writeable  # memory-mapped read-only from the file
+    # Every leaf, rendered one at a time here (the build renders them in chunks on threads).
+    cache = LeafDistanceTransforms(renderer, grid, tree, capacity=tree.n_nodes)
+    leaves = np.arange(leaf0, tree.n_nodes)[::-1]
+    dts, slot = cache.stack(leaves)
+    np.testing.assert_array_equal(stored[leaves - leaf0], dts[slot])
+    from_file = LeafDistanceTransforms(renderer, grid, tree, stored=stored)
+    asked = leaves[[5, 0, 5, 17]]
+    f_dts, f_slot = from_file.stack(asked)
+    np.testing.assert_array_equal(f_dts[f_slot], dts[slot][[5, 0, 5, 17]])
+    assert from_file.dt_scale == cache.dt_scale == renderer.dt_scale
+
+
+def test_a_library_built_without_them_renders_on_demand(tmp_path):
+    config = load_library_config(TINY)
+    off = dataclasses.replace(config, build=dataclasses.replace(config.build, store_leaf_dts=False))
+    report = build_library(off, tmp_path / "no-dts.h5")
+    assert "leaf_dts" not in report.seconds
+    lib, _, tree = _open(report.path)
+    assert not lib.has(SECTION)
+    assert stored_leaf_distance_transforms(lib, tree, ExemplarRenderer(load_body_model(), config.exemplars)) is None
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda s: s.update(dts=s["dts"][:-1]), "shape"),
+        (lambda s: s.update(dts=s["dts"].astype(np.float32)), "dtype"),
+        (lambda s: s.update(dt_scale=np.array([0.5])), "dt_scale"),
+        (lambda s: s.pop("dt_scale"), "incomplete"),
+    ],
+)
+def test_a_section_that_does_not_match_the_library_is_refused(tiny_library_path, tmp_path, change, message):
+    lib, _, tree = _open(tiny_library_path)
+    sections = {s: {n: np.array(a) for n, a in lib.arrays(s).items()} for s in lib.sections()}
+    change(sections[SECTION])
+    attrs = dict(lib.attrs)
+    extra = {k: json.loads(attrs[k]) for k in ("grid_meta", "grid_stats", "n_coarse")}
+    bad = write_library(
+        tmp_path / "bad.h5", sections, config=lib.config, body=lib.body, body_fingerprint=attrs["body_fingerprint"],
+        identity_fingerprint=attrs["identity_fingerprint"], extra_attrs=extra,
+    )  # fmt: skip
+    renderer = ExemplarRenderer(load_body_model(), load_library_config(TINY).exemplars)
+    with pytest.raises(LibraryError, match=rf"{message}.*rebuild"):
+        stored_leaf_distance_transforms(open_library(bad), tree, renderer)
