@@ -57,6 +57,13 @@ class CascadeConfig:
     k_pos_sel: int = field(default=30000, metadata=meta(min=1, max=10_000_000))
     u_pos_ver_ex_cm: float = field(default=1.75, metadata=meta(unit="cm", min=0.0, max=100.0))
     k_pos_ver_ex: int = field(default=2000, metadata=meta(min=1, max=1_000_000))
+    #: Exemplar verification (§3.6.1): the proposing camera's ray through the match is sampled at this many
+    #: depths ("sample 3D points at various depths"; the paper gives neither the count nor the range), evenly
+    #: over ± ex_depth_range_m around the point of the ray nearest to the blob's upper-body centre.
+    ex_depth_samples: int = field(default=11, metadata=meta(min=1, max=1000))
+    ex_depth_range_m: float = field(default=0.5, metadata=meta(unit="m", min=0.0, max=10.0))
+    #: Each camera's exemplar is matched within ± this many library pixels of every sample's projection.
+    ex_search_px: int = field(default=2, metadata=meta(unit="px", min=0, max=50))
     u_pos_ver_rdr_cm: float = field(default=0.0, metadata=meta(unit="cm", min=0.0, max=100.0))
     k_pos_ver_rdr: int = field(default=800, metadata=meta(min=1, max=100_000))
     k_pos_ver_rdr_opt: int = field(default=50, metadata=meta(min=0, max=100_000))

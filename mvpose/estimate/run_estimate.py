@@ -579,6 +579,8 @@ def estimate_sequence(
             "library": str(Path(library).resolve()),
             "library_identity": pipeline.library.attrs.get("identity_fingerprint"),
             "library_content_sha256": pipeline.library.attrs.get("content_sha256"),
+            # Pose selection's leaf DTs: memory-mapped from the library, or rendered as the frames meet them.
+            "library_leaf_dts": "stored" if pipeline.leaf_dts.stored is not None else "rendered on demand",
             "config": config.to_dict(),
             "mode": config.mode,
             "mode_description": MODES.get(config.mode, config.mode),

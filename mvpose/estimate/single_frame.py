@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import partial
@@ -120,7 +121,7 @@ class SingleFramePipeline:
         from mvpose.estimate.pose_selection import LeafDistanceTransforms
         from mvpose.library.build import open_library
         from mvpose.library.exemplars import ExemplarRenderer
-        from mvpose.library.leaf_distance_transforms import stored_leaf_distance_transforms
+        from mvpose.library.leaf_distance_transforms import NoStoredLeafDTsWarning, stored_leaf_distance_transforms
         from mvpose.library.library_config import ExemplarConfig
         from mvpose.preprocess.foreground_features import Preprocessor
         from mvpose.render.body_mesh import BodyMesh
@@ -144,10 +145,17 @@ class SingleFramePipeline:
 
             self.selection_pdfs = load_models(library_path).selection
         leaf_renderer = ExemplarRenderer(self.model, self.exemplar_config)
-        self.leaf_dts = LeafDistanceTransforms(
-            leaf_renderer, self.grid, self.tree, n_threads=n_jobs,
-            stored=stored_leaf_distance_transforms(lib, self.tree, leaf_renderer),
-        )  # fmt: skip
+        stored_dts = stored_leaf_distance_transforms(lib, self.tree, leaf_renderer)
+        if stored_dts is None:
+            warnings.warn(
+                f"{library_path} stores no leaf distance transforms (built before they were stored, or with "
+                "[build] store_leaf_dts = false): pose selection renders each leaf when it first meets it, which "
+                "costs up to 0.5 s in the first frames. The results are the same; rebuild the library with "
+                "`mvpose build-library` for the faster start.",
+                NoStoredLeafDTsWarning,
+                stacklevel=2,
+            )
+        self.leaf_dts = LeafDistanceTransforms(leaf_renderer, self.grid, self.tree, n_threads=n_jobs, stored=stored_dts)
         # Eq. 10's surface samples, spaced in library pixels (the optimisation runs at the library scale).
         self.sampler = ContourSampler.from_model(self.model, config.cascade.opt_contour_spacing_px / self.library_scale)
         # Eq. 9's rendering mesh, tessellated once (not per call).
@@ -375,6 +383,9 @@ class SingleFramePipeline:
             approx_root=approx_root,
             config=cas,
             exemplar_size=self.exemplar_size,
+            depth_samples=cas.ex_depth_samples,
+            depth_range_m=cas.ex_depth_range_m,
+            search_px=cas.ex_search_px,
             n_threads=self.n_jobs,
             contours=self.matcher.contours,
         )

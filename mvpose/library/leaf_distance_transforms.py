@@ -29,6 +29,11 @@ from mvpose.errors import LibraryError
 
 SECTION = "leaf_dts"
 
+
+class NoStoredLeafDTsWarning(UserWarning):
+    """The library stores no leaf DTs: pose selection renders them on demand (the same results, slower)."""
+
+
 #: Leaves rendered per job (a job fills its rows of the output in place).
 _CHUNK = 512
 

@@ -66,6 +66,7 @@ def test_results_folder_and_accuracy(setup):
     assert np.median(best) < 12.0, np.round(best, 1)
     run = json.loads((out / "run.json").read_text())
     assert run["frames"]["count"] == 6 and set(run["seconds_per_frame_mean_by_stage"]) >= {"matching", "optimisation"}
+    assert run["library_leaf_dts"] == "stored"  # the tiny preset stores them: nothing rendered per frame
 
 
 def test_resume_keeps_finished_frames(setup, tmp_path):
@@ -240,3 +241,26 @@ def test_pipeline_takes_its_render_mesh_and_contour_samples_from_the_config(setu
         p = SingleFramePipeline(lib, s, dataclasses.replace(config, cascade=cas))
     assert p.render_mesh.triangles.shape == BodyMesh.from_model(p.model, 6, 9).triangles.shape
     assert p.sampler.spacing == pytest.approx(2.0 / p.library_scale)  # px at the library scale -> m
+
+
+def test_pipeline_passes_the_exemplar_verification_settings(setup, monkeypatch):
+    """[cascade] ex_depth_samples, ex_depth_range_m and ex_search_px reach §3.6.1's search."""
+    from mvpose.estimate import exemplar_verification
+    from mvpose.estimate.single_frame import SingleFramePipeline
+    from mvpose.sequence.sequence_folder import open_sequence
+
+    _, lib, seq, config, _ = setup
+    seen = []
+    real = exemplar_verification.verify_by_exemplars
+
+    def spy(*args, **kwargs):
+        seen.append({k: kwargs[k] for k in ("depth_samples", "depth_range_m", "search_px")})
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(exemplar_verification, "verify_by_exemplars", spy)
+    cas = dataclasses.replace(config.cascade, ex_depth_samples=5, ex_depth_range_m=0.25, ex_search_px=1)
+    with open_sequence(seq) as s:
+        p = SingleFramePipeline(lib, s, dataclasses.replace(config, cascade=cas))
+        r = p.process(0, s.read_frame(0))
+    assert seen == [{"depth_samples": 5, "depth_range_m": 0.25, "search_px": 1}]
+    assert r.found

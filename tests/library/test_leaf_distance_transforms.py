@@ -76,3 +76,28 @@ def test_a_section_that_does_not_match_the_library_is_refused(tiny_library_path,
     renderer = ExemplarRenderer(load_body_model(), load_library_config(TINY).exemplars)
     with pytest.raises(LibraryError, match=rf"{message}.*rebuild"):
         stored_leaf_distance_transforms(open_library(bad), tree, renderer)
+
+
+def test_estimate_warns_and_records_when_the_library_stores_none(tmp_path):
+    """A library without them still estimates (rendering leaves on demand), says so, and run.json records it."""
+    from mvpose.estimate.estimate_config import load_estimate_config
+    from mvpose.estimate.run_estimate import UntrainedLibraryWarning, estimate_sequence
+    from mvpose.library.leaf_distance_transforms import NoStoredLeafDTsWarning
+    from mvpose.simulate.sim_config import simulation_config_from_dict
+    from mvpose.simulate.simulator import simulate
+
+    config = load_library_config(TINY)
+    off = dataclasses.replace(config, build=dataclasses.replace(config.build, store_leaf_dts=False))
+    lib = build_library(off, tmp_path / "no-dts.h5").path
+    sim = {
+        "seed": 4,
+        "frame_rate": 20.0,
+        "cameras": {"count": 3, "width": 320, "height": 240},
+        "sequences": [{"name": "s", "actor": 1, "outfit": 0, "duration_s": 0.1, "activities": ["raise_both"]}],
+    }
+    (seq,) = simulate(simulation_config_from_dict(sim, "s.toml"), tmp_path / "sim")
+    est = load_estimate_config(Path(TINY).parents[1] / "estimate" / "fast.toml")
+    with pytest.warns(NoStoredLeafDTsWarning, match="stores no leaf distance transforms.*rebuild"):
+        with pytest.warns(UntrainedLibraryWarning):
+            report = estimate_sequence(seq.path, lib, tmp_path / "out", config=est, frames=(0, 1))
+    assert json.loads((report.out_dir / "run.json").read_text())["library_leaf_dts"] == "rendered on demand"
