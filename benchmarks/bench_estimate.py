@@ -77,7 +77,7 @@ def main() -> None:
                 warm = _warm_frame_rows(r.out_dir / "hypotheses.h5")
                 rows += warm
                 if warm:
-                    _print_mean("  frames 1+ (leaf cache warm)", warm)
+                    _print_mean("  frames 1+ (caches warm)", warm)
             if len(seqs) > 1 and rows:
                 _print_mean(f"all {len(seqs)} sequences, frames 1+ ({len(rows)} frames)", rows)
 
@@ -100,7 +100,10 @@ def _print_mean(label: str, rows: list[tuple[float, dict[str, float]]]) -> None:
 
 
 def _warm_frame_rows(hypotheses: Path) -> list[tuple[float, dict[str, float]]]:
-    """(wall seconds, seconds per stage) of each frame after the first (whose leaf-DT cache starts cold)."""
+    """(wall seconds, seconds per stage) of each frame after the first.
+
+    The first frame fills the caches (and, with a library that stores no leaf DTs, renders its leaves).
+    """
     import json
 
     import h5py
