@@ -80,3 +80,49 @@ def build_library_command(
         f"max {report.max_leaf_distance_px:.2f} px at {config.exemplars.scale_px_per_m:g} px/m"
     )
     click.echo("  time: " + ", ".join(f"{k} {v:.1f} s" for k, v in report.seconds.items()))
+
+
+@click.command("add-leaf-dts")
+@click.option(
+    "--library",
+    "library_path",
+    required=True,
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="The library file to complete (rewritten in place, atomically).",
+)
+@click.option("-j", "--jobs", type=click.IntRange(min=1), default=2, show_default=True, help="Rendering threads.")
+@user_errors
+def add_leaf_dts_command(library_path: Path, jobs: int) -> None:
+    """Store the leaf exemplars' distance transforms in a library built without them.
+
+    Pose selection (§3.5) reads each matched leaf's distance transform. A library
+    built since they are stored ([build] store_leaf_dts, on in every preset) holds
+    them all; an older one makes `mvpose estimate` render each leaf the first time
+    a frame meets it (the same results, up to 0.5 s more in the first frames).
+    This command renders them with the body model and exemplar settings the
+    library records and adds them, without rebuilding the tree: seconds, where a
+    rebuild takes minutes (hours for the paper preset). 9 KB per leaf.
+
+    \b
+    Example:
+      mvpose add-leaf-dts --library out/real/lean.h5
+    """
+    from mvpose.library.leaf_distance_transforms import add_leaf_distance_transforms
+
+    progress = StepProgress()
+    start = time.perf_counter()
+    before = library_path.stat().st_size
+    try:
+        added = add_leaf_distance_transforms(
+            library_path, n_jobs=jobs, progress=lambda done, total: progress("leaf distance transforms", done, total)
+        )
+    finally:
+        progress.close()
+    if not added:
+        click.echo(f"{library_path} already stores its leaf distance transforms; nothing to do")
+        return
+    after = library_path.stat().st_size
+    click.echo(
+        f"{library_path}: leaf distance transforms stored in {time.perf_counter() - start:.1f} s "
+        f"({before / 1e6:.1f} -> {after / 1e6:.1f} MB)"
+    )

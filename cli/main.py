@@ -19,6 +19,11 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
         "build_library_command",
         "Build the 2D pose exemplar library (pose grid, exemplar tree) into one HDF5 file.",
     ),
+    "add-leaf-dts": (
+        "mvpose_cli.library_commands",
+        "add_leaf_dts_command",
+        "Store the leaf exemplars' distance transforms in a library built without them (no rebuild).",
+    ),
     "estimate": (
         "mvpose_cli.estimate_command",
         "estimate_command",

@@ -150,8 +150,8 @@ class SingleFramePipeline:
             warnings.warn(
                 f"{library_path} stores no leaf distance transforms (built before they were stored, or with "
                 "[build] store_leaf_dts = false): pose selection renders each leaf when it first meets it, which "
-                "costs up to 0.5 s in the first frames. The results are the same; rebuild the library with "
-                "`mvpose build-library` for the faster start.",
+                "costs up to 0.5 s in the first frames. The results are the same; `mvpose add-leaf-dts --library "
+                f"{library_path}` adds them in seconds.",
                 NoStoredLeafDTsWarning,
                 stacklevel=2,
             )

@@ -99,3 +99,43 @@ def stored_leaf_distance_transforms(lib, tree, renderer) -> np.ndarray | None:
             + "); rebuild the library with `mvpose build-library`"
         )
     return dts
+
+
+def add_leaf_distance_transforms(
+    library_path, *, n_jobs: int = 1, progress: Callable[[int, int], None] | None = None
+) -> bool:
+    """Store the leaf DTs in a library built without them (rewritten atomically, all else kept).
+
+    For libraries built before the section existed, or with ``[build] store_leaf_dts = false``: seconds of
+    rendering instead of a rebuild (the paper library's tree takes hours).  The DTs are rendered with the
+    body model and exemplar configuration the library records, as a build would.  Returns False, and
+    changes nothing, when the library already stores them (checked against its tree); raises
+    :class:`LibraryError` for a file that is not a library (a model file of ``mvpose train --out``).
+    """
+    from mvpose.body.body_model import body_model_from_dict
+    from mvpose.library.exemplars import ExemplarRenderer
+    from mvpose.library.library_config import ExemplarConfig
+    from mvpose.library.library_file import LibraryFile, extra_attributes, write_library
+
+    lib = LibraryFile.open(library_path)
+    attrs = dict(lib.attrs)
+    if attrs.get("model_file") or not lib.has("tree"):
+        raise LibraryError(
+            f"{lib.path} is a model file of `mvpose train --out`, not a library: pass the library it was trained for"
+        )
+    model = body_model_from_dict(lib.body, f"{lib.path} (its body model)")
+    if model.fingerprint() != attrs.get("body_fingerprint"):
+        raise LibraryError(f"{lib.path}: its recorded body model does not match its fingerprint; rebuild it")
+    renderer = ExemplarRenderer(model, ExemplarConfig(**lib.config["exemplars"]))
+    tree = lib.exemplar_tree()
+    if stored_leaf_distance_transforms(lib, tree, renderer) is not None:
+        return False
+    sections = {s: {n: np.array(a) for n, a in lib.arrays(s).items()} for s in lib.sections()}
+    sections[SECTION] = render_leaf_distance_transforms(
+        renderer, lib.pose_grid(), tree, n_jobs=n_jobs, progress=progress
+    )
+    write_library(
+        lib.path, sections, config=lib.config, body=lib.body, body_fingerprint=attrs["body_fingerprint"],
+        identity_fingerprint=attrs["identity_fingerprint"], extra_attrs=extra_attributes(attrs),
+    )  # fmt: skip
+    return True

@@ -34,6 +34,26 @@ FORMAT = "mvpose-library"
 FORMAT_VERSION = 1
 
 
+#: Attributes that :func:`write_library` writes itself; the others are a library's extra attributes.
+CORE_ATTRS = frozenset(
+    {"format", "format_version", "mvpose_version", "created", "config", "body", "body_fingerprint",
+     "identity_fingerprint", "content_sha256", "sections"}
+)  # fmt: skip
+
+
+def extra_attributes(attrs: dict) -> dict:
+    """A library's attributes beyond :data:`CORE_ATTRS`, decoded (JSON strings to values): to rewrite it."""
+    out = {}
+    for k, v in attrs.items():
+        if k in CORE_ATTRS:
+            continue
+        try:
+            out[k] = json.loads(v) if isinstance(v, str) else v
+        except ValueError:
+            out[k] = v
+    return out
+
+
 def fingerprint(obj: Any) -> str:
     """SHA-256 of a JSON-able object (sorted keys): the identity of a configuration."""
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()

@@ -55,10 +55,6 @@ MODELS_SECTION = "models"
 MODEL_PARTS = ("matching", "selection", "transition")
 #: A frame's subject blob must lie within this ground distance (m) of the true root.
 SUBJECT_GATE_M = 0.5
-_CORE_ATTRS = frozenset(
-    {"format", "format_version", "mvpose_version", "created", "config", "body", "body_fingerprint",
-     "identity_fingerprint", "content_sha256", "sections"}
-)  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)
@@ -255,18 +251,6 @@ def _split_parts(arrays: dict, where: str) -> dict[str, dict[str, np.ndarray]]:
     return parts
 
 
-def _extra_attrs(attrs: dict) -> dict:
-    out = {}
-    for k, v in attrs.items():
-        if k in _CORE_ATTRS:
-            continue
-        try:
-            out[k] = json.loads(v) if isinstance(v, str) else v
-        except ValueError:
-            out[k] = v
-    return out
-
-
 def _library_tree_signature(lib) -> dict:
     return {
         "identity_fingerprint": lib.attrs.get("identity_fingerprint"),
@@ -278,11 +262,11 @@ def _library_tree_signature(lib) -> dict:
 def write_models(library_path: str | Path, models: TrainedModels, out: str | Path | None = None) -> Path:
     """Write ``models`` into the library file (atomic rewrite, all else kept) or into the model file ``out``."""
     from mvpose.library.build import open_library
-    from mvpose.library.library_file import write_library
+    from mvpose.library.library_file import extra_attributes, write_library
 
     lib = open_library(library_path)
     attrs = dict(lib.attrs)
-    extra = _extra_attrs(attrs)
+    extra = extra_attributes(attrs)
     extra["models_provenance"] = models.provenance
     section = models_to_arrays(models)
     if out is None:

@@ -6,13 +6,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
+from mvpose_cli.main import cli
 
 from mvpose.body.body_model import load_body_model
 from mvpose.errors import LibraryError
 from mvpose.estimate.pose_selection import LeafDistanceTransforms
 from mvpose.library.build import build_library, open_library
 from mvpose.library.exemplars import ExemplarRenderer
-from mvpose.library.leaf_distance_transforms import SECTION, stored_leaf_distance_transforms
+from mvpose.library.leaf_distance_transforms import (
+    SECTION,
+    add_leaf_distance_transforms,
+    stored_leaf_distance_transforms,
+)
 from mvpose.library.library_config import load_library_config
 from mvpose.library.library_file import write_library
 
@@ -44,14 +50,46 @@ def test_stored_leaf_dts_equal_the_on_demand_renders(tiny_library_path):
     assert from_file.dt_scale == cache.dt_scale == renderer.dt_scale
 
 
-def test_a_library_built_without_them_renders_on_demand(tmp_path):
+def test_a_library_built_without_them_renders_on_demand_and_can_be_completed(tmp_path, tiny_library_path):
     config = load_library_config(TINY)
     off = dataclasses.replace(config, build=dataclasses.replace(config.build, store_leaf_dts=False))
     report = build_library(off, tmp_path / "no-dts.h5")
     assert "leaf_dts" not in report.seconds
     lib, _, tree = _open(report.path)
     assert not lib.has(SECTION)
-    assert stored_leaf_distance_transforms(lib, tree, ExemplarRenderer(load_body_model(), config.exemplars)) is None
+    renderer = ExemplarRenderer(load_body_model(), config.exemplars)
+    assert stored_leaf_distance_transforms(lib, tree, renderer) is None
+    before = {(s, n): np.array(a) for s in lib.sections() for n, a in lib.arrays(s).items()}
+    attrs = dict(lib.attrs)
+    # `mvpose add-leaf-dts`: the same section a build with the option on writes, everything else kept.
+    result = CliRunner().invoke(cli, ["add-leaf-dts", "--library", str(report.path), "-j", "2"])
+    assert result.exit_code == 0, result.output
+    assert "leaf distance transforms stored" in result.output
+    done = open_library(report.path, verify=True)  # the content hash covers the new section
+    built = open_library(tiny_library_path)
+    np.testing.assert_array_equal(
+        stored_leaf_distance_transforms(done, tree, renderer), stored_leaf_distance_transforms(built, tree, renderer)
+    )
+    for (sec, name), a in before.items():
+        np.testing.assert_array_equal(done.array(sec, name), a)
+    for key in ("identity_fingerprint", "body_fingerprint", "grid_meta", "grid_stats", "n_coarse", "config"):
+        assert done.attrs[key] == attrs[key]
+    again = CliRunner().invoke(cli, ["add-leaf-dts", "--library", str(report.path)])
+    assert again.exit_code == 0 and "already stores" in again.output
+
+
+def test_add_leaf_dts_refuses_a_model_file(tmp_path, tiny_library_path):
+    lib = open_library(tiny_library_path)
+    attrs = dict(lib.attrs)
+    models = write_library(
+        tmp_path / "models.h5", {"models": {"x": np.zeros(3)}}, config=lib.config, body=lib.body,
+        body_fingerprint=attrs["body_fingerprint"], identity_fingerprint=attrs["identity_fingerprint"],
+        extra_attrs={"model_file": True},
+    )  # fmt: skip
+    with pytest.raises(LibraryError, match="model file"):
+        add_leaf_distance_transforms(models)
+    result = CliRunner().invoke(cli, ["add-leaf-dts", "--library", str(models)])
+    assert result.exit_code != 0 and "model file" in result.output and "Traceback" not in result.output
 
 
 @pytest.mark.parametrize(
@@ -97,7 +135,7 @@ def test_estimate_warns_and_records_when_the_library_stores_none(tmp_path):
     }
     (seq,) = simulate(simulation_config_from_dict(sim, "s.toml"), tmp_path / "sim")
     est = load_estimate_config(Path(TINY).parents[1] / "estimate" / "fast.toml")
-    with pytest.warns(NoStoredLeafDTsWarning, match="stores no leaf distance transforms.*rebuild"):
+    with pytest.warns(NoStoredLeafDTsWarning, match="stores no leaf distance transforms.*add-leaf-dts"):
         with pytest.warns(UntrainedLibraryWarning):
             report = estimate_sequence(seq.path, lib, tmp_path / "out", config=est, frames=(0, 1))
     assert json.loads((report.out_dir / "run.json").read_text())["library_leaf_dts"] == "rendered on demand"
