@@ -174,8 +174,8 @@ class SingleFramePipeline:
             frame_rate=sequence.frame_rate,
             criteria=criteria,
             voxel_size=config.preprocess.voxel_size_m,
+            n_threads=self.n_jobs,
         )
-        self.preprocessor.background.n_threads = self.n_jobs
         m = self.model
         # Root below the blob's top: head top above the torso centre in the generic body.
         self.head_top_above_root = float(m.joint_offsets[1, 2] + m.part_centres[2, 2] + m.sq_params[2, 2])

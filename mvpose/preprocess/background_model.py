@@ -209,6 +209,20 @@ class BackgroundModel:
         return mask
 
 
+def _build_models(jobs, config: SegmentationConfig, n_threads: int) -> list[BackgroundModel]:
+    """One :class:`BackgroundModel` per (camera, plate, unseen) job, on up to ``n_threads`` threads.
+
+    Each model has its own mixture and its own random generator (seeded by the configuration), so building
+    them side by side gives the same models; feeding a plate to MOG2 and drawing its noise release the GIL.
+    """
+    if int(n_threads) <= 1 or len(jobs) <= 1:
+        return [BackgroundModel(c, p, config, u) for c, p, u in jobs]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=min(int(n_threads), len(jobs))) as pool:
+        return list(pool.map(lambda job: BackgroundModel(job[0], job[1], config, job[2]), jobs))
+
+
 class SequenceBackground:
     """One :class:`BackgroundModel` per camera of a sequence; use :meth:`from_sequence`.
 
@@ -230,15 +244,22 @@ class SequenceBackground:
 
     @classmethod
     def from_plates(
-        cls, cameras: list[PinholeCamera], plates: list[np.ndarray], config: SegmentationConfig | None = None
+        cls,
+        cameras: list[PinholeCamera],
+        plates: list[np.ndarray],
+        config: SegmentationConfig | None = None,
+        n_threads: int = 1,
     ) -> SequenceBackground:
-        """Models from full-resolution cameras and their full-resolution plates."""
+        """Models from full-resolution cameras and their full-resolution plates.
+
+        ``n_threads``: cameras' models built side by side (each is independent: the same models).
+        """
         cfg = config or SegmentationConfig()
         start = time.perf_counter()
         factors = [processing_factor(c.size, cfg.max_side) for c in cameras]
         small = [processing_camera(c, f) for c, f in zip(cameras, factors, strict=True)]
-        models = [BackgroundModel(c, reduce_image(p, c), cfg) for c, p in zip(small, plates, strict=True)]
-        return cls(models, factors, "plates", time.perf_counter() - start)
+        jobs = [(c, reduce_image(p, c), None) for c, p in zip(small, plates, strict=True)]
+        return cls(_build_models(jobs, cfg, n_threads), factors, "plates", time.perf_counter() - start)
 
     @classmethod
     def from_sequence(
@@ -248,6 +269,7 @@ class SequenceBackground:
         use_plates: bool | None = None,
         n_samples: int = 40,
         grid=None,
+        n_threads: int = 1,
     ) -> SequenceBackground:
         """Background models for an opened :class:`~mvpose.sequence.Sequence`.
 
@@ -256,7 +278,8 @@ class SequenceBackground:
         frames, see :mod:`mvpose.preprocess.clip_background`); ``True``
         requires plates; ``False`` ignores them.  ``grid`` (a
         :class:`~mvpose.preprocess.volume_carving.VoxelGrid`) is used by the
-        two-pass model; default from the cameras.
+        two-pass model; default from the cameras.  ``n_threads``: cameras' models built side by side (the
+        same models).
         """
         cfg = config or SegmentationConfig()
         plates = [seq.background_plates[name] for name in seq.camera_names]
@@ -268,14 +291,14 @@ class SequenceBackground:
                 f"background/<camera>.png or let the plates be learned from the clip (use_plates=None)"
             )
         if have and use_plates is not False:
-            return cls.from_plates(seq.cameras, plates, cfg)
+            return cls.from_plates(seq.cameras, plates, cfg, n_threads=n_threads)
         from mvpose.preprocess.clip_background import learn_plates
 
         start = time.perf_counter()
         factors = [processing_factor(c.size, cfg.max_side) for c in seq.cameras]
         small = [processing_camera(c, f) for c, f in zip(seq.cameras, factors, strict=True)]
-        plates, unseen = learn_plates(seq, small, cfg, n_samples=n_samples, grid=grid)
-        models = [BackgroundModel(c, p, cfg, u) for c, p, u in zip(small, plates, unseen, strict=True)]
+        plates, unseen = learn_plates(seq, small, cfg, n_samples=n_samples, grid=grid, n_threads=n_threads)
+        models = _build_models(list(zip(small, plates, unseen, strict=True)), cfg, n_threads)
         return cls(models, factors, "two-pass", time.perf_counter() - start)
 
     def foreground(

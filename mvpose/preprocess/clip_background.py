@@ -132,6 +132,7 @@ def learn_plates(
     person_top_m: float = 1.9,
     max_person_mass_m3: float = 4.0,
     min_drift_m: float = 0.2,
+    n_threads: int = 1,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Background plates learned from ``seq``'s frames, and the pixels no sample revealed.
 
@@ -146,7 +147,8 @@ def learn_plates(
     vertical cylinder (``person_radius_m``, floor to ``person_top_m``) around every moving 3D component
     (even an arm alone: the still torso beside it is then excluded too); a sample whose moving volume
     exceeds ``max_person_mass_m3`` (a scene-wide change) is left out entirely; components smaller than a
-    quarter of a sample's largest (flicker, a bystander's small movement) get no cylinder.
+    quarter of a sample's largest (flicker, a bystander's small movement) get no cylinder.  ``n_threads``:
+    the cameras' medians and plates computed side by side (the same plates).
     """
     import cv2
 
@@ -159,16 +161,18 @@ def learn_plates(
     for s, index in enumerate(indices):
         for c, image in enumerate(seq.read_frame(index)):
             samples[c][s] = reduce_image(image, cameras[c])
+
     # Pass 1: brightness-normalised samples, their median, then the median of the stable samples.
-    stable, plates1 = [], []
-    for c in range(len(cameras)):
-        samples[c] = normalise_gains(samples[c], np.median(samples[c], axis=0).astype(np.uint8))
-        med = np.median(samples[c], axis=0).astype(np.uint8)
-        dev = np.abs(samples[c].astype(np.int16) - med[None]).max(axis=-1)
-        ok = dev < motion_threshold
-        plate, _ = masked_median(samples[c], ok)
-        stable.append(ok)
-        plates1.append(plate)
+    def pass_1(c: int):
+        normalised = normalise_gains(samples[c], np.median(samples[c], axis=0).astype(np.uint8))
+        med = np.median(normalised, axis=0).astype(np.uint8)
+        ok = np.abs(normalised.astype(np.int16) - med[None]).max(axis=-1) < motion_threshold
+        return normalised, ok, masked_median(normalised, ok)[0]
+
+    first = _per_camera(pass_1, len(cameras), n_threads)
+    samples = [f[0] for f in first]
+    stable = [f[1] for f in first]
+    plates1 = [f[2] for f in first]
     # Pass 2, twice: exclude a person-sized cylinder around every moving 3D component of every sample.
     # The first round sees only what moved (often the arms alone, off the body's axis); the second
     # round's foreground is against the first round's plates, which hold less of the subject, so its
@@ -193,10 +197,11 @@ def learn_plates(
             None if whole_bodies else person_top_m,
             max_person_mass_m3,
         )
-        parts = [
-            _plate(samples[c], clear[c] & stable[c], plates1[c], min_clear, motion_threshold, k)
-            for c in range(len(cameras))
-        ]
+        parts = _per_camera(
+            lambda c, clear=clear: _plate(samples[c], clear[c] & stable[c], plates1[c], min_clear, motion_threshold, k),
+            len(cameras),
+            n_threads,
+        )
         plates = _fill_still_subject([p[:3] for p in parts], cameras, grid)
         if not whole_bodies:
             drift = subject_drift_m(track)
@@ -211,6 +216,20 @@ def learn_plates(
     if drift < min_drift_m:
         return plates, [np.zeros(p[3].shape, bool) for p in parts]
     return plates, [p[3] for p in parts]
+
+
+def _per_camera(fn, n_cameras: int, n_threads: int) -> list:
+    """``[fn(c) for c in range(n_cameras)]``, on up to ``n_threads`` threads.
+
+    The cameras are independent (the same results), and numpy's medians, OpenCV and the median kernel
+    release the GIL.
+    """
+    if int(n_threads) <= 1 or n_cameras <= 1:
+        return [fn(c) for c in range(n_cameras)]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=min(int(n_threads), n_cameras)) as pool:
+        return list(pool.map(fn, range(n_cameras)))
 
 
 def _clear_of_people(foreground, cameras, carver, grid, criteria, close, radius_m, top_m, max_mass_m3):

@@ -202,14 +202,22 @@ class Preprocessor:
 
     @classmethod
     def from_sequence(
-        cls, seq, library_scale: float, use_plates: bool | None = None, segmentation=None, **kwargs
+        cls,
+        seq,
+        library_scale: float,
+        use_plates: bool | None = None,
+        segmentation=None,
+        n_threads: int = 1,
+        **kwargs,
     ) -> Preprocessor:
         """A pre-processor for an opened sequence (plates when it has them, else the two-pass model).
 
         ``segmentation``: a :class:`~mvpose.preprocess.background_model.SegmentationConfig` (default settings
-        when None).
+        when None); ``n_threads``: the cameras' background models built side by side, and segmented so per
+        frame (the same results).
         """
-        background = SequenceBackground.from_sequence(seq, segmentation, use_plates=use_plates)
+        background = SequenceBackground.from_sequence(seq, segmentation, use_plates=use_plates, n_threads=n_threads)
+        background.n_threads = int(n_threads)
         kwargs.setdefault("frame_rate", seq.frame_rate)
         return cls(background, seq.cameras, library_scale, **kwargs)
 

@@ -174,13 +174,22 @@ def test_a_subject_who_never_leaves_their_spot_is_segmented_without_a_plate(gest
     assert np.all(np.median(ious, axis=0) > 0.5), np.round(ious, 2)
 
 
-def test_threads_over_cameras_give_the_same_masks(sim_sequence):
+@pytest.mark.parametrize("use_plates", [None, False])
+def test_threads_over_cameras_give_the_same_masks(sim_sequence, use_plates):
+    """Models built (plates, or the two-pass plates learned from the clip) and applied on threads."""
     from mvpose.preprocess.background_model import SequenceBackground
 
     seq = open_sequence(sim_sequence)
     frames = [images for _, images in seq.iter_frames()][:3]
-    backgrounds = [SequenceBackground.from_sequence(seq) for _ in range(2)]
+    backgrounds = [SequenceBackground.from_sequence(seq, use_plates=use_plates, n_threads=n) for n in (1, 2)]
     seq.close()
+    assert backgrounds[0].mode == ("plates" if use_plates is None else "two-pass")
+    for a, b in zip(*(bg.models for bg in backgrounds), strict=True):
+        np.testing.assert_array_equal(a.plate, b.plate)
+        np.testing.assert_array_equal(a._mog.getBackgroundImage(), b._mog.getBackgroundImage())
+        assert (a.unseen is None) == (b.unseen is None)
+        if a.unseen is not None:
+            np.testing.assert_array_equal(a.unseen, b.unseen)
     backgrounds[1].n_threads = 2
     for images in frames:
         one, two = (bg.foreground(images) for bg in backgrounds)
