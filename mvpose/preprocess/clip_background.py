@@ -157,14 +157,14 @@ def learn_plates(
     from mvpose.preprocess.volume_carving import VolumeCarver, VoxelGrid
 
     indices = _sample_indices(range(seq.n_frames), n_samples)  # the whole clip, not just the selected frames
-    samples = [np.empty((len(indices), c.height, c.width, 3), np.uint8) for c in cameras]
-    for s, index in enumerate(indices):
-        for c, image in enumerate(seq.read_frame(index)):
-            samples[c][s] = reduce_image(image, cameras[c])
 
-    # Pass 1: brightness-normalised samples, their median, then the median of the stable samples.
+    # Pass 1, per camera (each on its own frame source): the sampled frames, brightness-normalised, their
+    # median, then the median of the stable samples.
     def pass_1(c: int):
-        normalised = normalise_gains(samples[c], np.median(samples[c], axis=0).astype(np.uint8))
+        stack = np.empty((len(indices), cameras[c].height, cameras[c].width, 3), np.uint8)
+        for s, index in enumerate(indices):
+            stack[s] = reduce_image(seq.read_camera(c, index), cameras[c])
+        normalised = normalise_gains(stack, np.median(stack, axis=0).astype(np.uint8))
         med = np.median(normalised, axis=0).astype(np.uint8)
         ok = np.abs(normalised.astype(np.int16) - med[None]).max(axis=-1) < motion_threshold
         return normalised, ok, masked_median(normalised, ok)[0]

@@ -198,6 +198,17 @@ class Sequence:
         index = self._check(index)
         return [source.read(index) for source in self.sources]
 
+    def read_camera(self, camera: int, index: int) -> np.ndarray:
+        """Camera ``camera``'s (0-based, in ``camera_names`` order) BGR ``uint8`` image of frame ``index``.
+
+        Each camera has its own frame source, so different cameras may be read on different threads (one
+        thread per camera at a time).
+        """
+        index = self._check(index)
+        if isinstance(camera, bool) or not isinstance(camera, (int, np.integer)) or not 0 <= camera < len(self.sources):
+            raise SequenceError(f"{self.path}: camera index must be 0 … {len(self.sources) - 1}, got {camera!r}")
+        return self.sources[int(camera)].read(index)
+
     def iter_frames(self, start: int | None = None, stop: int | None = None) -> Iterator[tuple[int, list[np.ndarray]]]:
         """Yield ``(frame_index, [image per camera])`` in order, one frame set at a time.
 

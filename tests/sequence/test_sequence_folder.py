@@ -35,6 +35,22 @@ def test_random_access_read_frame(video_sequence_dir):
         assert seq.frame_time(5) == pytest.approx(0.2)
 
 
+def test_read_camera_reads_one_camera_and_checks_its_arguments(video_sequence_dir):
+    from concurrent.futures import ThreadPoolExecutor
+
+    with open_sequence(video_sequence_dir) as seq:
+        for camera, index in ((2, 9), (0, 3), (2, 1), (1, 11)):
+            assert decode_frame(seq.read_camera(camera, index)) == (index, camera)
+        # One thread per camera, each seeking its own source.
+        with ThreadPoolExecutor(3) as pool:
+            got = list(pool.map(lambda c: [decode_frame(seq.read_camera(c, i)) for i in (10, 4, 7)], range(3)))
+        assert got == [[(i, c) for i in (10, 4, 7)] for c in range(3)]
+        with pytest.raises(SequenceError, match=r"camera index must be 0 … 2, got 3"):
+            seq.read_camera(3, 0)
+        with pytest.raises(SequenceError, match="outside"):
+            seq.read_camera(0, 12)
+
+
 def test_background_plates_lazy(video_sequence_dir):
     with open_sequence(video_sequence_dir) as seq:
         plates = seq.background_plates
