@@ -95,7 +95,8 @@ class LeafDistanceTransforms:
         self._free: list[int] = []
         self._slab = np.zeros((0, 1, 1), np.float32)
         self._used = 0
-        self.dt_scale = 1.0
+        # Stored DTs are in the renderer's units from the start; rendered ones set it with the first leaf.
+        self.dt_scale = float(renderer.dt_scale) if stored is not None else 1.0
 
     def stack(self, leaves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(DTs (U', h, w), slot (K,)) for the leaf nodes ``leaves`` (K,): ``DTs[slot[k]]`` is leaf k's DT.
@@ -105,7 +106,6 @@ class LeafDistanceTransforms:
         """
         leaves = np.asarray(leaves, dtype=np.int64)
         if self.stored is not None:
-            self.dt_scale = float(self.renderer.dt_scale)
             return self.stored, leaves - self._leaf0
         uniq, inv = np.unique(leaves, return_inverse=True)
         slot_of = self._slot_of

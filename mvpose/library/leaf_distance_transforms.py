@@ -115,7 +115,7 @@ def add_leaf_distance_transforms(
     from mvpose.body.body_model import body_model_from_dict
     from mvpose.library.exemplars import ExemplarRenderer
     from mvpose.library.library_config import ExemplarConfig
-    from mvpose.library.library_file import LibraryFile, extra_attributes, write_library
+    from mvpose.library.library_file import LibraryFile, rewrite_library
 
     lib = LibraryFile.open(library_path)
     attrs = dict(lib.attrs)
@@ -130,12 +130,6 @@ def add_leaf_distance_transforms(
     tree = lib.exemplar_tree()
     if stored_leaf_distance_transforms(lib, tree, renderer) is not None:
         return False
-    sections = {s: {n: np.array(a) for n, a in lib.arrays(s).items()} for s in lib.sections()}
-    sections[SECTION] = render_leaf_distance_transforms(
-        renderer, lib.pose_grid(), tree, n_jobs=n_jobs, progress=progress
-    )
-    write_library(
-        lib.path, sections, config=lib.config, body=lib.body, body_fingerprint=attrs["body_fingerprint"],
-        identity_fingerprint=attrs["identity_fingerprint"], extra_attrs=extra_attributes(attrs),
-    )  # fmt: skip
+    section = render_leaf_distance_transforms(renderer, lib.pose_grid(), tree, n_jobs=n_jobs, progress=progress)
+    rewrite_library(lib, {SECTION: section})
     return True

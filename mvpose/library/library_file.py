@@ -111,6 +111,23 @@ def write_library(
     return path
 
 
+def rewrite_library(lib: LibraryFile, sections: dict[str, dict[str, np.ndarray]], extra_attrs=None) -> Path:
+    """Rewrite ``lib``'s file atomically with ``sections`` added or replacing its own; all else is kept.
+
+    Every other section is copied into memory first (the file is replaced underneath its memory maps), and
+    the attributes beyond :data:`CORE_ATTRS` are kept, updated by ``extra_attrs``.
+    """
+    attrs = dict(lib.attrs)
+    out = {s: {n: np.array(a) for n, a in lib.arrays(s).items()} for s in lib.sections() if s not in sections}
+    out.update(sections)
+    extra = extra_attributes(attrs)
+    extra.update(extra_attrs or {})
+    return write_library(
+        lib.path, out, config=lib.config, body=lib.body, body_fingerprint=attrs["body_fingerprint"],
+        identity_fingerprint=attrs["identity_fingerprint"], extra_attrs=extra,
+    )  # fmt: skip
+
+
 class LibraryFile:
     """An opened library: provenance attributes and memory-mapped arrays.
 

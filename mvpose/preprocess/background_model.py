@@ -209,18 +209,27 @@ class BackgroundModel:
         return mask
 
 
+def map_cameras(fn, n_cameras: int, n_threads: int) -> list:
+    """``[fn(c) for c in range(n_cameras)]``, on up to ``n_threads`` threads.
+
+    For per-camera work that is independent (the same results on any number of threads) and spends its
+    time where the GIL is released (OpenCV, numpy's medians, numba kernels).
+    """
+    if int(n_threads) <= 1 or n_cameras <= 1:
+        return [fn(c) for c in range(n_cameras)]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=min(int(n_threads), n_cameras)) as pool:
+        return list(pool.map(fn, range(n_cameras)))
+
+
 def _build_models(jobs, config: SegmentationConfig, n_threads: int) -> list[BackgroundModel]:
     """One :class:`BackgroundModel` per (camera, plate, unseen) job, on up to ``n_threads`` threads.
 
     Each model has its own mixture and its own random generator (seeded by the configuration), so building
     them side by side gives the same models; feeding a plate to MOG2 and drawing its noise release the GIL.
     """
-    if int(n_threads) <= 1 or len(jobs) <= 1:
-        return [BackgroundModel(c, p, config, u) for c, p, u in jobs]
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(max_workers=min(int(n_threads), len(jobs))) as pool:
-        return list(pool.map(lambda job: BackgroundModel(job[0], job[1], config, job[2]), jobs))
+    return map_cameras(lambda c: BackgroundModel(jobs[c][0], jobs[c][1], config, jobs[c][2]), len(jobs), n_threads)
 
 
 class SequenceBackground:

@@ -152,7 +152,7 @@ def learn_plates(
     """
     import cv2
 
-    from mvpose.preprocess.background_model import reduce_image
+    from mvpose.preprocess.background_model import map_cameras, reduce_image
     from mvpose.preprocess.blobs import BlobCriteria
     from mvpose.preprocess.volume_carving import VolumeCarver, VoxelGrid
 
@@ -169,7 +169,7 @@ def learn_plates(
         ok = np.abs(normalised.astype(np.int16) - med[None]).max(axis=-1) < motion_threshold
         return normalised, ok, masked_median(normalised, ok)[0]
 
-    first = _per_camera(pass_1, len(cameras), n_threads)
+    first = map_cameras(pass_1, len(cameras), n_threads)
     samples = [f[0] for f in first]
     stable = [f[1] for f in first]
     plates1 = [f[2] for f in first]
@@ -197,7 +197,7 @@ def learn_plates(
             None if whole_bodies else person_top_m,
             max_person_mass_m3,
         )
-        parts = _per_camera(
+        parts = map_cameras(
             lambda c, clear=clear: _plate(samples[c], clear[c] & stable[c], plates1[c], min_clear, motion_threshold, k),
             len(cameras),
             n_threads,
@@ -216,20 +216,6 @@ def learn_plates(
     if drift < min_drift_m:
         return plates, [np.zeros(p[3].shape, bool) for p in parts]
     return plates, [p[3] for p in parts]
-
-
-def _per_camera(fn, n_cameras: int, n_threads: int) -> list:
-    """``[fn(c) for c in range(n_cameras)]``, on up to ``n_threads`` threads.
-
-    The cameras are independent (the same results), and numpy's medians, OpenCV and the median kernel
-    release the GIL.
-    """
-    if int(n_threads) <= 1 or n_cameras <= 1:
-        return [fn(c) for c in range(n_cameras)]
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(max_workers=min(int(n_threads), n_cameras)) as pool:
-        return list(pool.map(fn, range(n_cameras)))
 
 
 def _clear_of_people(foreground, cameras, carver, grid, criteria, close, radius_m, top_m, max_mass_m3):

@@ -262,27 +262,19 @@ def _library_tree_signature(lib) -> dict:
 def write_models(library_path: str | Path, models: TrainedModels, out: str | Path | None = None) -> Path:
     """Write ``models`` into the library file (atomic rewrite, all else kept) or into the model file ``out``."""
     from mvpose.library.build import open_library
-    from mvpose.library.library_file import extra_attributes, write_library
+    from mvpose.library.library_file import rewrite_library, write_library
 
     lib = open_library(library_path)
-    attrs = dict(lib.attrs)
-    extra = extra_attributes(attrs)
-    extra["models_provenance"] = models.provenance
     section = models_to_arrays(models)
     if out is None:
-        sections = {
-            s: {n: np.array(a) for n, a in lib.arrays(s).items()} for s in lib.sections() if s != MODELS_SECTION
-        }
-        sections[MODELS_SECTION] = section
-        target = Path(library_path)
-    else:
-        sections = {MODELS_SECTION: section}
-        extra = {"models_provenance": models.provenance, "model_file": True,
-                 "library": {"path": str(Path(library_path).resolve()), **_library_tree_signature(lib)}}  # fmt: skip
-        target = Path(out)
+        return rewrite_library(lib, {MODELS_SECTION: section}, {"models_provenance": models.provenance})
+    attrs = dict(lib.attrs)
+    extra = {"models_provenance": models.provenance, "model_file": True,
+             "library": {"path": str(Path(library_path).resolve()), **_library_tree_signature(lib)}}  # fmt: skip
     return write_library(
-        target, sections, config=lib.config, body=lib.body, body_fingerprint=attrs["body_fingerprint"],
-        identity_fingerprint=attrs["identity_fingerprint"], extra_attrs=extra,
+        Path(out), {MODELS_SECTION: section}, config=lib.config, body=lib.body,
+        body_fingerprint=attrs["body_fingerprint"], identity_fingerprint=attrs["identity_fingerprint"],
+        extra_attrs=extra,
     )  # fmt: skip
 
 
