@@ -1,6 +1,7 @@
 """Numba kernels for camera projection (pinhole with distortion, orthographic).
 
-The single-point kernels (:func:`project_point`, :func:`project_point_jacobian`,
+The single-point kernels (:func:`project_point`, :func:`project_point_jacobian` and its
+:func:`project_point_jacobian_scalars`,
 :func:`distort_normalized`, :func:`undistort_normalized`) take plain arrays and
 scalars so that other ``njit`` kernels (the renderer, the triangulation) can
 call them inside their own loops.
@@ -87,27 +88,24 @@ def project_point(X, R, t, fx, fy, cx, cy, dist):
     return fx * xd + cx, fy * yd + cy
 
 
-@njit(cache=True, nogil=True)
-def project_point_jacobian(X, R, t, fx, fy, cx, cy, dist, J_out):
-    """Project ONE world point and fill ``J_out`` (2,3) with d(u, v)/dX_world.
+@njit(cache=True, nogil=True, inline="always")
+def project_point_jacobian_scalars(x0, x1, x2, R, t, fx, fy, cx, cy, dist):
+    """Project ONE world point (x0, x1, x2) and return (u, v, j00, j01, j02, j10, j11, j12), J = d(u, v)/dX_world.
 
-    Analytic chain rule: d(u,v)/dX = diag(fx, fy) . d(xd,yd)/d(x,y) .
-    d(x,y)/dXc . R  (J_P of eq. 12).  Returns (u, v); with depth 0 returns
-    NaN and fills J_out with NaN.
+    The arithmetic of :func:`project_point_jacobian` without the (2, 3) output array, so that a caller's loop
+    keeps everything in registers (the local optimisation's chamfer calls it for every rim vertex and
+    iteration).  With depth 0 every value is NaN.
     """
     k1 = dist[0]
     k2 = dist[1]
     p1 = dist[2]
     p2 = dist[3]
     k3 = dist[4]
-    xc = R[0, 0] * X[0] + R[0, 1] * X[1] + R[0, 2] * X[2] + t[0]
-    yc = R[1, 0] * X[0] + R[1, 1] * X[1] + R[1, 2] * X[2] + t[1]
-    zc = R[2, 0] * X[0] + R[2, 1] * X[1] + R[2, 2] * X[2] + t[2]
+    xc = R[0, 0] * x0 + R[0, 1] * x1 + R[0, 2] * x2 + t[0]
+    yc = R[1, 0] * x0 + R[1, 1] * x1 + R[1, 2] * x2 + t[1]
+    zc = R[2, 0] * x0 + R[2, 1] * x1 + R[2, 2] * x2 + t[2]
     if zc == 0.0:
-        for i in range(2):
-            for j in range(3):
-                J_out[i, j] = np.nan
-        return np.nan, np.nan
+        return np.nan, np.nan, np.nan, np.nan, np.nan, np.nan, np.nan, np.nan
     inv_z = 1.0 / zc
     x = xc * inv_z
     y = yc * inv_z
@@ -133,10 +131,36 @@ def project_point_jacobian(X, R, t, fx, fy, cx, cy, dist, J_out):
     c10 = b10 * inv_z
     c11 = b11 * inv_z
     c12 = -(b10 * x + b11 * y) * inv_z
-    for j in range(3):
-        J_out[0, j] = c00 * R[0, j] + c01 * R[1, j] + c02 * R[2, j]
-        J_out[1, j] = c10 * R[0, j] + c11 * R[1, j] + c12 * R[2, j]
-    return fx * xd + cx, fy * yd + cy
+    return (
+        fx * xd + cx,
+        fy * yd + cy,
+        c00 * R[0, 0] + c01 * R[1, 0] + c02 * R[2, 0],
+        c00 * R[0, 1] + c01 * R[1, 1] + c02 * R[2, 1],
+        c00 * R[0, 2] + c01 * R[1, 2] + c02 * R[2, 2],
+        c10 * R[0, 0] + c11 * R[1, 0] + c12 * R[2, 0],
+        c10 * R[0, 1] + c11 * R[1, 1] + c12 * R[2, 1],
+        c10 * R[0, 2] + c11 * R[1, 2] + c12 * R[2, 2],
+    )
+
+
+@njit(cache=True, nogil=True)
+def project_point_jacobian(X, R, t, fx, fy, cx, cy, dist, J_out):
+    """Project ONE world point and fill ``J_out`` (2,3) with d(u, v)/dX_world.
+
+    Analytic chain rule: d(u,v)/dX = diag(fx, fy) . d(xd,yd)/d(x,y) .
+    d(x,y)/dXc . R  (J_P of eq. 12).  Returns (u, v); with depth 0 returns
+    NaN and fills J_out with NaN.
+    """
+    u, v, j00, j01, j02, j10, j11, j12 = project_point_jacobian_scalars(
+        X[0], X[1], X[2], R, t, fx, fy, cx, cy, dist
+    )
+    J_out[0, 0] = j00
+    J_out[0, 1] = j01
+    J_out[0, 2] = j02
+    J_out[1, 0] = j10
+    J_out[1, 1] = j11
+    J_out[1, 2] = j12
+    return u, v
 
 
 @njit(cache=True, nogil=True)

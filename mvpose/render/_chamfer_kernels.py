@@ -9,7 +9,7 @@ import numpy as np
 from numba import njit
 
 from mvpose.body._kinematics_kernels import point_jacobian_into
-from mvpose.cameras._projection_kernels import project_point_jacobian
+from mvpose.cameras._projection_kernels import project_point_jacobian_scalars
 
 
 @njit(cache=True, nogil=True)
@@ -99,37 +99,83 @@ def chamfer_camera(
     d/d(pi, x) exactly, because dp/d(pi, x) is affine in p for a rigid part.
     Returns the (unweighted) sum of d_ch.
     """
-    J = np.empty((2, 3))
-    p = np.empty(3)
+    # Scalars instead of (2, 3) / (3,) scratch arrays, and the moments of the current part in locals (loaded
+    # from S_out / G_out when the part changes, stored back when it changes again): the same additions in
+    # the same order as accumulating into the arrays, so the same bits, with no loads and stores per vertex.
     total = 0.0
+    q_run = -1
+    g0 = g1 = g2 = 0.0
+    s00 = s01 = s02 = s10 = s11 = s12 = s20 = s21 = s22 = 0.0
     for m in range(local.shape[0]):
         q = part[m]
-        for i in range(3):
-            p[i] = (
-                part_transforms[q, i, 0] * local[m, 0]
-                + part_transforms[q, i, 1] * local[m, 1]
-                + part_transforms[q, i, 2] * local[m, 2]
-                + part_transforms[q, i, 3]
-            )
+        l0 = local[m, 0]
+        l1 = local[m, 1]
+        l2 = local[m, 2]
+        T = part_transforms
+        p0 = T[q, 0, 0] * l0 + T[q, 0, 1] * l1 + T[q, 0, 2] * l2 + T[q, 0, 3]
+        p1 = T[q, 1, 0] * l0 + T[q, 1, 1] * l1 + T[q, 1, 2] * l2 + T[q, 1, 3]
+        p2 = T[q, 2, 0] * l0 + T[q, 2, 1] * l1 + T[q, 2, 2] * l2 + T[q, 2, 3]
         if orthographic:
-            u = cx
-            v = cy
-            for j in range(3):
-                J[0, j] = scale * R[0, j]
-                J[1, j] = scale * R[1, j]
-                u += J[0, j] * p[j]
-                v += J[1, j] * p[j]
+            j00 = scale * R[0, 0]
+            j01 = scale * R[0, 1]
+            j02 = scale * R[0, 2]
+            j10 = scale * R[1, 0]
+            j11 = scale * R[1, 1]
+            j12 = scale * R[1, 2]
+            u = cx + j00 * p0
+            v = cy + j10 * p0
+            u += j01 * p1
+            v += j11 * p1
+            u += j02 * p2
+            v += j12 * p2
         else:
-            u, v = project_point_jacobian(p, R, t, fx, fy, cx, cy, dist, J)
+            u, v, j00, j01, j02, j10, j11, j12 = project_point_jacobian_scalars(p0, p1, p2, R, t, fx, fy, cx, cy, dist)
         d, gx, gy = bilinear(dt, u, v, penalty)
         total += d
         if with_gradient:
-            for k in range(3):
-                g = weight * (gx * J[0, k] + gy * J[1, k])
-                G_out[q, k] += g
-                for j in range(3):
-                    S_out[q, k, j] += g * p[j]
+            if q != q_run:
+                if q_run >= 0:
+                    _store_moments(S_out, G_out, q_run, g0, g1, g2, s00, s01, s02, s10, s11, s12, s20, s21, s22)
+                q_run = q
+                g0, g1, g2 = G_out[q, 0], G_out[q, 1], G_out[q, 2]
+                s00, s01, s02 = S_out[q, 0, 0], S_out[q, 0, 1], S_out[q, 0, 2]
+                s10, s11, s12 = S_out[q, 1, 0], S_out[q, 1, 1], S_out[q, 1, 2]
+                s20, s21, s22 = S_out[q, 2, 0], S_out[q, 2, 1], S_out[q, 2, 2]
+            g = weight * (gx * j00 + gy * j10)
+            g0 += g
+            s00 += g * p0
+            s01 += g * p1
+            s02 += g * p2
+            g = weight * (gx * j01 + gy * j11)
+            g1 += g
+            s10 += g * p0
+            s11 += g * p1
+            s12 += g * p2
+            g = weight * (gx * j02 + gy * j12)
+            g2 += g
+            s20 += g * p0
+            s21 += g * p1
+            s22 += g * p2
+    if with_gradient and q_run >= 0:
+        _store_moments(S_out, G_out, q_run, g0, g1, g2, s00, s01, s02, s10, s11, s12, s20, s21, s22)
     return total
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _store_moments(S, G, q, g0, g1, g2, s00, s01, s02, s10, s11, s12, s20, s21, s22):
+    """G[q] = (g0, g1, g2), S[q] = the 3 x 3 moments row by row."""
+    G[q, 0] = g0
+    G[q, 1] = g1
+    G[q, 2] = g2
+    S[q, 0, 0] = s00
+    S[q, 0, 1] = s01
+    S[q, 0, 2] = s02
+    S[q, 1, 0] = s10
+    S[q, 1, 1] = s11
+    S[q, 1, 2] = s12
+    S[q, 2, 0] = s20
+    S[q, 2, 1] = s21
+    S[q, 2, 2] = s22
 
 
 @njit(cache=True, nogil=True)

@@ -81,6 +81,84 @@ def superset_ellipsoids(params, out):
 
 
 @njit(cache=True, nogil=True)
+def superset_cones(params, out):
+    """Per part, two half-cones whose union contains the part's interior F < 1: out (P, 5).
+
+    out[p] = (1 / a1², 1 / a2², c, τ+ / a3, τ− / a3) with c = 2^{max(0, 1 - e2)} (grown by 1e-6, relative,
+    against rounding), τ+ = max(tx, ty) and τ− = min(tx, ty).  With u = x / (a1 kx), v = y / (a2 ky) and
+    r = ‖(u, v)‖_{2/e2}, F < 1 needs r < 1, and u² + v² <= 2^{max(0, 1 - e2)} r² (a p-norm bounds the
+    2-norm, as in :func:`superset_ellipsoids`).  Inside the part's box (|z| <= a3) the taper factors
+    kx = 1 + tx z / a3 and ky are positive and at most k(z) = 1 + τ+ z / a3 where z >= 0 and
+    1 + τ− z / a3 where z <= 0, so x² / a1² + y² / a2² = kx² u² + ky² v² < c k(z)²: on either side of
+    z = 0 an elliptic cone, on the body's limbs (e2 = 1, tx = ty) the part's own tapered cylinder.
+    Tighter than the ellipsoid on long parts, whose ellipsoid ∩ box leaves the box's corners and the
+    taper.  A part with |t| >= 1 gets a row of zeros: no cone.
+    """
+    for p in range(params.shape[0]):
+        a1 = params[p, 0]
+        a2 = params[p, 1]
+        a3 = params[p, 2]
+        tx = params[p, 5]
+        ty = params[p, 6]
+        if abs(tx) >= 1.0 or abs(ty) >= 1.0:
+            for j in range(5):
+                out[p, j] = 0.0
+            continue
+        out[p, 0] = 1.0 / (a1 * a1)
+        out[p, 1] = 1.0 / (a2 * a2)
+        out[p, 2] = 2.0 ** max(0.0, 1.0 - params[p, 4]) * (1.0 + 1e-6) ** 2
+        out[p, 3] = max(tx, ty) / a3
+        out[p, 4] = min(tx, ty) / a3
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _cone_quadratic_min(ix, iy, c, tau, o, d, lo, hi):
+    """Least value over s in [lo, hi] of Q(s) = x² ix + y² iy - c (1 + tau z)² at o + s d."""
+    k0 = 1.0 + tau * o[2]
+    kd = tau * d[2]
+    qa = d[0] * d[0] * ix + d[1] * d[1] * iy - c * kd * kd
+    qb = o[0] * d[0] * ix + o[1] * d[1] * iy - c * k0 * kd
+    qc = o[0] * o[0] * ix + o[1] * o[1] * iy - c * k0 * k0
+    least = min((qa * lo + 2.0 * qb) * lo + qc, (qa * hi + 2.0 * qb) * hi + qc)
+    if qa > 0.0:
+        s = -qb / qa
+        if lo < s < hi:
+            least = min(least, (qa * s + 2.0 * qb) * s + qc)
+    return least
+
+
+@njit(cache=True, nogil=True)
+def _misses_cone(cone, q, o, d, s0, s1):
+    """True when the segment o + s d, s in [s0, s1] (inside q's box), stays outside q's superset cones.
+
+    The segment is split where it crosses z = 0; on each piece the quadratic of that side's cone
+    (:func:`superset_cones`) must stay >= 0.
+    """
+    c = cone[q, 2]
+    if c <= 0.0:
+        return False
+    sz = -o[2] / d[2] if d[2] != 0.0 else 0.0
+    for side in range(2):
+        # side 0: the points with z >= 0, side 1: those with z <= 0
+        if d[2] == 0.0:
+            if (o[2] >= 0.0) != (side == 0):
+                continue
+            lo = s0
+            hi = s1
+        elif (d[2] > 0.0) == (side == 0):
+            lo = max(s0, sz)
+            hi = s1
+        else:
+            lo = s0
+            hi = min(s1, sz)
+        if lo > hi:
+            continue
+        if _cone_quadratic_min(cone[q, 0], cone[q, 1], c, cone[q, 3 + side], o, d, lo, hi) < 0.0:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
 def _outside_ellipsoid(ell, q, o):
     """True when the point o lies outside part q's superset ellipsoid (so F_q(o) >= 1)."""
     if ell[q, 0] <= 0.0:
@@ -109,7 +187,7 @@ def _misses_ellipsoid(ell, q, o, d, s0, s1):
 
 
 @njit(cache=True, nogil=True)
-def line_enters_part(params, q, o, d, lo, hi, n_samples, n_refine, ell):
+def line_enters_part(params, q, o, d, lo, hi, n_samples, n_refine, ell, cone):
     """True when the line o + s d (part-local frame) passes where F_q < 1.
 
     The line is clipped to the part's local bounding box; F is evaluated at
@@ -119,7 +197,12 @@ def line_enters_part(params, q, o, d, lo, hi, n_samples, n_refine, ell):
     superquadrics of the body, e <= 2).  A clipped line that misses the part's
     superset ellipsoid (``ell``, :func:`superset_ellipsoids`) has F >= 1
     everywhere, so the search would find nothing: it is answered without one
-    (two thirds of the searches that find nothing, on the body model).
+    (two thirds of the searches that find nothing, on the body model).  So is
+    a line that misses the superset cones (``cone``, :func:`superset_cones`)
+    where its point nearest the centre is not inside: in the local
+    optimisation's rims, 55 of the 123 searches per extraction (three views)
+    that ran all 21 evaluations of F for nothing.  Either row of zeros turns
+    its test off; the answers are the same with or without them.
     """
     s0, s1 = _slab(o, d, lo, hi)
     if s0 > s1:
@@ -132,6 +215,8 @@ def line_enters_part(params, q, o, d, lo, hi, n_samples, n_refine, ell):
     best = _F(params, q, o[0] + sc * d[0], o[1] + sc * d[1], o[2] + sc * d[2])
     if best < 1.0:
         return True
+    if _misses_cone(cone, q, o, d, s0, s1):
+        return False
     best_s = sc
     step = (s1 - s0) / n_samples
     for k in range(n_samples):
@@ -267,6 +352,8 @@ def rim_vertices_kernel(
         raise ValueError("rim extraction handles at most 63 body parts (one bit each)")
     ell = np.empty((n_parts, 3))
     superset_ellipsoids(params, ell)
+    cone = np.empty((n_parts, 5))
+    superset_cones(params, cone)
     # The rim candidates' unit rays (perspective: camera -> vertex; orthographic: the view direction).
     n_rim = 0
     for k in range(n):
@@ -361,7 +448,9 @@ def rim_vertices_kernel(
                 hidden = True
                 last = q
                 break
-            if silhouette_only and line_enters_part(params, q, o, d, box_lo[q], box_hi[q], n_samples, n_refine, ell):
+            if silhouette_only and line_enters_part(
+                params, q, o, d, box_lo[q], box_hi[q], n_samples, n_refine, ell, cone
+            ):
                 hidden = True
                 last = q
                 break

@@ -176,33 +176,85 @@ def test_superset_ellipsoid_contains_every_inside_point(model):
     np.testing.assert_array_equal(ell[0], 0.0)
 
 
-def test_line_search_answers_are_unchanged_by_the_ellipsoid_test(model):
-    """line_enters_part with the superset ellipsoid answers as the plain search (ellipsoid rows of zeros)."""
+def test_superset_cones_contain_every_inside_point(model):
+    """Every point with F < 1 (eq. 1, computed directly) lies inside its part's superset cone on its side of z = 0."""
+    from mvpose.render import _rim_kernels as rk
+
+    rng = np.random.default_rng(4)
+    params = np.concatenate([model.sq_params, _random_params(rng, 40)])
+    params[-10:, 6] = -params[-10:, 6]  # tapers of opposite signs in x and y
+    cone = np.empty((len(params), 5))
+    rk.superset_cones(params, cone)
+    assert (cone[:, 2] >= 1.0).all()
+    n_inside = 0
+    for p, (a1, a2, a3, _e1, _e2, tx, ty) in enumerate(params):
+        half = np.array([a1 * (1 + abs(tx)), a2 * (1 + abs(ty)), a3])
+        pts = rng.uniform(-1, 1, (20000, 3)) * half
+        inside = inside_outside(params[p], pts) < 1.0
+        n_inside += inside.sum()
+        x, y, z = pts[inside].T
+        tau = np.where(z >= 0.0, cone[p, 3], cone[p, 4])
+        q = x**2 * cone[p, 0] + y**2 * cone[p, 1] - cone[p, 2] * (1.0 + tau * z) ** 2
+        assert (q < 0.0).all(), f"part {p}: a point with F < 1 lies outside the cones (max {q.max()})"
+    assert n_inside > 100_000
+    # A taper factor that reaches zero gets no cone.
+    rk.superset_cones(np.array([[0.1, 0.1, 0.2, 1.0, 1.0, 0.0, -1.0]]), cone[:1])
+    np.testing.assert_array_equal(cone[0], 0.0)
+
+
+def test_cone_quadratic_minimum_is_the_least_value_on_the_interval():
+    """_cone_quadratic_min against dense sampling of the quadratic (both signs of its leading coefficient)."""
+    from mvpose.render import _rim_kernels as rk
+
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        ix, iy = rng.uniform(10, 400, 2)
+        c, tau = rng.uniform(1.0, 1.5), rng.uniform(-3.0, 3.0)
+        o, d = rng.uniform(-0.3, 0.3, 3), rng.normal(size=3)
+        lo, hi = np.sort(rng.uniform(-0.5, 0.5, 2))
+        s = np.linspace(lo, hi, 20001)
+        pts = o + s[:, None] * d
+        want = (pts[:, 0] ** 2 * ix + pts[:, 1] ** 2 * iy - c * (1.0 + tau * pts[:, 2]) ** 2).min()
+        got = rk._cone_quadratic_min(ix, iy, c, tau, o, d, lo, hi)
+        assert got <= want + 1e-9
+        assert got >= want - 1e-3 * max(1.0, abs(want))
+
+
+def test_line_search_answers_are_unchanged_by_the_superset_tests(model):
+    """line_enters_part with the superset ellipsoid and cones answers as the plain search (rows of zeros)."""
     from mvpose.render import _rim_kernels as rk
     from mvpose.render.rim_vertices import LINE_REFINE, LINE_SAMPLES
 
     rng = np.random.default_rng(1)
     params = np.concatenate([model.sq_params, _random_params(rng, 20)])
+    params[-5:, 6] = -params[-5:, 6]
     sampler = ContourSampler.from_params(params)
     ell = np.empty((len(params), 3))
     rk.superset_ellipsoids(params, ell)
-    off = np.zeros_like(ell)
-    hits = misses = certified = 0
+    cone = np.empty((len(params), 5))
+    rk.superset_cones(params, cone)
+    ell_off = np.zeros_like(ell)
+    cone_off = np.zeros_like(cone)
+    hits = misses = by_ellipsoid = by_cone = 0
     for q in range(len(params)):
         lo, hi = sampler.box_lo[q], sampler.box_hi[q]
-        for _ in range(400):
+        for k in range(600):
             o = rng.uniform(-1.5, 1.5, 3) * hi
             d = rng.normal(size=3)
+            if k % 10 == 0:
+                d[2] = 0.0  # lines parallel to z = 0
             d /= np.linalg.norm(d)
-            want = rk.line_enters_part(params, q, o, d, lo, hi, LINE_SAMPLES, LINE_REFINE, off)
-            got = rk.line_enters_part(params, q, o, d, lo, hi, LINE_SAMPLES, LINE_REFINE, ell)
-            assert got == want
+            want = rk.line_enters_part(params, q, o, d, lo, hi, LINE_SAMPLES, LINE_REFINE, ell_off, cone_off)
+            for e, cn in ((ell, cone_off), (ell_off, cone), (ell, cone)):
+                assert rk.line_enters_part(params, q, o, d, lo, hi, LINE_SAMPLES, LINE_REFINE, e, cn) == want
             s0, s1 = rk._slab(o, d, lo, hi)
             if not want and s0 <= s1:
                 misses += 1
-                certified += rk._misses_ellipsoid(ell, q, o, d, s0, s1)
+                by_ellipsoid += rk._misses_ellipsoid(ell, q, o, d, s0, s1)
+                by_cone += rk._misses_cone(cone, q, o, d, s0, s1)
             hits += want
-    assert hits > 1000 and misses > 1000 and certified > 0.3 * misses
+    assert hits > 1000 and misses > 1000
+    assert by_ellipsoid > 0.3 * misses and by_cone > 0.3 * misses
 
 
 def _brute_force_rim(sampler, T, camera, silhouette_only):
@@ -219,6 +271,8 @@ def _brute_force_rim(sampler, T, camera, silhouette_only):
     params = sampler.params
     ell = np.empty((sampler.n_parts, 3))
     rk.superset_ellipsoids(params, ell)
+    cone = np.empty((sampler.n_parts, 5))
+    rk.superset_cones(params, cone)
     world, part = [], []
     for p in range(sampler.n_parts):
         apart = T.copy()
@@ -238,7 +292,7 @@ def _brute_force_rim(sampler, T, camera, silhouette_only):
                 if inside_outside_fast(*params[q], *o) < 1.0 or (
                     silhouette_only
                     and rk.line_enters_part(
-                        params, q, o, d, sampler.box_lo[q], sampler.box_hi[q], LINE_SAMPLES, LINE_REFINE, ell
+                        params, q, o, d, sampler.box_lo[q], sampler.box_hi[q], LINE_SAMPLES, LINE_REFINE, ell, cone
                     )
                 ):
                     hidden = True
