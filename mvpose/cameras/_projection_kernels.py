@@ -151,9 +151,7 @@ def project_point_jacobian(X, R, t, fx, fy, cx, cy, dist, J_out):
     d(x,y)/dXc . R  (J_P of eq. 12).  Returns (u, v); with depth 0 returns
     NaN and fills J_out with NaN.
     """
-    u, v, j00, j01, j02, j10, j11, j12 = project_point_jacobian_scalars(
-        X[0], X[1], X[2], R, t, fx, fy, cx, cy, dist
-    )
+    u, v, j00, j01, j02, j10, j11, j12 = project_point_jacobian_scalars(X[0], X[1], X[2], R, t, fx, fy, cx, cy, dist)
     J_out[0, 0] = j00
     J_out[0, 1] = j01
     J_out[0, 2] = j02
