@@ -388,9 +388,21 @@ def fill_convex_mask(qx0, qy0, qx1, qy1, m, bbox, mask):
     where every edge function E = dx (py - q0y) - dy (px - q0x) is >= 0, an edge owning its pixels (E = 0
     drawn) when dy < 0 or (dy == 0 and dx > 0), as in :func:`rasterize_triangles`.  The same fill rule as the
     triangles' (it decides E = 0 as the point nudged right and a little further down would be), so a convex
-    polygon tiled by triangles covers exactly their pixels.  Each row tests only the edges whose closed
-    y-range holds the row (the others hold the polygon, so they cannot cut its span).  Clipped to ``bbox``.
-    Returns the number of rows with pixels.
+    polygon tiled by triangles covers exactly their pixels.  Clipped to ``bbox``.  Returns the number of rows
+    with pixels.  (:func:`fill_convex_spans` with its own row buffers.)
+    """
+    n_rows = max(bbox[3] - bbox[1], 0)
+    return fill_convex_spans(qx0, qy0, qx1, qy1, m, bbox, mask, np.empty(n_rows, np.int64), np.empty(n_rows, np.int64))
+
+
+@njit(cache=True, nogil=True)
+def fill_convex_spans(qx0, qy0, qx1, qy1, m, bbox, mask, span_lo, span_hi):
+    """:func:`fill_convex_mask` with caller-owned row buffers ``span_lo``/``span_hi`` (>= bbox height, int64).
+
+    Each row's span is the intersection of the half-planes of the edges whose closed y-range holds the row
+    (the others hold the polygon, so they cannot cut its span).  The edges are visited one by one, each
+    narrowing the spans of only the rows it crosses, so the work is the rows plus the rows each edge
+    crosses, not rows × edges; intersecting integer intervals does not depend on their order.
     """
     S = SUBPIXEL
     if m == 0:
@@ -411,24 +423,31 @@ def fill_convex_mask(qx0, qy0, qx1, qy1, m, bbox, mask):
     if x0 > x1 or y0 > y1:
         return 0
     px0 = x0 * S
+    for i in range(y1 - y0 + 1):
+        span_lo[i] = 0
+        span_hi[i] = x1 - x0
+    for e in range(m):
+        ay = qy0[e]
+        by = qy1[e]
+        # the rows i with min(ay, by) <= i S <= max(ay, by)
+        r0 = max(y0, _ceil_div(min(ay, by), S))
+        r1 = min(y1, max(ay, by) // S)
+        if r0 > r1:
+            continue
+        dx = qx1[e] - qx0[e]
+        dy = by - ay
+        t = 0 if (dy < 0 or (dy == 0 and dx > 0)) else 1
+        ex = dy * (px0 - qx0[e])
+        for i in range(r0, r1 + 1):
+            r = i - y0
+            if span_lo[r] > span_hi[r]:
+                continue
+            span_lo[r], span_hi[r] = _span(dx * (i * S - ay) - ex, -dy * S, t, span_lo[r], span_hi[r])
     rows = 0
     for i in range(y0, y1 + 1):
-        py = i * S
-        kmin = 0
-        kmax = x1 - x0
-        for e in range(m):
-            ay = qy0[e]
-            by = qy1[e]
-            if (ay < py and by < py) or (ay > py and by > py):
-                continue
-            dx = qx1[e] - qx0[e]
-            dy = by - ay
-            t = 0 if (dy < 0 or (dy == 0 and dx > 0)) else 1
-            kmin, kmax = _span(dx * (py - ay) - dy * (px0 - qx0[e]), -dy * S, t, kmin, kmax)
-            if kmin > kmax:
-                break
-        if kmin <= kmax:
-            mask[i, x0 + kmin : x0 + kmax + 1] = 255
+        r = i - y0
+        if span_lo[r] <= span_hi[r]:
+            mask[i, x0 + span_lo[r] : x0 + span_hi[r] + 1] = 255
             rows += 1
     return rows
 
@@ -475,6 +494,10 @@ def fill_parts_mask(xy, ok, triangles, edge_table, bbox, mask):
     qy0 = np.empty(n_edges_max + 3, dtype=np.int64)
     qx1 = np.empty(n_edges_max + 3, dtype=np.int64)
     qy1 = np.empty(n_edges_max + 3, dtype=np.int64)
+    sources = np.empty(n_edges_max + 1, dtype=np.int64)
+    n_rows = max(bbox[3] - bbox[1], 0)
+    span_lo = np.empty(n_rows, np.int64)
+    span_hi = np.empty(n_rows, np.int64)
     n_poly = 0
     for p in range(vertex_offsets.size - 1):
         simple = True
@@ -500,6 +523,7 @@ def fill_parts_mask(xy, ok, triangles, edge_table, bbox, mask):
                     simple = False  # two chain edges leave one vertex: not a simple cycle
                     break
                 nxt[s] = t
+                sources[n_chain] = s
                 n_chain += 1
                 start = s
             if simple and n_front > 0 and n_chain < 3:
@@ -551,12 +575,11 @@ def fill_parts_mask(xy, ok, triangles, edge_table, bbox, mask):
                 if first != 0 and last != first:
                     changes += 1
                 simple = changes == 2
-        for k in range(edge_offsets[p], edge_offsets[p + 1]):
-            nxt[edge_v0[k]] = -1
-            nxt[edge_v1[k]] = -1
+        for k in range(n_chain):  # the only entries set
+            nxt[sources[k]] = -1
         if simple:
             if n_chain > 0:
-                fill_convex_mask(qx0, qy0, qx1, qy1, n_chain, bbox, mask)
+                fill_convex_spans(qx0, qy0, qx1, qy1, n_chain, bbox, mask, span_lo, span_hi)
             n_poly += 1
             continue
         # the part's triangles one by one (positively oriented: the reverse of the mesh winding)
@@ -578,7 +601,7 @@ def fill_parts_mask(xy, ok, triangles, edge_table, bbox, mask):
             qy0[2] = fxy[a, 1]
             qx1[2] = fxy[c, 0]
             qy1[2] = fxy[c, 1]
-            fill_convex_mask(qx0, qy0, qx1, qy1, 3, bbox, mask)
+            fill_convex_spans(qx0, qy0, qx1, qy1, 3, bbox, mask, span_lo, span_hi)
     return n_poly
 
 

@@ -266,6 +266,42 @@ def test_polygon_fill_falls_back_where_a_part_is_not_convex_or_behind_the_camera
     np.testing.assert_array_equal(m > 0, expected)
 
 
+def test_convex_fill_equals_testing_every_pixel_centre():
+    """fill_convex_mask (edge by edge, row spans) against each pixel centre tested against every edge function."""
+    from scipy.spatial import ConvexHull
+
+    from mvpose.render import _raster_kernels as rk
+
+    rng = np.random.default_rng(7)
+    S = rk.SUBPIXEL
+    n_pixels = 0
+    for trial in range(200):
+        pts = rng.uniform(-3.0, 21.0, (int(rng.integers(3, 12)), 2))
+        if trial % 4 == 0:
+            pts = np.unique(np.round(pts), axis=0)  # vertices on pixel centres: the ties of the fill rule
+            if len(pts) < 3 or np.linalg.matrix_rank(pts[1:] - pts[0]) < 2:
+                continue
+        hull = pts[ConvexHull(pts).vertices]  # counter-clockwise: E >= 0 inside
+        q = np.rint(hull * S).astype(np.int64)
+        x0, y0 = q[:, 0], q[:, 1]
+        x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+        bbox = np.array([0, 0, 18, 16]) if trial % 2 else np.array([2, 1, 12, 14])
+        got = np.zeros((16, 18), np.uint8)
+        rk.fill_convex_mask(x0, y0, x1, y1, len(q), bbox, got)
+        py, px = np.mgrid[0:16, 0:18] * S
+        inside = np.ones((16, 18), bool)
+        for e in range(len(q)):
+            dx, dy = x1[e] - x0[e], y1[e] - y0[e]
+            E = dx * (py - y0[e]) - dy * (px - x0[e])
+            owns = dy < 0 or (dy == 0 and dx > 0)
+            inside &= (E > 0) | ((E == 0) & owns)
+        clip = np.zeros_like(inside)
+        clip[bbox[1] : bbox[3], bbox[0] : bbox[2]] = True
+        np.testing.assert_array_equal(got > 0, inside & clip, err_msg=f"trial {trial}")
+        n_pixels += (inside & clip).sum()
+    assert n_pixels > 5000
+
+
 def test_edge_table_of_closed_and_broken_meshes(model):
     mesh = BodyMesh.from_model(model, 8, 12)
     vo, to, eo, v0, v1, ta, tb = mesh.edge_table
