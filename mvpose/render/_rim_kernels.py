@@ -112,13 +112,13 @@ def superset_cones(params, out):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _cone_quadratic_min(ix, iy, c, tau, o, d, lo, hi):
-    """Least value over s in [lo, hi] of Q(s) = x² ix + y² iy - c (1 + tau z)² at o + s d."""
-    k0 = 1.0 + tau * o[2]
-    kd = tau * d[2]
-    qa = d[0] * d[0] * ix + d[1] * d[1] * iy - c * kd * kd
-    qb = o[0] * d[0] * ix + o[1] * d[1] * iy - c * k0 * kd
-    qc = o[0] * o[0] * ix + o[1] * o[1] * iy - c * k0 * k0
+def _cone_quadratic_min(ix, iy, c, tau, o0, o1, o2, d0, d1, d2, lo, hi):
+    """Least value over s in [lo, hi] of Q(s) = x² ix + y² iy - c (1 + tau z)² at (o0, o1, o2) + s (d0, d1, d2)."""
+    k0 = 1.0 + tau * o2
+    kd = tau * d2
+    qa = d0 * d0 * ix + d1 * d1 * iy - c * kd * kd
+    qb = o0 * d0 * ix + o1 * d1 * iy - c * k0 * kd
+    qc = o0 * o0 * ix + o1 * o1 * iy - c * k0 * k0
     least = min((qa * lo + 2.0 * qb) * lo + qc, (qa * hi + 2.0 * qb) * hi + qc)
     if qa > 0.0:
         s = -qb / qa
@@ -127,25 +127,27 @@ def _cone_quadratic_min(ix, iy, c, tau, o, d, lo, hi):
     return least
 
 
-@njit(cache=True, nogil=True)
-def _misses_cone(cone, q, o, d, s0, s1):
-    """True when the segment o + s d, s in [s0, s1] (inside q's box), stays outside q's superset cones.
+@njit(cache=True, nogil=True, inline="always")
+def misses_cones(table, col, q, o0, o1, o2, d0, d1, d2, s0, s1):
+    """True when the segment o + s d, s in [s0, s1] (part q's local frame), stays outside q's superset cones.
 
-    The segment is split where it crosses z = 0; on each piece the quadratic of that side's cone
-    (:func:`superset_cones`) must stay >= 0.
+    ``table[q, col:col + 5]`` holds the part's row of :func:`superset_cones` (the rim test's own table has
+    col 0, the texture's occlusion bounds keep it at col 9).  The segment is split where it crosses z = 0;
+    on each piece the quadratic of that side's cone must stay >= 0.  A row with c = 0 (no cone) never
+    certifies a miss.
     """
-    c = cone[q, 2]
+    c = table[q, col + 2]
     if c <= 0.0:
         return False
-    sz = -o[2] / d[2] if d[2] != 0.0 else 0.0
+    sz = -o2 / d2 if d2 != 0.0 else 0.0
     for side in range(2):
         # side 0: the points with z >= 0, side 1: those with z <= 0
-        if d[2] == 0.0:
-            if (o[2] >= 0.0) != (side == 0):
+        if d2 == 0.0:
+            if (o2 >= 0.0) != (side == 0):
                 continue
             lo = s0
             hi = s1
-        elif (d[2] > 0.0) == (side == 0):
+        elif (d2 > 0.0) == (side == 0):
             lo = max(s0, sz)
             hi = s1
         else:
@@ -153,7 +155,8 @@ def _misses_cone(cone, q, o, d, s0, s1):
             hi = min(s1, sz)
         if lo > hi:
             continue
-        if _cone_quadratic_min(cone[q, 0], cone[q, 1], c, cone[q, 3 + side], o, d, lo, hi) < 0.0:
+        tau = table[q, col + 3 + side]
+        if _cone_quadratic_min(table[q, col], table[q, col + 1], c, tau, o0, o1, o2, d0, d1, d2, lo, hi) < 0.0:
             return False
     return True
 
@@ -215,7 +218,7 @@ def line_enters_part(params, q, o, d, lo, hi, n_samples, n_refine, ell, cone):
     best = _F(params, q, o[0] + sc * d[0], o[1] + sc * d[1], o[2] + sc * d[2])
     if best < 1.0:
         return True
-    if _misses_cone(cone, q, o, d, s0, s1):
+    if misses_cones(cone, 0, q, o[0], o[1], o[2], d[0], d[1], d[2], s0, s1):
         return False
     best_s = sc
     step = (s1 - s0) / n_samples

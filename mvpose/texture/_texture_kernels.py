@@ -7,7 +7,7 @@ Conventions.  World frame in metres; part transforms (N, P, 4, 4) map a
 part's superquadric-local frame to the world (as
 :func:`mvpose.body.kinematics.forward_kinematics`).  Texels are given by
 part-local surface points and unit normals (:class:`TextureLayout`), each
-part's occlusion bounds by a (P, 9) table
+part's occlusion bounds by a (P, 14) table
 (:func:`mvpose.texture.texture_layout.occlusion_bounds`).
 Cameras are rows of a (C, :data:`CAM_FIELDS`) float64 table: world ->
 camera rotation R (row-major, 9) and translation t (3) (OpenCV), centre (3,
@@ -40,6 +40,7 @@ import numpy as np
 from numba import njit, prange
 
 from mvpose.body._superquadric_kernels import inside_outside_scalar
+from mvpose.render._rim_kernels import misses_cones
 
 #: Camera depth (m) in front of which a texel must lie to be sampled.
 NEAR_M = 0.05
@@ -127,14 +128,16 @@ def _f_at(sq, q, c0, c1, c2, d0, d1, d2, lam):
 def segment_hits_part(cx, cy, cz, px, py, pz, transforms, n, q, sq, bounds):
     """True when the segment from (cx, cy, cz) to (px, py, pz) (world m) passes through part ``q`` of pose ``n``.
 
-    ``transforms`` (N, P, 4, 4) part-local -> world, ``sq`` (P, 7) the superquadrics, ``bounds`` (P, 9)
+    ``transforms`` (N, P, 4, 4) part-local -> world, ``sq`` (P, 7) the superquadrics, ``bounds`` (P, 14)
     their occlusion bounds (inner and outer ellipsoid scale, bounding-sphere radius (m), outer and inner
-    box half-extents (m); :func:`mvpose.texture.texture_layout.occlusion_bounds`).  Cheap rejections first
-    (bounding sphere, outer ellipsoid ∩ outer box); a segment through the inner ellipsoid or the inner box
-    hits; otherwise the minimum of the inside-outside function F along the part of the segment inside the
-    outer bounds is bracketed by golden-section search to :data:`RAY_TOLERANCE_M` (F is quasi-convex along
-    a line for a convex superquadric; the small tapers of the body parts keep that, which the tests check
-    against a 1 mm march along the ray) and the segment hits when F < 1 at a probed point.
+    box half-extents (m), superset cones; :func:`mvpose.texture.texture_layout.occlusion_bounds`).  Cheap
+    rejections first (bounding sphere, outer ellipsoid ∩ outer box); a segment through the inner ellipsoid
+    or the inner box hits; one whose middle and ends miss and that misses the superset cones (F >= 1 on all
+    of it, :func:`mvpose.render._rim_kernels.superset_cones`) does not; otherwise the minimum of the
+    inside-outside function F along the part of the segment inside the outer bounds is bracketed by
+    golden-section search to :data:`RAY_TOLERANCE_M` (F is quasi-convex along a line for a convex
+    superquadric; the small tapers of the body parts keep that, which the tests check against a 1 mm march
+    along the ray) and the segment hits when F < 1 at a probed point.
     """
     dx = px - cx
     dy = py - cy
@@ -187,6 +190,10 @@ def segment_hits_part(cx, cy, cz, px, py, pz, transforms, n, q, sq, bounds):
         return True
     if _f_at(sq, q, c0, c1, c2, d0, d1, d2, hi) < 1.0 or _f_at(sq, q, c0, c1, c2, d0, d1, d2, lo) < 1.0:
         return True
+    # Nothing inside the cones, nothing for the search to find (2/3 of the searches, at 3 F evaluations
+    # per golden-section step, in eq. 20's hypotheses).
+    if misses_cones(bounds, 9, q, c0, c1, c2, d0, d1, d2, lo, hi):
+        return False
     tol = RAY_TOLERANCE_M / math.sqrt(dd)
     a = lo
     b = hi

@@ -27,9 +27,12 @@ two ellipsoids with its own semi-axes (a1, a2, a3) scaled by the minimum and
 maximum ellipsoidal radius sqrt((x/a1)² + (y/a2)² + (z/a3)²) over a dense
 surface sample (a superquadric with |t| < 1 is star-shaped about its centre,
 so the inner one lies inside and the outer one contains it), its bounding
-box and an inscribed box.  A ray that misses the outer bounds misses the
+box and an inscribed box, and the superset cones of the rim test
+(:func:`mvpose.render._rim_kernels.superset_cones`, exact: the part's
+interior lies inside them).  A ray that misses the outer bounds misses the
 part, one through an inner bound hits it; only the rays in between need the
-exact test on the inside-outside function.
+exact test on the inside-outside function, and of those the ones that miss
+the cones are answered without it.
 """
 
 from __future__ import annotations
@@ -138,12 +141,15 @@ def _box_surface(half: np.ndarray, n: int = 9) -> np.ndarray:
 
 
 def occlusion_bounds(params) -> np.ndarray:
-    """(9,) bounds of one part for the ray test: s_in, s_out, radius (m), outer box (3,), inner box (3,) (m).
+    """(14,) bounds of one part for the ray test: s_in, s_out, radius (m), outer box (3,), inner box (3,) (m),
+    superset cones (5,).
 
     s_in / s_out : scales of the inner / outer ellipsoid (semi-axes a1, a2, a3 times the scale); the
     outer box holds the largest |x|, |y|, |z| of the surface; the inner box, of the aspect of the part's
     narrowest cross-section, is the largest whose surface lies inside (F < 1) — all from a dense surface
-    sample, tightened or widened by :data:`ELLIPSOID_MARGIN`.  Results are cached per parameter row.
+    sample, tightened or widened by :data:`ELLIPSOID_MARGIN`.  The cones are those of
+    :func:`mvpose.render._rim_kernels.superset_cones` (1 / a1², 1 / a2², c, τ+ / a3, τ− / a3; zeros: none),
+    which hold the part's interior by construction, not by sampling.  Results are cached per parameter row.
     """
     return np.array(_occlusion_bounds(check_params(params)))
 
@@ -151,8 +157,9 @@ def occlusion_bounds(params) -> np.ndarray:
 @functools.lru_cache(maxsize=256)
 def _occlusion_bounds(params: tuple[float, ...]) -> tuple[float, ...]:
     from mvpose.body.superquadric import inside_outside
+    from mvpose.render._rim_kernels import superset_cones
 
-    p = np.asarray(params)
+    p = np.asarray(params, dtype=np.float64)
     a1, a2, a3, _e1, _e2, tx, ty = p
     u = np.linspace(-math.pi / 2, math.pi / 2, 241)
     v = np.linspace(-math.pi, math.pi, 481)
@@ -171,7 +178,16 @@ def _occlusion_bounds(params: tuple[float, ...]) -> tuple[float, ...]:
         else:
             hi = k
     inner = lo * (1.0 - ELLIPSOID_MARGIN) * aspect
-    return (s_in, s_out, bounding_radius(p), *(float(x) for x in outer), *(float(x) for x in inner))
+    cone = np.empty((1, 5))
+    superset_cones(p[None, :], cone)
+    return (
+        s_in,
+        s_out,
+        bounding_radius(p),
+        *(float(x) for x in outer),
+        *(float(x) for x in inner),
+        *(float(x) for x in cone[0]),
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -184,7 +200,7 @@ class TextureLayout:
     points, normals : (T, 3) float64 surface points (m) and unit outward normals, part-local frame.
     u_edges, v_edges : per part (R_b+1,) ascending edge angles (rad) of the rows (bottom up) and columns.
     sq_params : (P, 7) the superquadrics the layout was made for.
-    bounds : (P, 9) occlusion bounds of each part (:func:`occlusion_bounds`).
+    bounds : (P, 14) occlusion bounds of each part (:func:`occlusion_bounds`).
     """
 
     part_names: tuple[str, ...]

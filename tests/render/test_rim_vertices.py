@@ -215,7 +215,7 @@ def test_cone_quadratic_minimum_is_the_least_value_on_the_interval():
         s = np.linspace(lo, hi, 20001)
         pts = o + s[:, None] * d
         want = (pts[:, 0] ** 2 * ix + pts[:, 1] ** 2 * iy - c * (1.0 + tau * pts[:, 2]) ** 2).min()
-        got = rk._cone_quadratic_min(ix, iy, c, tau, o, d, lo, hi)
+        got = rk._cone_quadratic_min(ix, iy, c, tau, *o, *d, lo, hi)
         assert got <= want + 1e-9
         assert got >= want - 1e-3 * max(1.0, abs(want))
 
@@ -251,7 +251,7 @@ def test_line_search_answers_are_unchanged_by_the_superset_tests(model):
             if not want and s0 <= s1:
                 misses += 1
                 by_ellipsoid += rk._misses_ellipsoid(ell, q, o, d, s0, s1)
-                by_cone += rk._misses_cone(cone, q, o, d, s0, s1)
+                by_cone += rk.misses_cones(cone, 0, q, *o, *d, s0, s1)
             hits += want
     assert hits > 1000 and misses > 1000
     assert by_ellipsoid > 0.3 * misses and by_cone > 0.3 * misses

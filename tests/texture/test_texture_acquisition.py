@@ -334,3 +334,34 @@ def test_unusable_cameras_and_bad_inputs(model, layout, mesh):
     ro.setflags(write=False)
     acq_ro = acquire_textures(layout, model, [ro, images[1]], cams, pose, ROOT)
     np.testing.assert_array_equal(acq_ro.camera, acquire_textures(layout, model, images, cams, pose, ROOT).camera)
+
+
+def test_ray_test_answers_are_unchanged_by_the_superset_cones(model):
+    """segment_hits_part with the cones of the occlusion bounds answers as with those columns zeroed (no cones)."""
+    from mvpose.render import _rim_kernels as rk
+    from mvpose.texture import _texture_kernels as tk
+    from mvpose.texture.texture_layout import occlusion_bounds
+
+    rng = np.random.default_rng(11)
+    sq = np.ascontiguousarray(model.sq_params)
+    bounds = np.ascontiguousarray(np.stack([occlusion_bounds(r) for r in sq]))
+    off = bounds.copy()
+    off[:, 9:] = 0.0
+    poses = np.radians(np.array(POSE_DOWN_DEG, float) + rng.uniform(-1, 1, (4, 13)) * [8, 8, 60, 20, 30, *[60] * 8])
+    T = np.ascontiguousarray(forward_kinematics(model, poses, np.tile(ROOT, (4, 1))).part_transforms)
+    hits = certified = 0
+    for n in range(4):
+        for q in range(model.n_parts):
+            centre = T[n, q, :3, 3]
+            for _ in range(300):
+                # segments from a far camera to points around the part, many grazing it
+                cam = centre + rng.normal(size=3) * 3.0
+                p = centre + rng.normal(size=3) * 1.3 * bounds[q, 2]
+                want = tk.segment_hits_part(*cam, *p, T, n, q, sq, off)
+                assert tk.segment_hits_part(*cam, *p, T, n, q, sq, bounds) == want
+                hits += want
+                if not want:
+                    R, t = T[n, q, :3, :3], T[n, q, :3, 3]
+                    c, d = R.T @ (cam - t), R.T @ (p - cam)
+                    certified += rk.misses_cones(bounds, 9, q, *c, *d, 0.0, 1.0)
+    assert hits > 500 and certified > 500

@@ -130,8 +130,10 @@ def test_occlusion_bounds_enclose_and_are_enclosed(model):
     rng = np.random.default_rng(3)
     for b in range(model.n_parts):
         sq = model.sq_params[b]
-        s_in, s_out, radius, *boxes = occlusion_bounds(sq)
-        outer, inner = np.array(boxes[:3]), np.array(boxes[3:])
+        bounds = occlusion_bounds(sq)
+        assert bounds.shape == (14,)
+        s_in, s_out, radius = bounds[:3]
+        outer, inner, cone = bounds[3:6], bounds[6:9], bounds[9:]
         u = rng.uniform(-math.pi / 2, math.pi / 2, 20000)
         v = rng.uniform(-math.pi, math.pi, 20000)
         surf = surface_points(sq, u, v)
@@ -145,3 +147,7 @@ def test_occlusion_bounds_enclose_and_are_enclosed(model):
         in_box = rng.uniform(-1, 1, (20000, 3)) * inner
         assert inside_outside(sq, in_ell).max() < 1.0
         assert inside_outside(sq, in_box).max() < 1.0
+        # the cones hold the surface (the rim test's own table, tested with interior points there)
+        x, y, z = surf.T
+        tau = np.where(z >= 0.0, cone[3], cone[4])
+        assert (x**2 * cone[0] + y**2 * cone[1] - cone[2] * (1.0 + tau * z) ** 2).max() <= 1e-9
