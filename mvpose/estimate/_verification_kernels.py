@@ -122,9 +122,17 @@ def best_chamfer_locations(
         best = np.inf
         bx = -1
         by = -1
+        px0 = -1
+        py0 = -1
         for s in range(ax.shape[1]):
             x0 = int(np.floor(ax[k, s] + 0.5))
             y0 = int(np.floor(ay[k, s] + 0.5))
+            # The sample before at the same pixel (in the proposing camera every depth is): all of this one's
+            # locations have been seen, so it would skip every one of them.
+            if x0 == px0 and y0 == py0:
+                continue
+            px0 = x0
+            py0 = y0
             if x0 < 0 or x0 >= w or y0 < 0 or y0 >= h or mask[y0, x0] == 0:
                 continue
             # This sample's fresh locations in search order; those whose sum is known (or known to lie above
