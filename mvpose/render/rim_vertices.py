@@ -21,6 +21,10 @@ function (eq. 1):
      (or point) outside an ellipsoid that contains the part
      (:func:`~mvpose.render._rim_kernels.superset_ellipsoids`) is answered
      without evaluating F: the same answers, a third less time per extraction.
+     So is one whose nearest point to the part's centre is outside and that
+     misses the part's two superset half-cones
+     (:func:`~mvpose.render._rim_kernels.superset_cones`): 55 of 123
+     fruitless searches per extraction of three views, the same answers.
 
 The grids are built once per body model (:meth:`ContourSampler.from_model`).
 """
