@@ -153,6 +153,14 @@ def _random_params(rng, n):
     )
 
 
+def _points_inside(rng, params, n=20000):
+    """Per part p: (p, the points of n uniform samples of its local box (a (1 + |t|), a3) with F < 1 (eq. 1))."""
+    for p, (a1, a2, a3, _e1, _e2, tx, ty) in enumerate(params):
+        half = np.array([a1 * (1 + abs(tx)), a2 * (1 + abs(ty)), a3])
+        pts = rng.uniform(-1, 1, (n, 3)) * half
+        yield p, pts[inside_outside(params[p], pts) < 1.0]
+
+
 def test_superset_ellipsoid_contains_every_inside_point(model):
     """Every point with F < 1 (eq. 1, computed directly) lies inside its part's superset ellipsoid."""
     from mvpose.render import _rim_kernels as rk
@@ -163,12 +171,9 @@ def test_superset_ellipsoid_contains_every_inside_point(model):
     rk.superset_ellipsoids(params, ell)
     assert (ell > 0).all()
     n_inside = 0
-    for p, (a1, a2, a3, _e1, _e2, tx, ty) in enumerate(params):
-        half = np.array([a1 * (1 + abs(tx)), a2 * (1 + abs(ty)), a3])
-        pts = rng.uniform(-1, 1, (20000, 3)) * half
-        inside = inside_outside(params[p], pts) < 1.0
-        n_inside += inside.sum()
-        q = (pts[inside] ** 2 * ell[p]).sum(axis=1)
+    for p, pts in _points_inside(rng, params):
+        n_inside += len(pts)
+        q = (pts**2 * ell[p]).sum(axis=1)
         assert (q < 1.0).all(), f"part {p}: a point with F < 1 lies outside the ellipsoid (max {q.max()})"
     assert n_inside > 100_000
     # A taper factor that reaches zero gets no ellipsoid.
@@ -187,12 +192,9 @@ def test_superset_cones_contain_every_inside_point(model):
     rk.superset_cones(params, cone)
     assert (cone[:, 2] >= 1.0).all()
     n_inside = 0
-    for p, (a1, a2, a3, _e1, _e2, tx, ty) in enumerate(params):
-        half = np.array([a1 * (1 + abs(tx)), a2 * (1 + abs(ty)), a3])
-        pts = rng.uniform(-1, 1, (20000, 3)) * half
-        inside = inside_outside(params[p], pts) < 1.0
-        n_inside += inside.sum()
-        x, y, z = pts[inside].T
+    for p, pts in _points_inside(rng, params):
+        n_inside += len(pts)
+        x, y, z = pts.T
         tau = np.where(z >= 0.0, cone[p, 3], cone[p, 4])
         q = x**2 * cone[p, 0] + y**2 * cone[p, 1] - cone[p, 2] * (1.0 + tau * z) ** 2
         assert (q < 0.0).all(), f"part {p}: a point with F < 1 lies outside the cones (max {q.max()})"
