@@ -241,14 +241,21 @@ class SequenceBackground:
     cameras of :meth:`foreground` (results do not depend on it).
     """
 
-    def __init__(self, models: list[BackgroundModel], factors: list[float], mode: str, build_seconds: float = 0.0):
+    def __init__(
+        self,
+        models: list[BackgroundModel],
+        factors: list[float],
+        mode: str,
+        build_seconds: float = 0.0,
+        n_threads: int = 1,
+    ):
         self.models = list(models)
         self.cameras = [m.camera for m in models]
         self.factors = list(factors)
         self.mode = mode
         self.build_seconds = build_seconds
         #: Threads over cameras in :meth:`foreground` (each camera's model is used by one thread at a time).
-        self.n_threads = 1
+        self.n_threads = int(n_threads)
         self._pool = None
 
     @classmethod
@@ -261,14 +268,16 @@ class SequenceBackground:
     ) -> SequenceBackground:
         """Models from full-resolution cameras and their full-resolution plates.
 
-        ``n_threads``: cameras' models built side by side (each is independent: the same models).
+        ``n_threads``: cameras' models built side by side (each is independent: the same models), and
+        segmented so in :meth:`foreground`.
         """
         cfg = config or SegmentationConfig()
         start = time.perf_counter()
         factors = [processing_factor(c.size, cfg.max_side) for c in cameras]
         small = [processing_camera(c, f) for c, f in zip(cameras, factors, strict=True)]
         jobs = [(c, reduce_image(p, c), None) for c, p in zip(small, plates, strict=True)]
-        return cls(_build_models(jobs, cfg, n_threads), factors, "plates", time.perf_counter() - start)
+        models = _build_models(jobs, cfg, n_threads)
+        return cls(models, factors, "plates", time.perf_counter() - start, n_threads)
 
     @classmethod
     def from_sequence(
@@ -288,7 +297,7 @@ class SequenceBackground:
         requires plates; ``False`` ignores them.  ``grid`` (a
         :class:`~mvpose.preprocess.volume_carving.VoxelGrid`) is used by the
         two-pass model; default from the cameras.  ``n_threads``: cameras' models built side by side (the
-        same models).
+        same models), and segmented so in :meth:`foreground`.
         """
         cfg = config or SegmentationConfig()
         plates = [seq.background_plates[name] for name in seq.camera_names]
@@ -308,7 +317,7 @@ class SequenceBackground:
         small = [processing_camera(c, f) for c, f in zip(seq.cameras, factors, strict=True)]
         plates, unseen = learn_plates(seq, small, cfg, n_samples=n_samples, grid=grid, n_threads=n_threads)
         models = _build_models(list(zip(small, plates, unseen, strict=True)), cfg, n_threads)
-        return cls(models, factors, "two-pass", time.perf_counter() - start)
+        return cls(models, factors, "two-pass", time.perf_counter() - start, n_threads)
 
     def foreground(
         self, images: list[np.ndarray], learn: bool = True, protect: list[np.ndarray | None] | None = None

@@ -217,7 +217,6 @@ class Preprocessor:
         frame (the same results).
         """
         background = SequenceBackground.from_sequence(seq, segmentation, use_plates=use_plates, n_threads=n_threads)
-        background.n_threads = int(n_threads)
         kwargs.setdefault("frame_rate", seq.frame_rate)
         return cls(background, seq.cameras, library_scale, **kwargs)
 
