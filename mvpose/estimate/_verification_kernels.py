@@ -94,8 +94,9 @@ def best_chamfer_locations(
     as a sequential search would (the same minimum and location, ties to the
     first).  Two reuses make that cheaper: a location already scored for this
     candidate is skipped, and the sum at a location is kept for the next
-    candidates of the same exemplar (a full sum, or a partial sum that is a lower
-    bound), so ``order`` should hold a node's candidates together.
+    samples and candidates of the same exemplar (a full sum, or a partial sum
+    that is a lower bound; all eight full sums of a row, also those beyond the
+    sample's window), so ``order`` should hold a node's candidates together.
     """
     h, w = dt.shape
     rows = h + 2 * pad
@@ -180,6 +181,15 @@ def best_chamfer_locations(
                     ):
                         _row_sums(padded, lin, a, b, (y_row + pad) * stride + x_row + pad, acc8)
                         full = True
+                        # All eight sums are full ones: keep those beyond this sample's locations too, for the
+                        # next samples and candidates of this exemplar (their windows overlap this one).
+                        if 0 <= y_row < h:
+                            for e in range(8):
+                                x = x_row + e
+                                if 0 <= x < w:
+                                    c_node[y_row, x] = n
+                                    c_sum[y_row, x] = acc8[e]
+                                    c_full[y_row, x] = True
                     else:
                         tj = ti + 1
                         acc8[0] = _location_sum(
