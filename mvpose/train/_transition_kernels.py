@@ -37,11 +37,25 @@ def _position(u, u0, du, g):
     return i, x - i, 0.0
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _linear(table, i, w, excess):
+    """A (G,) node table at the fractional node position (i, w), less the tail beyond the last node."""
+    return (1.0 - w) * table[i] + w * table[i + 1] - TAIL_POWER * excess
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _bilinear(table, ip, wp, ic, wc, excess):
+    """A (G, G) [parent, child] table at the parent's and the child's fractional node positions."""
+    lo = (1.0 - wc) * table[ip, ic] + wc * table[ip, ic + 1]
+    hi = (1.0 - wc) * table[ip + 1, ic] + wc * table[ip + 1, ic + 1]
+    return (1.0 - wp) * lo + wp * hi - TAIL_POWER * excess
+
+
 @njit(cache=True, nogil=True)
 def marginal_lookup(table, u0, du, u):
     """log p(d) at u = log d from a (G,) node table."""
     i, w, excess = _position(u, u0, du, table.shape[0])
-    return (1.0 - w) * table[i] + w * table[i + 1] - TAIL_POWER * excess
+    return _linear(table, i, w, excess)
 
 
 @njit(cache=True, nogil=True)
@@ -50,38 +64,50 @@ def conditional_lookup(table, u0, du, u_parent, u_child):
     g = table.shape[0]
     ip, wp, _ = _position(u_parent, u0, du, g)
     ic, wc, excess = _position(u_child, u0, du, g)
-    lo = (1.0 - wc) * table[ip, ic] + wc * table[ip, ic + 1]
-    hi = (1.0 - wc) * table[ip + 1, ic] + wc * table[ip + 1, ic + 1]
-    return (1.0 - wp) * lo + wp * hi - TAIL_POWER * excess
+    return _bilinear(table, ip, wp, ic, wc, excess)
 
 
-@njit(cache=True, nogil=True)
-def _pair(a, b, marginals, conditionals, u0, du, u_floor, logd):
-    """Sum of the seven log factors of eq. 17 for keypoints a (8,3) -> b (8,3); logd is scratch (7,)."""
-    for f in range(7):
-        k = FACTOR_KEYPOINTS[f]
-        dx = b[k, 0] - a[k, 0]
-        dy = b[k, 1] - a[k, 1]
-        dz = b[k, 2] - a[k, 2]
-        d2 = dx * dx + dy * dy + dz * dz
-        logd[f] = max(0.5 * np.log(d2), u_floor) if d2 > 0.0 else u_floor
-    s = marginal_lookup(marginals[0], u0, du, logd[0])  # torso
-    s += marginal_lookup(marginals[1], u0, du, logd[1])  # l shoulder
-    s += conditional_lookup(conditionals[0], u0, du, logd[1], logd[2])  # l elbow | l shoulder
-    s += conditional_lookup(conditionals[1], u0, du, logd[2], logd[3])  # l wrist | l elbow
-    s += marginal_lookup(marginals[2], u0, du, logd[4])  # r shoulder
-    s += conditional_lookup(conditionals[2], u0, du, logd[4], logd[5])  # r elbow | r shoulder
-    s += conditional_lookup(conditionals[3], u0, du, logd[5], logd[6])  # r wrist | r elbow
+@njit(cache=True, nogil=True, inline="always")
+def _log_displacement(a, b, k, u_floor):
+    """u = log d of keypoint k's displacement a -> b (m), floored at u_floor (also for d = 0)."""
+    dx = b[k, 0] - a[k, 0]
+    dy = b[k, 1] - a[k, 1]
+    dz = b[k, 2] - a[k, 2]
+    d2 = dx * dx + dy * dy + dz * dz
+    return max(0.5 * np.log(d2), u_floor) if d2 > 0.0 else u_floor
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _pair(a, b, marginals, conditionals, u0, du, u_floor):
+    """Sum of the seven log factors of eq. 17 for keypoints a (8,3) -> b (8,3).
+
+    Each factor's node position is found once and serves as the child of one table and the parent of the
+    next (the same arithmetic as :func:`marginal_lookup` and :func:`conditional_lookup`, a third less of it).
+    """
+    g = marginals.shape[1]
+    i0, w0, e0 = _position(_log_displacement(a, b, FACTOR_KEYPOINTS[0], u_floor), u0, du, g)
+    i1, w1, e1 = _position(_log_displacement(a, b, FACTOR_KEYPOINTS[1], u_floor), u0, du, g)
+    i2, w2, e2 = _position(_log_displacement(a, b, FACTOR_KEYPOINTS[2], u_floor), u0, du, g)
+    i3, w3, e3 = _position(_log_displacement(a, b, FACTOR_KEYPOINTS[3], u_floor), u0, du, g)
+    i4, w4, e4 = _position(_log_displacement(a, b, FACTOR_KEYPOINTS[4], u_floor), u0, du, g)
+    i5, w5, e5 = _position(_log_displacement(a, b, FACTOR_KEYPOINTS[5], u_floor), u0, du, g)
+    i6, w6, e6 = _position(_log_displacement(a, b, FACTOR_KEYPOINTS[6], u_floor), u0, du, g)
+    s = _linear(marginals[0], i0, w0, e0)  # torso
+    s += _linear(marginals[1], i1, w1, e1)  # l shoulder
+    s += _bilinear(conditionals[0], i1, w1, i2, w2, e2)  # l elbow | l shoulder
+    s += _bilinear(conditionals[1], i2, w2, i3, w3, e3)  # l wrist | l elbow
+    s += _linear(marginals[2], i4, w4, e4)  # r shoulder
+    s += _bilinear(conditionals[2], i4, w4, i5, w5, e5)  # r elbow | r shoulder
+    s += _bilinear(conditionals[3], i5, w5, i6, w6, e6)  # r wrist | r elbow
     return s
 
 
 @njit(cache=True, nogil=True)
 def log_likelihood_pairs_kernel(kp_prev, kp_next, marginals, conditionals, u0, du, out):
     """out[n] = log p(kp_next[n] | kp_prev[n]) (eq. 17) for (N, 8, 3) keypoint batches."""
-    logd = np.empty(7)
     u_floor = u0 - 1.0
     for n in range(kp_prev.shape[0]):
-        out[n] = _pair(kp_prev[n], kp_next[n], marginals, conditionals, u0, du, u_floor, logd)
+        out[n] = _pair(kp_prev[n], kp_next[n], marginals, conditionals, u0, du, u_floor)
 
 
 @njit(cache=True, nogil=True, parallel=True)
@@ -89,10 +115,9 @@ def log_likelihood_matrix_kernel(kp_a, kp_b, marginals, conditionals, u0, du, ou
     """out[i, j] = log p(kp_b[j] | kp_a[i]) (eq. 17); rows in parallel (each thread writes its own rows)."""
     u_floor = u0 - 1.0
     for i in prange(kp_a.shape[0]):
-        logd = np.empty(7)
         a = kp_a[i]
         for j in range(kp_b.shape[0]):
-            out[i, j] = _pair(a, kp_b[j], marginals, conditionals, u0, du, u_floor, logd)
+            out[i, j] = _pair(a, kp_b[j], marginals, conditionals, u0, du, u_floor)
 
 
 @njit(cache=True, nogil=True)
