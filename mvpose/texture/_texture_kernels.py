@@ -185,15 +185,16 @@ def segment_hits_part(cx, cy, cz, px, py, pz, transforms, n, q, sq, bounds):
     ilo, ihi = _box_interval(0.0, 1.0, c0, c1, c2, d0, d1, d2, bounds[q, 6], bounds[q, 7], bounds[q, 8])
     if ilo <= ihi:
         return True
+    # Nothing inside the cones, nothing for F to find: no point of the segment has F < 1, so neither the
+    # probes below nor the search would (a third of the segments past the bounds above, in eq. 20's
+    # hypotheses; the cone test costs less than one evaluation of F).
+    if misses_cones(bounds, 9, q, c0, c1, c2, d0, d1, d2, lo, hi):
+        return False
     # Middle and ends first: most hits in the band between the bounds are found there.
     if _f_at(sq, q, c0, c1, c2, d0, d1, d2, 0.5 * (lo + hi)) < 1.0:
         return True
     if _f_at(sq, q, c0, c1, c2, d0, d1, d2, hi) < 1.0 or _f_at(sq, q, c0, c1, c2, d0, d1, d2, lo) < 1.0:
         return True
-    # Nothing inside the cones, nothing for the search to find (2/3 of the searches, at 3 F evaluations
-    # per golden-section step, in eq. 20's hypotheses).
-    if misses_cones(bounds, 9, q, c0, c1, c2, d0, d1, d2, lo, hi):
-        return False
     tol = RAY_TOLERANCE_M / math.sqrt(dd)
     a = lo
     b = hi
