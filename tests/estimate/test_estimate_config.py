@@ -1,3 +1,4 @@
+import dataclasses
 from pathlib import Path
 
 import pytest
@@ -37,7 +38,15 @@ def test_other_presets_load_and_differ_from_the_paper_only_in_speed_settings(nam
 def test_balanced_preset_keeps_the_papers_cascade_and_prunes_the_traversal():
     paper = load_estimate_config(PAPER)
     cfg = load_estimate_config(PAPER.parent / "balanced.toml")
-    assert cfg.cascade == paper.cascade and cfg.preprocess == paper.preprocess and cfg.temporal == paper.temporal
+    # Every K value and threshold of the paper's cascade; only the optimisation's rim settings, which the
+    # paper leaves open, are coarser (docs/estimate_speed.md, session 15).
+    assert (cfg.cascade.opt_rim_every, cfg.cascade.opt_contour_spacing_px) == (20, 1.5)
+    same_rims = dataclasses.replace(
+        cfg.cascade,
+        opt_rim_every=paper.cascade.opt_rim_every,
+        opt_contour_spacing_px=paper.cascade.opt_contour_spacing_px,
+    )
+    assert same_rims == paper.cascade and cfg.preprocess == paper.preprocess and cfg.temporal == paper.temporal
     assert cfg.matching.survival_quantile > paper.matching.survival_quantile
     assert cfg.matching.max_survivors_per_level < paper.matching.max_survivors_per_level
 
