@@ -186,8 +186,8 @@ def segment_hits_part(cx, cy, cz, px, py, pz, transforms, n, q, sq, bounds):
     if ilo <= ihi:
         return True
     # Nothing inside the cones, nothing for F to find: no point of the segment has F < 1, so neither the
-    # probes below nor the search would (a third of the segments past the bounds above, in eq. 20's
-    # hypotheses; the cone test costs less than one evaluation of F).
+    # probes below nor the search would (a quarter of the segments that get here, in eq. 20's hypotheses;
+    # the cone test costs less than one evaluation of F).
     if misses_cones(bounds, 9, q, c0, c1, c2, d0, d1, d2, lo, hi):
         return False
     # Middle and ends first: most hits in the band between the bounds are found there.
