@@ -180,9 +180,9 @@ def best_chamfer_locations(
                         and inside_padded(x_row + 7, y_row, n, pad, box, stride, rows)
                     ):
                         _row_sums(padded, lin, a, b, (y_row + pad) * stride + x_row + pad, acc8)
-                        full = True
-                        # All eight sums are full ones: keep those beyond this sample's locations too, for the
-                        # next samples and candidates of this exemplar (their windows overlap this one).
+                        # All eight sums are full ones: all go into the cache, also those beyond this sample's
+                        # locations, for the next samples and candidates of this exemplar (their windows
+                        # overlap this one).
                         if 0 <= y_row < h:
                             for e in range(8):
                                 x = x_row + e
@@ -195,17 +195,13 @@ def best_chamfer_locations(
                         acc8[0] = _location_sum(
                             dt, padded, pad, stride, rows, lin, box, pts, n, a, b, x_row, y_row, penalty, bound
                         )
-                        full = acc8[0] <= bound  # a sum at or below its bound ran to the end
+                        if 0 <= x_row < w and 0 <= y_row < h:
+                            c_node[y_row, x_row] = n
+                            c_sum[y_row, x_row] = acc8[0]
+                            c_full[y_row, x_row] = acc8[0] <= bound  # at or below its bound it ran to the end
                     for tk in range(ti, tj):
                         i = todo[tk]
-                        x = loc_x[i]
-                        y = loc_y[i]
-                        v = acc8[x - x_row]
-                        val[i] = v
-                        if 0 <= x < w and 0 <= y < h:
-                            c_node[y, x] = n
-                            c_sum[y, x] = v
-                            c_full[y, x] = full
+                        val[i] = acc8[loc_x[i] - x_row]
                     last = todo[tj - 1]
                     ti = tj
                 else:

@@ -132,9 +132,10 @@ def segment_hits_part(cx, cy, cz, px, py, pz, transforms, n, q, sq, bounds):
     their occlusion bounds (inner and outer ellipsoid scale, bounding-sphere radius (m), outer and inner
     box half-extents (m), superset cones; :func:`mvpose.texture.texture_layout.occlusion_bounds`).  Cheap
     rejections first (bounding sphere, outer ellipsoid ∩ outer box); a segment through the inner ellipsoid
-    or the inner box hits; one whose middle and ends miss and that misses the superset cones (F >= 1 on all
-    of it, :func:`mvpose.render._rim_kernels.superset_cones`) does not; otherwise the minimum of the
-    inside-outside function F along the part of the segment inside the outer bounds is bracketed by
+    or the inner box hits; one that misses the superset cones (F >= 1 on all of it,
+    :func:`mvpose.render._rim_kernels.superset_cones`) does not; one with F < 1 at its middle or an end
+    hits; otherwise the minimum of the inside-outside function F along the part of the segment inside the
+    outer bounds is bracketed by
     golden-section search to :data:`RAY_TOLERANCE_M` (F is quasi-convex along a line for a convex
     superquadric; the small tapers of the body parts keep that, which the tests check against a 1 mm march
     along the ray) and the segment hits when F < 1 at a probed point.
