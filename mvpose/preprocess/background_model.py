@@ -1,10 +1,11 @@
 """Per-camera foreground segmentation by background modelling (§3.3, Zivkovic 2004).
 
-Each camera gets a :class:`BackgroundModel`: OpenCV's adaptive Gaussian
-mixture (``cv2.createBackgroundSubtractorMOG2``, Zivkovic's method) with
-shadow detection on (shadow pixels are *not* foreground), initialised by
-feeding it an empty-scene plate and adapting online.  The plate is either the
-sequence's ``background/<camera>.png`` or, when there is none (the subject is
+Each camera gets a :class:`BackgroundModel`: Zivkovic's adaptive Gaussian
+mixture (:mod:`mvpose.preprocess.gaussian_mixture`, the model of OpenCV's
+``BackgroundSubtractorMOG2`` in one sweep per frame) with shadow detection on
+(shadow pixels are *not* foreground), initialised by feeding it an empty-scene
+plate and adapting online.  The plate is either the sequence's
+``background/<camera>.png`` or, when there is none (the subject is
 in view in every frame), a plate learned from the clip by the two-pass model
 of :mod:`mvpose.preprocess.clip_background`.
 
@@ -29,6 +30,7 @@ import numpy as np
 
 from mvpose.cameras.pinhole import PinholeCamera
 from mvpose.errors import ConfigError, SequenceError
+from mvpose.preprocess.gaussian_mixture import GaussianMixtureBackground, MixtureParameters
 from mvpose.preprocess.unseen_background import refine_unseen
 
 
@@ -131,15 +133,17 @@ class BackgroundModel:
         self.unseen = None if unseen is None or not unseen.any() or unseen.all() else unseen.astype(bool)
         self._unseen_scale = min(1.0, cfg.unseen_long_side_px / max(w, h))
         self._unseen_margin = round(cfg.unseen_margin_px * max(w, h) / 640.0)
-        self._mog = cv2.createBackgroundSubtractorMOG2(
-            history=cfg.history, varThreshold=cfg.var_threshold, detectShadows=True
+        self.mixture = GaussianMixtureBackground(
+            (w, h),
+            MixtureParameters(
+                history=cfg.history, var_threshold=cfg.var_threshold, shadow_threshold=cfg.shadow_threshold
+            ),
         )
-        self._mog.setShadowThreshold(cfg.shadow_threshold)
         rng = np.random.default_rng(cfg.seed)
         base = self.plate.astype(np.float32)
         for _ in range(cfg.plate_feeds):
             noisy = base + rng.normal(0.0, cfg.plate_noise, base.shape).astype(np.float32)
-            self._mog.apply(np.clip(noisy, 0, 255).astype(np.uint8), learningRate=-1)
+            self.mixture.apply(np.clip(noisy, 0, 255).astype(np.uint8), learning_rate=-1.0)
         k = max(w, h) / 640.0
         self._open = _disc(cfg.open_px * k)
         self._close = _disc(cfg.close_px * k)
@@ -159,23 +163,19 @@ class BackgroundModel:
         return cv2.convertScaleAbs(frame, alpha=1.0 / gain)
 
     def _mixture(self, small: np.ndarray, learn: bool, protect: np.ndarray | None) -> np.ndarray:
-        """MOG2 label image (0 background, 127 shadow, 255 foreground) of the reduced, gain-compensated frame.
+        """Mixture label image (0 background, 127 shadow, 255 foreground) of the reduced, gain-compensated frame.
 
         ``protect`` : uint8 mask at the processing size of pixels the model must not learn (where the subject
         is): they are labelled from the frame but learned from the model's own background image, so a subject
-        who stands still is not absorbed into the background (MOG2 absorbs a static foreground after about
-        0.1 / learning_rate frames: 50 frames, 2.5 s at 20 Hz).
+        who stands still is not absorbed into the background (the mixture absorbs a static foreground after
+        about 0.1 / learning_rate frames: 50 frames, 2.5 s at 20 Hz).  One sweep over the mixture
+        (:meth:`GaussianMixtureBackground.apply`), the same labels and model as OpenCV's MOG2 labelling the
+        frame at rate 0 and then learning it with its background image under ``protect``.
         """
         rate = self.config.learning_rate if learn else 0.0
-        if protect is None or not learn or not protect.any():
-            return self._mog.apply(small, learningRate=rate)
-        fg = self._mog.apply(small, learningRate=0.0)
-        # The frame with the model's background under the protected pixels (a masked copy, not boolean
-        # indexing: the same image, without gathering and scattering the pixels).
-        taught = small.copy()
-        cv2.copyTo(self._mog.getBackgroundImage(), protect, taught)
-        self._mog.apply(taught, learningRate=rate)
-        return fg
+        if protect is None or not learn:
+            return self.mixture.apply(small, learning_rate=rate)
+        return self.mixture.apply(small, learning_rate=rate, protect=protect)
 
     def foreground(self, frame: np.ndarray, learn: bool = True, protect: np.ndarray | None = None) -> np.ndarray:
         """uint8 mask (255 = foreground, shadows excluded) after opening, closing and dilation.
@@ -227,7 +227,8 @@ def _build_models(jobs, config: SegmentationConfig, n_threads: int) -> list[Back
     """One :class:`BackgroundModel` per (camera, plate, unseen) job, on up to ``n_threads`` threads.
 
     Each model has its own mixture and its own random generator (seeded by the configuration), so building
-    them side by side gives the same models; feeding a plate to MOG2 and drawing its noise release the GIL.
+    them side by side gives the same models; feeding a plate to the mixture (a numba kernel) and drawing its
+    noise release the GIL.
     """
     return map_cameras(lambda c: BackgroundModel(jobs[c][0], jobs[c][1], config, jobs[c][2]), len(jobs), n_threads)
 

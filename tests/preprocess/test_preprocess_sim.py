@@ -186,7 +186,7 @@ def test_threads_over_cameras_give_the_same_masks(sim_sequence, use_plates):
     assert backgrounds[0].mode == ("plates" if use_plates is None else "two-pass")
     for a, b in zip(*(bg.models for bg in backgrounds), strict=True):
         np.testing.assert_array_equal(a.plate, b.plate)
-        np.testing.assert_array_equal(a._mog.getBackgroundImage(), b._mog.getBackgroundImage())
+        np.testing.assert_array_equal(a.mixture.background_image(), b.mixture.background_image())
         assert (a.unseen is None) == (b.unseen is None)
         if a.unseen is not None:
             np.testing.assert_array_equal(a.unseen, b.unseen)
