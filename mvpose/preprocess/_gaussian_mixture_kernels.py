@@ -158,7 +158,7 @@ def _update_pixel(
             i -= 1
     if background or not want_label:
         return nmodes, np.uint8(0)
-    if shadow_value > 0 and _is_shadow(state, px, plane, nmodes, d0, d1, d2, tb, big_tb, tau):
+    if shadow_value >= 0 and _is_shadow(state, px, plane, nmodes, d0, d1, d2, tb, big_tb, tau):
         return nmodes, np.uint8(shadow_value)
     return nmodes, np.uint8(255)
 
@@ -202,7 +202,8 @@ def apply_mixture(
 ):
     """Labels (H, W) uint8 of a BGR uint8 frame (H, W, 3), updating the mixture at learning rate ``alpha``.
 
-    ``state`` (n_mix, H, W, 5) float32 and ``modes`` (H, W) uint8 are updated in place.
+    ``state`` (n_mix, H, W, 5) float32 and ``modes`` (H, W) uint8 are updated in place; ``shadow_value``
+    is the label of shadows (-1: no shadow test, shadows are foreground).
     ``protect`` (H, W) uint8 or an empty (0, 0) array: where it is non-zero the pixel is labelled from the
     frame without learning (rate 0), then learned from the model's own background value instead of the
     frame, so a subject who stands still is not absorbed.  That is OpenCV's ``apply(frame, 0)``,

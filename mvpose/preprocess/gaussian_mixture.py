@@ -82,17 +82,21 @@ class GaussianMixtureBackground:
             f32(min(p.var_min, p.var_max)),
             f32(max(p.var_min, p.var_max)),
             f32(p.shadow_threshold),
-            int(p.shadow_value) if p.detect_shadows else 0,
+            int(p.shadow_value) if p.detect_shadows else -1,
         )
         #: Frames learned so far (OpenCV's ``nframes``: a rate < 0 means 1 / min(2 · n_frames, history)).
         self.n_frames = 0
+        # Whether the state may differ from zeros (a fresh model is not zeroed again: 30 MB of page faults).
+        self._touched = False
 
     def _rate(self, learning_rate: float) -> tuple[np.float32, np.float32]:
         """(alpha, prune) of the next update, with OpenCV's bookkeeping of the automatic rate."""
-        if self.n_frames == 0 or learning_rate >= 1:
+        if (self.n_frames == 0 or learning_rate >= 1) and self._touched:
             self._state[...] = 0.0
             self._modes[...] = 0
+        if learning_rate >= 1:
             self.n_frames = 0
+        self._touched = True
         self.n_frames += 1
         if not (learning_rate >= 0 and self.n_frames > 1):
             learning_rate = 1.0 / min(2 * self.n_frames, self.params.history)

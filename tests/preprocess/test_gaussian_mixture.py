@@ -48,6 +48,7 @@ def _frames(n, seed=0):
         MixtureParameters(),
         MixtureParameters(detect_shadows=False),
         MixtureParameters(history=40, var_threshold=25.0, n_mixtures=3, background_ratio=0.7, shadow_value=90),
+        MixtureParameters(shadow_value=0),
         MixtureParameters(var_threshold_gen=4.0, var_init=10.0, var_min=2.0, var_max=30.0, complexity_reduction=0.2),
     ],
 )
