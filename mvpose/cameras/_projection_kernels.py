@@ -70,8 +70,13 @@ def undistort_normalized(xd, yd, dist, iterations):
         dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
         if radial == 0.0:
             return np.nan, np.nan
-        x = (xd - dx) / radial
-        y = (yd - dy) / radial
+        x_new = (xd - dx) / radial
+        y_new = (yd - dy) / radial
+        if x_new == x and y_new == y:
+            # A fixed point: every further iteration would return these same values.
+            return x, y
+        x = x_new
+        y = y_new
     return x, y
 
 

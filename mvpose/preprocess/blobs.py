@@ -1,6 +1,7 @@
 """Connected 3D blobs of the carved volume and selection of the subject (§3.3, Appendix A.2).
 
-Blobs are 26-connected components of the occupancy (``scipy.ndimage.label``).
+Blobs are 26-connected components of the occupancy
+(:func:`mvpose.preprocess._blob_kernels.label_components`, numbered as ``scipy.ndimage.label`` numbers them).
 Per blob the accumulated projection along the up axis (the ground-plane
 "mass" image of §3.3: occupied voxels per floor column) gives its mass (m³,
 column counts x voxel volume) and its ground position (peak of the smoothed
@@ -24,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from mvpose.preprocess._blob_kernels import label_components
 from mvpose.preprocess.volume_carving import VoxelGrid, occupied_box
 
 #: Appendix A.2: voxels below this height (metres) are removed for pose estimation.
@@ -88,16 +90,15 @@ def find_blobs(occupancy: np.ndarray, grid: VoxelGrid, criteria: BlobCriteria | 
     if box is None:
         return []
     start = np.array([sl.start for sl in box])
-    labels, n = ndimage.label(occ[box] != 0, structure=np.ones((3, 3, 3), dtype=bool))
+    labels, n, counts, lo_ijk, hi_ijk = label_components(np.ascontiguousarray(occ[box], dtype=np.uint8))
     s = grid.voxel_size
-    counts = np.bincount(labels.ravel(), minlength=n + 1)
     k_torso = int(np.ceil(crit.h_torso_m / s - 0.5))  # first layer whose centre is >= h_torso
     blobs = []
-    for lab, slc in enumerate(ndimage.find_objects(labels), start=1):
-        if slc is None or counts[lab] < crit.min_voxels:
+    for lab in range(1, n + 1):
+        if counts[lab] < crit.min_voxels:
             continue
         mass = counts[lab] * s**3
-        slc = tuple(slice(sl.start + o, sl.stop + o) for sl, o in zip(slc, start, strict=True))
+        slc = tuple(slice(int(a) + o, int(b) + o) for a, b, o in zip(lo_ijk[lab], hi_ijk[lab], start, strict=True))
         bottom = grid.origin[2] + slc[2].start * s
         top = grid.origin[2] + slc[2].stop * s
         if mass < crit.min_mass_m3 or top < crit.min_height_m or bottom > crit.max_bottom_m:

@@ -100,6 +100,32 @@ def test_undistort_matches_cv2_undistort_points(rng):
     assert gap > 1e-11  # the two iteration counts are told apart at this tolerance
 
 
+def test_undistort_stops_early_only_at_an_exact_fixed_point(rng):
+    # The kernel leaves its loop once an iteration returns its input; the full iteration count in plain
+    # Python must give the same values bit for bit, near the centre, at the borders and far outside.
+    def reference(xd, yd, dist, iterations):
+        k1, k2, p1, p2, k3 = dist
+        x, y = xd, yd
+        for _ in range(iterations):
+            r2 = x * x + y * y
+            radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+            dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+            if radial == 0.0:
+                return np.nan, np.nan
+            x = (xd - dx) / radial
+            y = (yd - dy) / radial
+        return x, y
+
+    dist = np.array([-0.25, 0.08, 1e-3, -1.5e-3, -0.02])
+    for scale in (0.05, 0.6, 3.0):
+        for xd, yd in rng.uniform(-scale, scale, (300, 2)):
+            for iterations in (1, 5, 20):
+                got = k.undistort_normalized(xd, yd, dist, iterations)
+                want = reference(xd, yd, dist, iterations)
+                np.testing.assert_array_equal(got, want)
+
+
 def test_undistort_distort_round_trip(rng):
     dist = np.array([-0.25, 0.08, 1e-3, -1.5e-3, -0.02])
     xy = rng.uniform(-0.5, 0.5, (200, 2))
