@@ -10,7 +10,7 @@ pure-Python layer calls (:mod:`mvpose.body._kinematics_kernels`, :mod:`mvpose.re
 
 Cameras come stacked: ``ortho`` (C,) bool, ``R`` (C, 3, 3), ``t`` (C, 3), ``intr`` (C, 5) =
 (fx, fy, cx, cy, scale), ``dist`` (C, 5), ``eye`` (C, 3) the camera centre (pinhole) or the viewing
-direction (orthographic); ``dts`` a typed list of C float32 (H, W) distance transforms.
+direction (orthographic); ``dts`` a tuple of C float32 (H, W) distance transforms (one per camera).
 """
 
 from __future__ import annotations

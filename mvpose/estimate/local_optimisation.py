@@ -250,13 +250,11 @@ def _sampler_arrays(sampler) -> tuple:
 
 
 def _views(cameras, dts) -> tuple:
-    """Stacked camera arrays (ortho, R, t, intr, dist, eye) and the typed list of DTs for the kernel.
+    """Stacked camera arrays (ortho, R, t, intr, dist, eye) and the tuple of DTs for the kernel.
 
     intr (C, 5) = (fx, fy, cx, cy, scale) as :func:`~mvpose.render.chamfer.camera_kernel_args` gives them;
     eye: the camera centre (pinhole) or the viewing direction (orthographic), as the rim test needs.
     """
-    from numba.typed import List
-
     n = len(cameras)
     ortho = np.zeros(n, np.bool_)
     R = np.empty((n, 3, 3))
@@ -268,7 +266,9 @@ def _views(cameras, dts) -> tuple:
         ortho[c], R[c], t[c], fx, fy, cx, cy, dist[c], scale = camera_kernel_args(cam)
         intr[c] = (fx, fy, cx, cy, scale)
         eye[c] = cam.view_direction if ortho[c] else cam.centre
-    return ortho, R, t, intr, dist, eye, List(dts)
+    # A tuple, not a numba typed List: the kernel compiles (and caches) one version per camera count, where
+    # a typed List compiled its own methods in every new process (about 1 s before the first frame).
+    return ortho, R, t, intr, dist, eye, tuple(dts)
 
 
 def optimise_candidates(
