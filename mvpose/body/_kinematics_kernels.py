@@ -204,20 +204,89 @@ def forward_kinematics_serial(poses, roots, centres, joint_offsets, limb_lengths
         )  # fmt: skip
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _arm_keypoints(pose, side, r00, r01, r02, r10, r11, r12, r20, r21, r22, sh, limb_lengths, dof0, out, kp0):
+    """Elbow and wrist of one arm (:func:`_arm`'s arithmetic, only the columns the keypoints need)."""
+    c0, s0 = np.cos(-side * pose[dof0]), np.sin(-side * pose[dof0])
+    c1, s1 = np.cos(side * pose[dof0 + 1]), np.sin(side * pose[dof0 + 1])
+    c2, s2 = np.cos(side * pose[dof0 + 2]), np.sin(side * pose[dof0 + 2])
+    c3, s3 = np.cos(-pose[dof0 + 3]), np.sin(-pose[dof0 + 3])
+    rows = ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22))
+    for i in range(3):
+        rt0, rt1, rt2 = rows[i]
+        # a = R_t Rz(-side phi): its columns 0, 1, 2.
+        a0 = rt0 * c0 + rt1 * s0
+        a1 = rt0 * (-s0) + rt1 * c0
+        a2 = rt2
+        # b = a Rx(side theta): columns 1, 2 (column 0 is a's).
+        b1 = a1 * c1 + a2 * s1
+        b2 = a1 * (-s1) + a2 * c1
+        # R_s = b Rz(side psi): column 0 (column 2 is b's).
+        rs0 = a0 * c2 + b1 * s2
+        rs2 = b2
+        elbow = sh[i] - rs2 * limb_lengths[0]
+        # R_e = R_s Ry(-flexion): column 2.
+        re2 = rs0 * s3 + rs2 * c3
+        out[kp0, i] = sh[i]
+        out[kp0 + 1, i] = elbow
+        out[kp0 + 2, i] = elbow - re2 * limb_lengths[1]
+
+
+@njit(cache=True, nogil=True)
+def keypoints_into(pose, root, centres, joint_offsets, limb_lengths, out):
+    """The keypoints (8, 3) of :func:`forward_kinematics_into`, from only the rotation columns they need.
+
+    The same products in the same order; the terms the full chain multiplies by a rotation's exact 0 or 1
+    are left out, which changes no value (at most the sign of a zero).  No scratch, no transforms.
+    """
+    # Torso: R_t = Rz(psi_t) Ry(theta_t - 90deg) Rx(phi_t - 90deg).
+    cz, sz = np.cos(pose[2]), np.sin(pose[2])
+    cy, sy = np.cos(pose[1] - HALF_PI), np.sin(pose[1] - HALF_PI)
+    cx, sx = np.cos(pose[0] - HALF_PI), np.sin(pose[0] - HALF_PI)
+    # b = Rz Ry, rows (Rz has rows (c, -s, 0), (s, c, 0), (0, 0, 1)).
+    b00, b01, b02 = cz * cy, -sz, cz * sy
+    b10, b11, b12 = sz * cy, cz, sz * sy
+    b20, b21, b22 = -sy, 0.0, cy
+    # R_t = b Rx.
+    r00, r01, r02 = b00, b01 * cx + b02 * sx, b01 * (-sx) + b02 * cx
+    r10, r11, r12 = b10, b11 * cx + b12 * sx, b11 * (-sx) + b12 * cx
+    r20, r21, r22 = b20, b21 * cx + b22 * sx, b21 * (-sx) + b22 * cx
+    rows = ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22))
+    # Head: R_h = R_t Rz(psi_h) Ry(-phi_h) about the head pivot; its keypoint is the head part's centre.
+    ch, sh_ = np.cos(pose[4]), np.sin(pose[4])
+    cn, sn = np.cos(-pose[3]), np.sin(-pose[3])
+    hc = centres[2]
+    for i in range(3):
+        rt0, rt1, rt2 = rows[i]
+        out[0, i] = root[i]
+        pivot = root[i] + rt0 * joint_offsets[1, 0] + rt1 * joint_offsets[1, 1] + rt2 * joint_offsets[1, 2]
+        ha0 = rt0 * ch + rt1 * sh_
+        ha1 = rt0 * (-sh_) + rt1 * ch
+        ha2 = rt2
+        rh0 = ha0 * cn + ha2 * (-sn)
+        rh2 = ha0 * sn + ha2 * cn
+        acc = pivot
+        acc += rh0 * hc[0]
+        acc += ha1 * hc[1]
+        acc += rh2 * hc[2]
+        out[1, i] = acc
+    left = np.empty(3)
+    right = np.empty(3)
+    for i in range(3):
+        rt0, rt1, rt2 = rows[i]
+        left[i] = root[i] + rt0 * joint_offsets[2, 0] + rt1 * joint_offsets[2, 1] + rt2 * joint_offsets[2, 2]
+        right[i] = root[i] + rt0 * joint_offsets[3, 0] + rt1 * joint_offsets[3, 1] + rt2 * joint_offsets[3, 2]
+    _arm_keypoints(pose, 1.0, r00, r01, r02, r10, r11, r12, r20, r21, r22, left, limb_lengths, 5, out, 2)
+    _arm_keypoints(pose, -1.0, r00, r01, r02, r10, r11, r12, r20, r21, r22, right, limb_lengths, 9, out, 5)
+
+
 @njit(cache=True, nogil=True, parallel=True)
-def keypoints_batch(poses, roots, centres, joint_offsets, limb_lengths, n_parts, keypoints):
-    """Only the keypoints (N, 8, 3) of N poses: the transforms and joint axes stay in per-task scratch."""
+def keypoints_batch(poses, roots, centres, joint_offsets, limb_lengths, keypoints):
+    """Only the keypoints (N, 8, 3) of N poses (:func:`keypoints_into`: no transforms, no joint axes)."""
     n = poses.shape[0]
     for c in prange((n + _CHUNK - 1) // _CHUNK):
-        m3 = np.empty((5, 3, 3))
-        v3 = np.empty((3, 3))
-        transforms = np.empty((n_parts, 4, 4))
-        axes = np.empty((13, 3))
-        pivots = np.empty((13, 3))
         for k in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
-            forward_kinematics_into(
-                poses[k], roots[k], centres, joint_offsets, limb_lengths, transforms, keypoints[k], axes, pivots, m3, v3
-            )
+            keypoints_into(poses[k], roots[k], centres, joint_offsets, limb_lengths, keypoints[k])
 
 
 @njit(cache=True, nogil=True)

@@ -94,8 +94,8 @@ def keypoints(model: BodyModel, poses, roots) -> np.ndarray:
     if p.shape[0] < PARALLEL_MIN_POSES:
         return forward_kinematics(model, p, r).keypoints
     out = np.empty((p.shape[0], 8, 3))
-    # Same arithmetic as forward_kinematics, without writing the (N, P, 4, 4) transforms out.
-    _k.keypoints_batch(p, r, model.part_centres, model.joint_offsets, model.limb_lengths, model.n_parts, out)
+    # The same values as forward_kinematics, from only the rotation columns the keypoints need.
+    _k.keypoints_batch(p, r, model.part_centres, model.joint_offsets, model.limb_lengths, out)
     return out
 
 

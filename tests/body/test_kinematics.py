@@ -32,6 +32,11 @@ def test_keypoints_of_large_batches_equal_the_full_forward_kinematics(body):
     np.testing.assert_array_equal(keypoints(body, poses[:7], roots[:7]), fk.keypoints[:7])
     for n in range(0, 1000, 97):
         assert_allclose(fk.keypoints[n], naive_forward_kinematics(body, poses[n], roots[n])[1], atol=1e-12)
+    # Angles whose sines and cosines are exact zeros and ones (the upright torso, a straight arm): the
+    # keypoint kernel leaves out products by a rotation's 0 and 1 and must not change a value by it.
+    special = rng.choice([0.0, np.pi / 2, -np.pi / 2, np.pi, 1.0], (400, 13))
+    fk = forward_kinematics(body, special, roots[:400])
+    np.testing.assert_array_equal(keypoints(body, special, roots[:400]), fk.keypoints)
 
 
 def test_rotations_are_proper(body, random_poses):
