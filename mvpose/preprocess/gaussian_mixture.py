@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mvpose.errors import ConfigError
 from mvpose.preprocess._gaussian_mixture_kernels import apply_mixture, background_image
 
 
@@ -44,17 +45,17 @@ class MixtureParameters:
 
     def __post_init__(self):
         if self.history < 1:
-            raise ValueError(f"the mixture's history must be at least 1 frame, got {self.history}")
+            raise ConfigError(f"the mixture's history must be at least 1 frame, got {self.history}")
         if not 1 <= self.n_mixtures <= 255:
-            raise ValueError(f"the mixture needs 1 to 255 modes per pixel, got {self.n_mixtures}")
+            raise ConfigError(f"the mixture needs 1 to 255 modes per pixel, got {self.n_mixtures}")
         if not self.var_min <= self.var_init <= self.var_max:
             # A mode starts at var_init and is then kept within [var_min, var_max]; the rate-0 sweep relies on it.
-            raise ValueError(
+            raise ConfigError(
                 f"the mixture's variances need var_min <= var_init <= var_max, got {self.var_min}, {self.var_init}, "
                 f"{self.var_max}"
             )
         if not 0 <= self.shadow_value <= 254:
-            raise ValueError(f"the shadow label must be 0…254 (255 is foreground), got {self.shadow_value}")
+            raise ConfigError(f"the shadow label must be 0…254 (255 is foreground), got {self.shadow_value}")
 
 
 class GaussianMixtureBackground:
