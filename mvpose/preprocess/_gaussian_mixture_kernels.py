@@ -7,9 +7,8 @@ operations in the same order, so labels and background images agree with OpenCV'
 State of one pixel: up to ``n_mix`` modes, sorted by weight, each a row ``[weight, variance, b, g, r]``
 ``state[mode, y, x]`` (float32; variance in squared grey levels, means in grey levels), and the number of
 modes in use ``modes[y, x]``.  The modes are planes (mode-major) because most pixels use one to three of
-them: a sweep then reads and writes only the planes in use, not all ``n_mix`` (the kernels are bound by
-memory traffic: about 30 MB of state per 640 × 480 camera).  Labels: 0 background, ``shadow_value``
-shadow, 255 foreground.
+them: a sweep then reads and writes only the planes in use, not all ``n_mix`` of a pixel's 100 bytes
+(30 MB of state per 640 × 480 camera).  Labels: 0 background, ``shadow_value`` shadow, 255 foreground.
 """
 
 from __future__ import annotations
