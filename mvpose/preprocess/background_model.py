@@ -173,9 +173,7 @@ class BackgroundModel:
         frame at rate 0 and then learning it with its background image under ``protect``.
         """
         rate = self.config.learning_rate if learn else 0.0
-        if protect is None or not learn:
-            return self.mixture.apply(small, learning_rate=rate)
-        return self.mixture.apply(small, learning_rate=rate, protect=protect)
+        return self.mixture.apply(small, learning_rate=rate, protect=protect if learn else None)
 
     def foreground(self, frame: np.ndarray, learn: bool = True, protect: np.ndarray | None = None) -> np.ndarray:
         """uint8 mask (255 = foreground, shadows excluded) after opening, closing and dilation.

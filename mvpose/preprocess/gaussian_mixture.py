@@ -80,24 +80,23 @@ class GaussianMixtureBackground:
             f32(p.background_ratio),
             f32(p.var_threshold_gen),
             f32(p.var_init),
-            f32(min(p.var_min, p.var_max)),
-            f32(max(p.var_min, p.var_max)),
+            f32(p.var_min),
+            f32(p.var_max),
             f32(p.shadow_threshold),
             int(p.shadow_value) if p.detect_shadows else -1,
         )
         #: Frames learned so far (OpenCV's ``nframes``: a rate < 0 means 1 / min(2 · n_frames, history)).
         self.n_frames = 0
-        # Whether the state may differ from zeros (a fresh model is not zeroed again: 30 MB of page faults).
-        self._touched = False
 
     def _rate(self, learning_rate: float) -> tuple[np.float32, np.float32]:
         """(alpha, prune) of the next update, with OpenCV's bookkeeping of the automatic rate."""
-        if (self.n_frames == 0 or learning_rate >= 1) and self._touched:
-            self._state[...] = 0.0
-            self._modes[...] = 0
         if learning_rate >= 1:
+            # A restart.  Before the first frame the state is still the zeros it was made with (not zeroed
+            # again: 30 MB of page faults).
+            if self.n_frames > 0:
+                self._state[...] = 0.0
+                self._modes[...] = 0
             self.n_frames = 0
-        self._touched = True
         self.n_frames += 1
         if not (learning_rate >= 0 and self.n_frames > 1):
             learning_rate = 1.0 / min(2 * self.n_frames, self.params.history)
