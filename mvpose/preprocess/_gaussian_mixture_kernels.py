@@ -205,9 +205,10 @@ def apply_mixture(
     is the label of shadows (-1: no shadow test, shadows are foreground).
     ``protect`` (H, W) uint8 or an empty (0, 0) array: where it is non-zero the pixel is labelled from the
     frame without learning (rate 0), then learned from the model's own background value instead of the
-    frame, so a subject who stands still is not absorbed.  That is OpenCV's ``apply(frame, 0)``,
-    ``getBackgroundImage()``, ``apply(frame with that image under protect, alpha)`` in one pass over the
-    state.  As there, a frame with protection has every pixel labelled at rate 0.
+    frame, so a subject who stands still is not absorbed: OpenCV's ``apply(frame, 0)``,
+    ``getBackgroundImage()`` and ``apply(that image, alpha)`` at that pixel.  Every other pixel is labelled
+    and learned in the one update of OpenCV's ``apply(frame, alpha)``, as in a frame without protection
+    (one pass over its modes, not two).
     """
     n_mix, h, w = state.shape[0], state.shape[1], state.shape[2]
     flat = state.reshape(-1)
@@ -227,7 +228,7 @@ def apply_mixture(
         d1 = np.float32(pixels[c + np.uint64(1)])
         d2 = np.float32(pixels[c + np.uint64(2)])
         nmodes = np.int64(used[q])
-        if not guarded:
+        if not guarded or shield[q] == 0:
             nmodes, out[q] = _update_pixel(
                 flat, n_mix, nmodes, px, plane, d0, d1, d2, alpha, prune,
                 tb, big_tb, tg, var_init, var_min, var_max, tau, shadow_value, True,
@@ -238,13 +239,9 @@ def apply_mixture(
             flat, n_mix, nmodes, px, plane, d0, d1, d2, zero, -zero,
             tb, big_tb, tg, var_init, var_min, var_max, tau, shadow_value, True,
         )  # fmt: skip
-        if shield[q] != 0:
-            b, g, r = _background_value(flat, px, plane, nmodes, big_tb)
-            d0 = np.float32(b)
-            d1 = np.float32(g)
-            d2 = np.float32(r)
+        b, g, r = _background_value(flat, px, plane, nmodes, big_tb)
         nmodes, _ = _update_pixel(
-            flat, n_mix, nmodes, px, plane, d0, d1, d2, alpha, prune,
+            flat, n_mix, nmodes, px, plane, np.float32(b), np.float32(g), np.float32(r), alpha, prune,
             tb, big_tb, tg, var_init, var_min, var_max, tau, shadow_value, False,
         )  # fmt: skip
         used[q] = np.uint8(nmodes)

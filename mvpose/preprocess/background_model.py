@@ -168,9 +168,9 @@ class BackgroundModel:
         ``protect`` : uint8 mask at the processing size of pixels the model must not learn (where the subject
         is): they are labelled from the frame but learned from the model's own background image, so a subject
         who stands still is not absorbed into the background (the mixture absorbs a static foreground after
-        about 0.1 / learning_rate frames: 50 frames, 2.5 s at 20 Hz).  One sweep over the mixture
-        (:meth:`GaussianMixtureBackground.apply`), the same labels and model as OpenCV's MOG2 labelling the
-        frame at rate 0 and then learning it with its background image under ``protect``.
+        about 0.1 / learning_rate frames: 50 frames, 2.5 s at 20 Hz); the other pixels are labelled and
+        learned in one update, as by a plain MOG2 ``apply``.  One sweep over the mixture
+        (:meth:`GaussianMixtureBackground.apply`).
         """
         rate = self.config.learning_rate if learn else 0.0
         return self.mixture.apply(small, learning_rate=rate, protect=protect if learn else None)

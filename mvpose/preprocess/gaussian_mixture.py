@@ -7,8 +7,10 @@ with OpenCV's bit for bit, ``tests/preprocess/test_gaussian_mixture.py``), for o
 pixels must be labelled from the frame but learned from the model's own background (a subject who stands
 still would otherwise be absorbed after about 0.1 / learning rate frames).  With OpenCV that takes a
 labelling pass at rate 0, a pass for the background image and a learning pass, three sweeps over about
-30 MB of mixture state per 640 × 480 camera; :meth:`GaussianMixtureBackground.apply` with ``protect`` does
-the three per pixel in one sweep.
+30 MB of mixture state per 640 × 480 camera.  :meth:`GaussianMixtureBackground.apply` with ``protect``
+does the three in one sweep, and only where they are needed: a protected pixel is labelled at rate 0 and
+then learns its background value, every other pixel is labelled and learned in OpenCV's single update of
+a plain ``apply``.
 
 Parameters keep OpenCV's names and defaults: ``var_threshold`` is T_b (squared Mahalanobis distance for
 "background"), ``var_threshold_gen`` T_g (distance for "explained by a mode"), ``background_ratio`` T_B
@@ -115,9 +117,11 @@ class GaussianMixtureBackground:
 
         ``learning_rate`` : the weight of this frame (OpenCV's rule: < 0 picks 1 / min(2 n, history), ≥ 1
         restarts the model from this frame).
-        ``protect`` : optional (H, W) uint8 mask of pixels not to learn from the frame: they are learned from
-        the model's background value instead; the whole frame is then labelled before any learning (as
-        OpenCV's ``apply(frame, 0)`` would), and the frame counts twice in ``n_frames``, as those two calls.
+        ``protect`` : optional (H, W) uint8 mask of pixels not to learn from the frame: they are labelled
+        before any learning (as OpenCV's ``apply(frame, 0)`` labels them) and then learn the model's background
+        value instead of the frame; the frame counts twice in ``n_frames``, as those two calls.  The other
+        pixels are labelled and learned as by a plain ``apply(frame, learning_rate)``, at the rate of the
+        second call.
         """
         frame = self._check(frame, "BGR frame", 3)
         if protect is None or not protect.any():

@@ -68,26 +68,71 @@ def test_labels_and_background_match_opencv(params):
     assert model._modes.max() == params.n_mixtures
 
 
-def test_protected_pixels_match_opencv_labelling_then_learning_a_taught_frame():
+def test_a_moving_protection_matches_opencv_pixel_by_pixel():
+    """Where the mask is, a protected frame is OpenCV's labelling at rate 0 and then learning of the taught
+    frame; elsewhere one plain apply.  A moving mask gives each pixel its own history, so the reference is
+    one OpenCV model of a 1 x 1 image per sampled pixel (each pixel's mixture is its own)."""
     params = MixtureParameters()
-    ref = _opencv(params)
     model = GaussianMixtureBackground((W, H), params)
+    sample = [(y, x) for y in range(0, H, 3) for x in range(0, W, 4)]
+    refs = [_opencv(params) for _ in sample]
+    ys, xs = np.array(sample).T
     for t, frame in _frames(40, seed=1):
         protect = None
         if t % 4 != 1:  # the first frame too: OpenCV learns it at rate 1/2 whatever it is asked
             protect = np.zeros((H, W), np.uint8)
             protect[8:32, max(0, 2 * t % 40) : 2 * t % 40 + 16] = 255
         rate = -1.0 if t < 10 else 0.01
-        if protect is None:
-            want = ref.apply(frame, learningRate=rate)
-        else:
-            want = ref.apply(frame, learningRate=0.0)
-            taught = frame.copy()
-            cv2.copyTo(ref.getBackgroundImage(), protect, taught)
-            ref.apply(taught, learningRate=rate)
         got = model.apply(frame, learning_rate=rate, protect=protect)
-        np.testing.assert_array_equal(got, want, err_msg=f"labels of frame {t}")
-        np.testing.assert_array_equal(model.background_image(), ref.getBackgroundImage(), err_msg=f"frame {t}")
+        # The rate of the learning update, from the model's frame count (a protected frame counts twice):
+        # the references, whose counts differ, are given it.
+        n = model.n_frames
+        used = rate if rate >= 0 and n > 1 else 1.0 / min(2 * n, params.history)
+        want = np.empty(len(sample), np.uint8)
+        bg = np.empty((len(sample), 3), np.uint8)
+        for i, (ref, (y, x)) in enumerate(zip(refs, sample, strict=True)):
+            pixel = frame[y : y + 1, x : x + 1]
+            if protect is not None and (protect[y, x] or t == 0):  # the first frame is learned twice everywhere
+                want[i] = ref.apply(pixel, learningRate=0.0)[0, 0]
+                taught = ref.getBackgroundImage() if protect[y, x] else pixel
+                ref.apply(taught, learningRate=used)
+            else:
+                want[i] = ref.apply(pixel, learningRate=used)[0, 0]
+            bg[i] = ref.getBackgroundImage()[0, 0]
+        np.testing.assert_array_equal(got[ys, xs], want, err_msg=f"labels of frame {t}")
+        np.testing.assert_array_equal(model.background_image()[ys, xs], bg, err_msg=f"background of frame {t}")
+
+
+def test_unprotected_pixels_of_a_protected_frame_are_labelled_and_learned_by_one_plain_update():
+    """Outside the mask a protected frame is OpenCV's ``apply(frame, rate)``; inside, labelling at rate 0 and
+    learning the taught frame.  Each pixel evolves on its own, so with a fixed mask two OpenCV models, one fed
+    each way, give the model's labels and background outside and inside the mask."""
+    params = MixtureParameters()
+    plain = _opencv(params)  # the protected frames as one plain apply at the learning pass's rate
+    shielded = _opencv(params)  # as labelling at rate 0, then learning the taught frame
+    model = GaussianMixtureBackground((W, H), params)
+    protect = np.zeros((H, W), np.uint8)
+    protect[6:30, 12:44] = 255
+    inside = protect > 0
+    for t, frame in _frames(40, seed=4):
+        mask = protect if t % 3 else None
+        rate = -1.0 if t < 10 else 0.02
+        got = model.apply(frame, learning_rate=rate, protect=mask)
+        # The rate the model learned this frame at (OpenCV's rule, with both calls of a protected frame counted).
+        n = model.n_frames
+        used = rate if rate >= 0 and n > 1 else 1.0 / min(2 * n, params.history)
+        want_plain = plain.apply(frame, learningRate=used)
+        if mask is None:
+            want_shielded = shielded.apply(frame, learningRate=used)
+        else:
+            want_shielded = shielded.apply(frame, learningRate=0.0)
+            taught = frame.copy()
+            cv2.copyTo(shielded.getBackgroundImage(), protect, taught)
+            shielded.apply(taught, learningRate=used)
+        np.testing.assert_array_equal(got, np.where(inside, want_shielded, want_plain), err_msg=f"labels {t}")
+        bg = np.where(inside[..., None], shielded.getBackgroundImage(), plain.getBackgroundImage())
+        np.testing.assert_array_equal(model.background_image(), bg, err_msg=f"background of frame {t}")
+    assert len(np.unique(got)) == 3  # background, shadow and foreground all occur
 
 
 def test_a_subject_standing_still_is_not_absorbed_where_protected():
