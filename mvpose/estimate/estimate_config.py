@@ -44,7 +44,9 @@ class MatchingConfig:
     survival_quantile: float = field(default=0.0, metadata=meta(min=0.0, max=0.9))
     #: Beam: at most this many survivors per tree level and camera (the best by posterior); the paper bounds the
     #: search by τ_l alone (K_PosHyp ≈ 300 000 over its cameras).  A speed/recall trade-off (docs/matching.md).
-    max_survivors_per_level: int = field(default=2_000_000, metadata=meta(min=1, max=100_000_000))
+    #: One number for every level, or a list with one per level: the level-2 survivors set the cost of level 3
+    #: (each has about 100 children × locations), so a narrow level-2 beam is the cheap one.
+    max_survivors_per_level: int | tuple[int, ...] = field(default=2_000_000, metadata=meta(min=1, max=100_000_000))
     #: u_PosHyp: non-maximum suppression of matches of the same leaf (px).
     u_pos_hyp_px: float = field(default=2.0, metadata=meta(unit="px", min=0.0, max=100.0))
 
@@ -154,6 +156,12 @@ def estimate_config_from_dict(table: dict, source: str) -> EstimateConfig:
         raise ConfigError(
             f"{source}: matching.grid_px ({len(m.grid_px)} levels) and matching.tau ({len(m.tau)} levels) must "
             "give one value per tree level"
+        )
+    beam = m.max_survivors_per_level
+    if isinstance(beam, tuple) and len(beam) != len(m.grid_px):
+        raise ConfigError(
+            f"{source}: matching.max_survivors_per_level gives {len(beam)} values for the {len(m.grid_px)} tree levels "
+            f"of matching.grid_px: give one number for every level, or one per level"
         )
     return config
 

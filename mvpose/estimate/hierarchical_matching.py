@@ -36,7 +36,8 @@ closely).
 
 Every step runs as one batched numba kernel over the candidate list
 (:mod:`mvpose.estimate._matching_kernels`); ``max_candidates`` bounds the
-candidates kept per level (the best by posterior, or by O in the fallback).
+candidates kept per level (the best by posterior, or by O in the fallback), one number for every
+level or one per level.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ from __future__ import annotations
 import copy
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -142,7 +144,7 @@ class HierarchicalMatcher:
         *,
         outside_penalty_px: float = DEFAULT_OUTSIDE_PENALTY_PX,
         fallback_max_chamfer_px=None,
-        max_candidates: int = 2_000_000,
+        max_candidates: int | Sequence[int] = 2_000_000,
     ) -> None:
         n_levels = tree.n_levels
         grid = [int(g) for g in grid_px]
@@ -159,7 +161,19 @@ class HierarchicalMatcher:
         self.tau = tuple(taus[:n_levels])
         self.u_pos_hyp_px = float(u_pos_hyp_px)
         self.outside_penalty_px = float(outside_penalty_px)
-        self.max_candidates = int(max_candidates)
+        # One beam for every level, or one per level (``level_caps``, each also under ``max_candidates``).
+        if isinstance(max_candidates, int | np.integer):
+            self.level_caps: tuple[int, ...] | None = None
+            self.max_candidates = int(max_candidates)
+        else:
+            caps = [int(c) for c in max_candidates]
+            if len(caps) < n_levels or min(caps) < 1:
+                raise ValueError(
+                    f"the exemplar tree has {n_levels} levels: matching.max_survivors_per_level needs one number "
+                    f"(>= 1) for every level or one per level, got {caps}"
+                )
+            self.level_caps = tuple(caps[:n_levels])
+            self.max_candidates = max(self.level_caps)
         if likelihoods is not None and likelihoods.n_levels != n_levels:
             raise ValueError(
                 f"the matching likelihoods were trained for {likelihoods.n_levels} tree levels, the tree has {n_levels}"
@@ -308,8 +322,11 @@ class HierarchicalMatcher:
             keep = cand.post >= self.tau[level - 1]
             score = cand.post
         idx = np.flatnonzero(keep)
-        if idx.size > self.max_candidates:
-            idx = idx[top_k_indices(score[idx], int(self.max_candidates))]
+        cap = int(self.max_candidates)
+        if self.level_caps is not None:
+            cap = min(cap, self.level_caps[level - 1])
+        if idx.size > cap:
+            idx = idx[top_k_indices(score[idx], cap)]
         return idx
 
     def match(self, dt, roi, pool=None) -> MatchResult:

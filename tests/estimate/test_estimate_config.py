@@ -56,3 +56,20 @@ def test_preprocess_switches_are_typed():
     assert cfg.preprocess.refine_unseen is False
     with pytest.raises(ConfigError, match="refine_unseen"):
         estimate_config_from_dict({"preprocess": {"refine_unseen": 3}}, "x.toml")
+
+
+def test_the_beam_is_one_number_or_one_per_tree_level():
+    cfg = estimate_config_from_dict({"matching": {"max_survivors_per_level": [5000, 300, 5000, 5000]}}, "x.toml")
+    assert cfg.matching.max_survivors_per_level == (5000, 300, 5000, 5000)
+    assert (
+        estimate_config_from_dict(
+            {"matching": {"max_survivors_per_level": 7}}, "x.toml"
+        ).matching.max_survivors_per_level
+        == 7
+    )
+    with pytest.raises(ConfigError, match=r"gives 3 values for the 4 tree levels"):
+        estimate_config_from_dict({"matching": {"max_survivors_per_level": [1, 2, 3]}}, "x.toml")
+    with pytest.raises(ConfigError, match=r"max_survivors_per_level\[1\]"):
+        estimate_config_from_dict({"matching": {"max_survivors_per_level": [10, 0, 10, 10]}}, "x.toml")
+    with pytest.raises(ConfigError, match="max_survivors_per_level"):
+        estimate_config_from_dict({"matching": {"max_survivors_per_level": "wide"}}, "x.toml")

@@ -306,3 +306,33 @@ def test_match_validates_inputs(tiny):
         m.match(np.zeros(50, np.float32), (0, 0, 5, 5))
     r = m.match(np.full((50, 50), 30.0, np.float32), (10, 10, 30, 30))  # nothing matches
     assert len(r) == 0 and r.n_candidates[0] > 0
+
+
+def test_a_beam_per_level_caps_each_level_on_its_own(tiny):
+    _, lib, m = tiny
+    leaf = int(m.tree.leaf_nodes[5])
+    dt, anchor, _, _ = _planted(tiny, leaf, np.array([30, 34]))
+    roi = (anchor[0] - 15, anchor[1] - 15, anchor[0] + 15, anchor[1] + 15)
+    free = m.match(dt, roi)
+    n = [int(v) for v in free.n_survivors]
+    assert len(n) == m.tree.n_levels and min(n) > 4
+
+    def matched(beam):
+        return matcher_from_library(lib, MatchingConfig(max_survivors_per_level=beam)).match(dt, roi)
+
+    def same(a, b):
+        for name in ("node", "x", "y", "chamfer", "n_candidates", "n_survivors"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+    # Caps that never bind leave the search as it was; one cap per level equal to a single cap is that cap.
+    same(matched(tuple(v + 1 for v in n)), free)
+    one = max(2, n[-1] // 2)
+    same(matched((one,) * len(n)), matched(one))
+    # A cap at level 2 alone: level 2 keeps exactly that many, the later levels search fewer candidates.
+    cap2 = n[1] // 3
+    narrow = matched((n[0], cap2, *n[2:]))
+    assert narrow.n_survivors[0] == n[0] and narrow.n_survivors[1] == cap2
+    assert narrow.n_candidates[2] < free.n_candidates[2]
+    assert all(int(s) <= c for s, c in zip(narrow.n_survivors, (n[0], cap2, *n[2:]), strict=True))
+    with pytest.raises(ValueError, match="one number"):
+        matcher_from_library(lib, MatchingConfig(max_survivors_per_level=(10,) * (len(n) - 1)))
