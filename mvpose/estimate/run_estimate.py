@@ -175,10 +175,22 @@ def _read_frames(h5) -> dict[int, FrameResult]:
 
 
 def _write_texture(h5, texture, frame: int) -> None:
-    if "texture" in h5:
-        del h5["texture"]
-    g = h5.create_group("texture")
-    for k, v in texture.to_arrays().items():
+    """The texture model after ``frame`` into the group ``texture`` (what ``--resume`` restores).
+
+    Written every frame: an array whose shape and type are unchanged is overwritten in place, which costs a
+    third of deleting and re-creating it (the model's arrays keep their shapes over a run)."""
+    arrays = texture.to_arrays()
+    g = h5.require_group("texture")
+    for k in [k for k in g if k not in arrays]:
+        del g[k]
+    for k, v in arrays.items():
+        v = np.asarray(v)
+        old = g.get(k)
+        if old is not None and old.shape == v.shape and old.dtype == v.dtype:
+            old[()] = v
+            continue
+        if old is not None:
+            del g[k]
         g[k] = v
     g.attrs["frame"] = int(frame)
     h5.flush()

@@ -98,6 +98,28 @@ def splat_discs(uv, radius, x0, y0, mask):
 
 
 @njit(cache=True, nogil=True)
+def disc_reach_image(uv, radius, margin, reach):
+    """Per pixel the widest disc centred there: ``reach`` (H, W) int64 (0 = none) gets, at the pixel nearest
+    to each ``uv[i]`` (clipped into the image), the largest ``ceil(radius[i]) + margin`` of the points there.
+
+    Points farther outside the image than their ``radius + margin`` are skipped (their discs miss it).
+    """
+    h = reach.shape[0]
+    w = reach.shape[1]
+    for i in range(uv.shape[0]):
+        r = radius[i] + margin
+        u = uv[i, 0]
+        v = uv[i, 1]
+        if not (u > -r and u < w + r and v > -r and v < h + r):
+            continue
+        col = min(max(int(np.floor(u + 0.5)), 0), w - 1)
+        row = min(max(int(np.floor(v + 0.5)), 0), h - 1)
+        k = int(np.ceil(radius[i])) + margin
+        if k > reach[row, col]:
+            reach[row, col] = k
+
+
+@njit(cache=True, nogil=True)
 def occupied_bounds(occupancy, out):
     """Write the inclusive index bounds (i0, i1, j0, j1, k0, k1) of the nonzero voxels of ``occupancy``
     (nx, ny, nz) into ``out`` (6,) int64; returns False (``out`` untouched) when every voxel is zero."""

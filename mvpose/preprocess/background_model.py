@@ -153,6 +153,35 @@ class BackgroundModel:
         self._sample = idx[(grey[idx] > 20) & (grey[idx] < 235)]
         self._plate_grey = grey[self._sample].astype(np.float32)
 
+    @property
+    def morphology_reach_px(self) -> int:
+        """How far (px, in rows or columns) a mixture label can move a pixel of :meth:`foreground`'s mask:
+        opening and closing each erode and dilate once, then the final dilation."""
+        r = [0 if k is None else k.shape[0] // 2 for k in (self._open, self._close, self._dilate)]
+        return 2 * r[0] + 2 * r[1] + r[2]
+
+    def restrict_to(self, read: np.ndarray | None) -> None:
+        """Segment only what decides the mask's pixels ``read`` (H, W) (non-zero: read downstream).
+
+        The mixture then models the pixels within :attr:`morphology_reach_px` of them (as row spans) and
+        labels the rest background: the mask at ``read`` is the one a whole-image segmentation gives, and
+        the pixels nobody reads cost nothing.  A model with unseen plate pixels keeps the whole image (their
+        graph cut reads a region around them).  ``None`` segments the whole image again.
+        """
+        if read is None or self.unseen is not None:
+            self.mixture.restrict(None)
+            return
+        w, h = self.camera.size
+        if read.shape != (h, w):
+            raise ValueError(f"camera {self.camera.name}: the read mask must be {w}x{h}, got {read.shape}")
+        reach = self.morphology_reach_px + 1
+        grown = cv2.dilate((read != 0).astype(np.uint8), np.ones((2 * reach + 1, 2 * reach + 1), np.uint8))
+        rows = grown.any(axis=1)
+        spans = np.zeros((h, 2), np.int64)
+        spans[rows, 0] = grown[rows].argmax(axis=1)
+        spans[rows, 1] = w - grown[rows, ::-1].argmax(axis=1)
+        self.mixture.restrict(spans)
+
     def _compensate(self, frame: np.ndarray) -> np.ndarray:
         if not self.config.gain_compensation or len(self._sample) < 50:
             return frame
@@ -317,6 +346,14 @@ class SequenceBackground:
         plates, unseen = learn_plates(seq, small, cfg, n_samples=n_samples, grid=grid, n_threads=n_threads)
         models = _build_models(list(zip(small, plates, unseen, strict=True)), cfg, n_threads)
         return cls(models, factors, "two-pass", time.perf_counter() - start, n_threads)
+
+    def restrict_to(self, reads: list[np.ndarray | None] | None) -> None:
+        """Per camera the pixels its mask is read at (see :meth:`BackgroundModel.restrict_to`); None: all."""
+        reads = reads if reads is not None else [None] * len(self.models)
+        if len(reads) != len(self.models):
+            raise ValueError(f"expected one read mask per camera ({len(self.models)}), got {len(reads)}")
+        for m, r in zip(self.models, reads, strict=True):
+            m.restrict_to(r)
 
     def foreground(
         self, images: list[np.ndarray], learn: bool = True, protect: list[np.ndarray | None] | None = None

@@ -54,6 +54,34 @@ def reproject_voxels(
     return mask
 
 
+def grid_read_mask(grid: VoxelGrid, camera: PinholeCamera) -> np.ndarray:
+    """uint8 mask (255 = read) of the pixels of ``camera``'s segmentation that carving and the features can read.
+
+    ``camera`` is the segmentation's (processing-size) camera.  Carving reads the pixel of each voxel centre;
+    :func:`camera_features` reads, for a blob's voxels, the pixels nearest to the points of their discs
+    (:func:`reproject_voxels` at the library scale, resampled to this size).  Every blob voxel is a grid voxel,
+    so the union of every grid voxel's disc, grown by 2 px for the resampling (a sampled pixel's centre lies
+    within 0.71 px of its point) and the clipping at the border, holds every pixel either reads.  A disc
+    wider than 64 px (a voxel within centimetres of the camera) makes the whole image read.
+    """
+    w, h = camera.size
+    centres = grid.centres()
+    depth = camera.depth(centres)
+    front = depth > 1e-3
+    uv = np.ascontiguousarray(camera.project(centres[front]))
+    radius = np.ascontiguousarray(VOXEL_DISC * grid.voxel_size * camera.fx / depth[front])
+    reach = np.zeros((h, w), np.int64)
+    _k.disc_reach_image(uv, radius, 2, reach)
+    read = np.zeros((h, w), np.uint8)
+    if reach.max() > 64:
+        read[:] = 255
+        return read
+    for r in np.unique(reach[reach > 0]):
+        y, x = np.mgrid[-r : r + 1, -r : r + 1]
+        read |= cv2.dilate((reach == r).astype(np.uint8), (x * x + y * y <= r * r).astype(np.uint8)) * np.uint8(255)
+    return read
+
+
 @dataclass(frozen=True, eq=False)
 class CameraFeatures:
     """Matching features of one camera at the library scale (arrays cover ``roi`` only).
@@ -194,6 +222,8 @@ class Preprocessor:
         self.library_scale = float(library_scale)
         self.grid = grid or VoxelGrid.from_cameras(background.cameras, voxel_size=voxel_size)
         self.carver = VolumeCarver(self.grid, background.cameras, min_views=min_views, max_misses=max_misses)
+        # The mixture segments only the pixels carving and the features can read (exact: the rest are never read).
+        background.restrict_to([grid_read_mask(self.grid, cam) for cam in background.cameras])
         self.criteria = criteria or BlobCriteria()
         self.gate_m = max_speed / frame_rate + 0.3
         self.prior_xy: np.ndarray | None = None
@@ -287,4 +317,12 @@ def preprocess_frame(
     return FrameFeatures(frame, feats, seg, occ, blobs, subject, timings)
 
 
-__all__ = ["CameraFeatures", "FrameFeatures", "Preprocessor", "preprocess_frame", "reduce_image", "reproject_voxels"]
+__all__ = [
+    "CameraFeatures",
+    "FrameFeatures",
+    "Preprocessor",
+    "grid_read_mask",
+    "preprocess_frame",
+    "reduce_image",
+    "reproject_voxels",
+]

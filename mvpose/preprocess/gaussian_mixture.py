@@ -75,6 +75,7 @@ class GaussianMixtureBackground:
         self._state = np.zeros((self.params.n_mixtures, h, w, 5), np.float32)
         self._modes = np.zeros((h, w), np.uint8)
         self._no_protect = np.zeros((0, 0), np.uint8)
+        self._spans = np.zeros((0, 2), np.int64)
         p = self.params
         f32 = np.float32
         self._constants = (
@@ -89,6 +90,27 @@ class GaussianMixtureBackground:
         )
         #: Frames learned so far (OpenCV's ``nframes``: a rate < 0 means 1 / min(2 · n_frames, history)).
         self.n_frames = 0
+
+    @property
+    def spans(self) -> np.ndarray | None:
+        """(H, 2) int64 per row the modelled pixels [x0, x1), or None: every pixel (see :meth:`restrict`)."""
+        return None if self._spans.shape[0] == 0 else self._spans.copy()
+
+    def restrict(self, spans: np.ndarray | None) -> None:
+        """Model only the pixels ``spans[y, 0] <= x < spans[y, 1]`` of each row y from the next frame on.
+
+        The others are labelled background (0) by :meth:`apply` and their modes stay as they are: for pixels
+        nothing downstream reads (outside the projection of the carving grid), whose labels would be thrown
+        away.  ``None`` models every pixel again.
+        """
+        if spans is None:
+            self._spans = np.zeros((0, 2), np.int64)
+            return
+        w, h = self.size
+        spans = np.asarray(spans)
+        if spans.shape != (h, 2) or not np.issubdtype(spans.dtype, np.integer):
+            raise ValueError(f"the mixture's row spans must be ({h}, 2) integers, got {spans.shape} {spans.dtype}")
+        self._spans = np.ascontiguousarray(np.clip(spans, 0, w), dtype=np.int64)
 
     def _rate(self, learning_rate: float) -> tuple[np.float32, np.float32]:
         """(alpha, prune) of the next update, with OpenCV's bookkeeping of the automatic rate."""
@@ -126,7 +148,9 @@ class GaussianMixtureBackground:
         frame = self._check(frame, "BGR frame", 3)
         if protect is None or not protect.any():
             alpha, prune = self._rate(learning_rate)
-            return apply_mixture(frame, self._state, self._modes, self._no_protect, alpha, prune, *self._constants)
+            return apply_mixture(
+                frame, self._state, self._modes, self._no_protect, self._spans, alpha, prune, *self._constants
+            )
         if learning_rate >= 1:
             raise ValueError("a learning rate >= 1 restarts the mixture: it cannot be combined with protected pixels")
         protect = self._check(protect, "protection mask", None)
@@ -139,7 +163,7 @@ class GaussianMixtureBackground:
             return labels
         self._rate(0.0)
         alpha, prune = self._rate(learning_rate)
-        return apply_mixture(frame, self._state, self._modes, protect, alpha, prune, *self._constants)
+        return apply_mixture(frame, self._state, self._modes, protect, self._spans, alpha, prune, *self._constants)
 
     def background_image(self) -> np.ndarray:
         """BGR uint8 (H, W, 3): per pixel the weighted mean of the modes that make up the background (T_B)."""

@@ -55,3 +55,40 @@ def test_protected_pixels_are_learned_from_the_models_own_background():
         free._mixture(still, True, None)
     assert (free._mixture(still, False, None)[25:35, 35:45] != 255).mean() > 0.5
     assert cv2.countNonZero(protect) > 0
+
+
+def test_a_restricted_model_gives_the_whole_image_mask_wherever_it_is_read():
+    """Segmenting only around the read pixels (by the morphology's reach) leaves the mask there unchanged,
+    with specks, thin bars and holes of the morphology's sizes on both sides of the read region's border."""
+    w, h = 160, 120
+    rng = np.random.default_rng(3)
+    plate = rng.integers(40, 200, (h, w, 3), dtype=np.uint8)
+    # At 160 px wide: opening 1 px, closing 3 px, dilation 1 px (the sizes are given at 640 px).
+    cfg = SegmentationConfig(gain_compensation=False, learning_rate=0.05, open_px=4, close_px=12, dilate_px=4)
+    whole = BackgroundModel(_camera(w, h), plate, cfg)
+    part = BackgroundModel(_camera(w, h), plate, cfg)
+    assert part.morphology_reach_px == 2 * 1 + 2 * 3 + 1
+    read = np.zeros((h, w), np.uint8)
+    cv2.circle(read, (80, 60), 35, 255, -1)
+    part.restrict_to(read)
+    modelled = part.mixture.spans
+    assert modelled is not None and (modelled[:, 1] - modelled[:, 0]).sum() < 0.6 * w * h
+    differs = 0
+    for t in range(12):
+        frame = plate.copy()
+        for _ in range(250):  # foreground specks and bars of 1-8 px everywhere, and holes of 1-6 px in them
+            x, y = rng.integers(0, w), rng.integers(0, h)
+            frame[y : y + rng.integers(1, 9), x : x + rng.integers(1, 9)] = 250
+            x, y = rng.integers(0, w), rng.integers(0, h)
+            frame[y : y + rng.integers(1, 7), x : x + rng.integers(1, 7)] = plate[y : y + 6, x : x + 6][:1, :1]
+        protect = np.zeros((h, w), np.uint8)
+        protect[40:80, 60 + 2 * t : 90 + 2 * t] = 255
+        want = whole.foreground(frame, protect=protect)
+        got = part.foreground(frame, protect=protect)
+        at = read > 0
+        np.testing.assert_array_equal(got[at], want[at], err_msg=f"frame {t}")
+        differs += int((got != want).sum())
+        assert want[at].any() and (want[at] == 0).any()
+    assert differs > 0  # outside, the restricted model labels nothing
+    part.restrict_to(None)
+    assert part.mixture.spans is None

@@ -172,6 +172,45 @@ def test_the_automatic_rate_and_a_restart_count_frames_as_opencv_does():
     assert model.n_frames == 3  # labelling and learning: two of OpenCV's frames
 
 
+def test_row_spans_model_their_pixels_as_the_whole_image_does_and_leave_the_rest():
+    """Inside the spans labels and background equal a whole-image model's, protected frames included;
+    outside, labels are 0 and the mixture keeps the state it had when the spans were set."""
+    rng = np.random.default_rng(5)
+    spans = np.sort(rng.integers(0, W + 1, (H, 2)), axis=1)
+    spans[::7] = 0  # some rows not modelled at all
+    spans[3] = (0, W)  # and one whole row
+    inside = (np.arange(W)[None, :] >= spans[:, :1]) & (np.arange(W)[None, :] < spans[:, 1:])
+    whole = GaussianMixtureBackground((W, H))
+    part = GaussianMixtureBackground((W, H))
+    protect = np.zeros((H, W), np.uint8)
+    protect[6:30, 12:44] = 255
+    frozen = None
+    seen = set()
+    for t, frame in _frames(40, seed=6):
+        if t == 8:
+            part.restrict(spans)
+            frozen = part.background_image()
+        mask = protect if t % 3 and t > 2 else None
+        rate = -1.0 if t < 10 else 0.02
+        want = whole.apply(frame, learning_rate=rate, protect=mask)
+        got = part.apply(frame, learning_rate=rate, protect=mask)
+        if frozen is None:
+            np.testing.assert_array_equal(got, want)
+            continue
+        np.testing.assert_array_equal(got[inside], want[inside], err_msg=f"labels of frame {t}")
+        seen.update(np.unique(got[inside]).tolist())
+        assert not got[~inside].any()
+        bg = part.background_image()
+        np.testing.assert_array_equal(bg[inside], whole.background_image()[inside], err_msg=f"background {t}")
+        np.testing.assert_array_equal(bg[~inside], frozen[~inside])
+    assert 0 < inside.mean() < 1 and seen == {0, 127, 255}
+    np.testing.assert_array_equal(part.spans, spans)
+    part.restrict(None)
+    assert part.spans is None
+    with pytest.raises(ValueError, match=r"row spans must be \(48, 2\) integers"):
+        part.restrict(np.zeros((H, 3), np.int64))
+
+
 def test_bad_input_is_refused_with_what_was_expected():
     model = GaussianMixtureBackground((W, H))
     with pytest.raises(ValueError, match=r"BGR frame of shape \(48, 64, 3\) uint8"):

@@ -194,3 +194,49 @@ def test_threads_over_cameras_give_the_same_masks(sim_sequence, use_plates):
     for images in frames:
         one, two = (bg.foreground(images) for bg in backgrounds)
         assert all(np.array_equal(a, b) for a, b in zip(one, two, strict=True))
+
+
+def test_the_read_mask_holds_every_pixel_carving_and_the_features_read(sim_sequence):
+    """Carving's look-up pixels and the discs of every grid voxel (the features' cover at the segmentation's
+    size, splatted independently) lie inside :func:`grid_read_mask`; with its 2 px margin it is not the
+    whole image of this scene."""
+    from mvpose.preprocess.foreground_features import grid_read_mask, reproject_voxels
+
+    seq = open_sequence(sim_sequence)
+    pre = Preprocessor.from_sequence(seq, LIBRARY_SCALE)
+    seq.close()
+    centres = pre.grid.centres()
+    fractions = []
+    for c, cam in enumerate(pre.background.cameras):
+        read = grid_read_mask(pre.grid, cam) > 0
+        hit = pre.carver.lookup[c][pre.carver.lookup[c] >= 0] - pre.carver.offsets[c]
+        assert read.ravel()[hit].all()
+        assert read[reproject_voxels(centres, pre.grid.voxel_size, cam) > 0].all()
+        fractions.append(read.mean())
+    assert min(fractions) < 0.95, fractions
+
+
+def test_segmenting_only_what_is_read_changes_no_feature(sim_config, sim_sequence):
+    """The pre-processor segments only the grid's read mask; the same run segmenting whole images gives the
+    same occupancy, subject and features in every frame."""
+    seq = open_sequence(sim_sequence)
+    restricted = Preprocessor.from_sequence(seq, LIBRARY_SCALE)
+    whole = Preprocessor.from_sequence(seq, LIBRARY_SCALE)
+    whole.background.restrict_to(None)
+    assert any(m.mixture.spans is not None for m in restricted.background.models)
+    assert all(m.mixture.spans is None for m in whole.background.models)
+    n_features = 0
+    for f, images in seq.iter_frames():
+        a, b = restricted.process(f, images), whole.process(f, images)
+        np.testing.assert_array_equal(a.occupancy, b.occupancy)
+        assert (a.subject is None) == (b.subject is None)
+        for ca, cb in zip(a.cameras, b.cameras, strict=True):
+            assert (ca is None) == (cb is None)
+            if ca is None:
+                continue
+            assert ca.roi == cb.roi
+            for name in ("mask", "edges", "dt", "image"):
+                np.testing.assert_array_equal(getattr(ca, name), getattr(cb, name), err_msg=f"{name}, frame {f}")
+            n_features += 1
+    seq.close()
+    assert n_features > 0
