@@ -195,38 +195,6 @@ def _background_value(state, px, plane, nmodes, big_tb):
     return _to_grey_level(v0 * inv), _to_grey_level(v1 * inv), _to_grey_level(v2 * inv)
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _apply_pixel(
-    flat, used, out, pixels, shield, guarded, q, n_mix, plane, alpha, prune,
-    tb, big_tb, tg, var_init, var_min, var_max, tau, shadow_value,
-):  # fmt: skip
-    """:func:`apply_mixture` at the flat pixel index ``q`` (uint64)."""
-    zero = np.float32(0.0)
-    px = q * np.uint64(5)
-    c = q * np.uint64(3)
-    d0 = np.float32(pixels[c])
-    d1 = np.float32(pixels[c + np.uint64(1)])
-    d2 = np.float32(pixels[c + np.uint64(2)])
-    nmodes = np.int64(used[q])
-    if not guarded or shield[q] == 0:
-        nmodes, out[q] = _update_pixel(
-            flat, n_mix, nmodes, px, plane, d0, d1, d2, alpha, prune,
-            tb, big_tb, tg, var_init, var_min, var_max, tau, shadow_value, True,
-        )  # fmt: skip
-        used[q] = np.uint8(nmodes)
-        return
-    nmodes, out[q] = _update_pixel(
-        flat, n_mix, nmodes, px, plane, d0, d1, d2, zero, -zero,
-        tb, big_tb, tg, var_init, var_min, var_max, tau, shadow_value, True,
-    )  # fmt: skip
-    b, g, r = _background_value(flat, px, plane, nmodes, big_tb)
-    nmodes, _ = _update_pixel(
-        flat, n_mix, nmodes, px, plane, np.float32(b), np.float32(g), np.float32(r), alpha, prune,
-        tb, big_tb, tg, var_init, var_min, var_max, tau, shadow_value, False,
-    )  # fmt: skip
-    used[q] = np.uint8(nmodes)
-
-
 @njit(cache=True, nogil=True)
 def apply_mixture(
     frame, state, modes, protect, spans, alpha, prune, tb, big_tb, tg, var_init, var_min, var_max, tau, shadow_value
@@ -248,27 +216,41 @@ def apply_mixture(
     flat = state.reshape(-1)
     pixels = frame.reshape(-1)
     used = modes.reshape(-1)
+    whole = spans.shape[0] == 0
+    labels = np.empty((h, w), np.uint8) if whole else np.zeros((h, w), np.uint8)
+    out = labels.reshape(-1)
     guarded = protect.size > 0
     shield = protect.reshape(-1)
     plane = np.uint64(h * w * 5)
-    if spans.shape[0] == 0:
-        labels = np.empty((h, w), np.uint8)
-        out = labels.reshape(-1)
-        for p in range(h * w):
-            _apply_pixel(
-                flat, used, out, pixels, shield, guarded, np.uint64(p), n_mix, plane, alpha, prune,
-                tb, big_tb, tg, var_init, var_min, var_max, tau, shadow_value,
-            )  # fmt: skip
-        return labels
-    labels = np.zeros((h, w), np.uint8)
-    out = labels.reshape(-1)
+    zero = np.float32(0.0)
     for y in range(h):
-        row = y * w
-        for x in range(max(0, spans[y, 0]), min(w, spans[y, 1])):
-            _apply_pixel(
-                flat, used, out, pixels, shield, guarded, np.uint64(row + x), n_mix, plane, alpha, prune,
-                tb, big_tb, tg, var_init, var_min, var_max, tau, shadow_value,
+        x0 = 0 if whole else max(0, spans[y, 0])
+        x1 = w if whole else min(w, spans[y, 1])
+        for x in range(x0, x1):
+            q = np.uint64(y * w + x)
+            px = q * np.uint64(5)
+            c = q * np.uint64(3)
+            d0 = np.float32(pixels[c])
+            d1 = np.float32(pixels[c + np.uint64(1)])
+            d2 = np.float32(pixels[c + np.uint64(2)])
+            nmodes = np.int64(used[q])
+            if not guarded or shield[q] == 0:
+                nmodes, out[q] = _update_pixel(
+                    flat, n_mix, nmodes, px, plane, d0, d1, d2, alpha, prune,
+                    tb, big_tb, tg, var_init, var_min, var_max, tau, shadow_value, True,
+                )  # fmt: skip
+                used[q] = np.uint8(nmodes)
+                continue
+            nmodes, out[q] = _update_pixel(
+                flat, n_mix, nmodes, px, plane, d0, d1, d2, zero, -zero,
+                tb, big_tb, tg, var_init, var_min, var_max, tau, shadow_value, True,
             )  # fmt: skip
+            b, g, r = _background_value(flat, px, plane, nmodes, big_tb)
+            nmodes, _ = _update_pixel(
+                flat, n_mix, nmodes, px, plane, np.float32(b), np.float32(g), np.float32(r), alpha, prune,
+                tb, big_tb, tg, var_init, var_min, var_max, tau, shadow_value, False,
+            )  # fmt: skip
+            used[q] = np.uint8(nmodes)
     return labels
 
 
