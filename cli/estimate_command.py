@@ -67,11 +67,18 @@ class FrameRange(click.ParamType):
 @click.option("--frames", type=FrameRange(), default=None, help="Frame range A:B (0-based, end exclusive).")
 @click.option(
     "--mode",
-    type=click.Choice(["full", "shape-predictions", "shape-detections"]),
+    type=click.Choice(["full", "shape-predictions", "shape-detections", "detections-only"]),
     default=None,
     help="What the system uses (Table 1): full = shape + texture, detections + predictions (default); "
     "shape-predictions = shape, detections + predictions; shape-detections = shape, detections only. "
-    "Overrides the configuration's `mode`.",
+    "All three end in the List Viterbi; detections-only (= --detections-only) stops after the single-frame "
+    "cascade. Overrides the configuration's `mode`.",
+)
+@click.option(
+    "--detections-only",
+    is_flag=True,
+    help="The single-frame cascade alone (§3.3-3.6.3: no temporal integration, predictions or texture): "
+    "poses.csv/.trc/.json hold the best single-frame pose of each frame. Same as --mode detections-only.",
 )
 @click.option(
     "--method",
@@ -127,6 +134,7 @@ def estimate_command(
     config_path: Path | None,
     frames: tuple[int, int | None] | None,
     mode: str | None,
+    detections_only: bool,
     method: str,
     motion_bvh: Path | None,
     detections_from: Path | None,
@@ -148,14 +156,21 @@ def estimate_command(
     OUT gets poses.csv/.trc/.json (best whole trajectory), poses_online.csv/.trc
     (the on-line estimate per frame), poses_single_frame.csv, hypotheses.h5
     (hypotheses, K best trajectories, texture model) and run.json (timings).
+    With --detections-only the temporal stages are skipped and poses.* hold the
+    best single-frame pose per frame.
     Frames are written as they finish; --resume continues an interrupted run.
 
     \b
     Examples:
       mvpose estimate --seq out/sim/smoke --library out/tiny.h5 --out out/est --frames 0:10
       mvpose estimate --seq SEQ --library lib.h5 --out out/s-det --mode shape-detections
+      mvpose estimate --seq SEQ --library lib.h5 --out out/single --detections-only
       mvpose estimate --seq SEQ --out out/papf --method papf --config configs/baseline/papf.toml
     """
+    if detections_only:
+        if mode not in (None, "detections-only"):
+            raise click.UsageError(f"--detections-only and --mode {mode} contradict each other; give one of them")
+        mode = "detections-only"
     start = time.perf_counter()
     bar = StepProgress()
     try:

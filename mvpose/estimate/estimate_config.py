@@ -138,7 +138,12 @@ class TextureConfig:
 class EstimateConfig:
     """Everything ``mvpose estimate`` reads from its configuration file."""
 
-    mode: str = field(default="full", metadata=meta(choices=("shape-detections", "shape-predictions", "full")))
+    #: What the system uses (Table 1), or ``detections-only``: the single-frame cascade alone (§3.3–3.6.3), no
+    #: temporal integration, predictions or texture; poses.csv is then the best single-frame pose per frame.
+    mode: str = field(
+        default="full",
+        metadata=meta(choices=("shape-detections", "shape-predictions", "full", "detections-only")),
+    )
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
     matching: MatchingConfig = field(default_factory=MatchingConfig)
     cascade: CascadeConfig = field(default_factory=CascadeConfig)

@@ -11,7 +11,9 @@ trajectory's pose.  ``mode`` (Table 1) selects what is used:
 
 - ``shape-detections``: shape likelihood, detections only;
 - ``shape-predictions``: shape likelihood, detections + predictions;
-- ``full``: shape + texture, detections + predictions (the paper's whole system).
+- ``full``: shape + texture, detections + predictions (the paper's whole system);
+- ``detections-only``: the single-frame cascade alone (no temporal integration, predictions or texture):
+  ``poses.*`` hold the best single-frame pose per frame and there is no on-line estimate.
 
 Results folder (DESIGN.md): ``poses.csv`` / ``poses.trc`` / ``poses.json`` — the best whole trajectory
 over the sequence (the final answer); ``poses_online.csv`` / ``poses_online.trc`` — the on-line estimate
@@ -50,7 +52,10 @@ MODES = {
     "shape-detections": "S, detections only (Table 1)",
     "shape-predictions": "S, detections + predictions (Table 1)",
     "full": "S + T, detections + predictions (Table 1, the full system)",
+    "detections-only": "the single-frame cascade alone (§3.3-3.6.3): the best single-frame pose per frame",
 }
+#: The mode that runs no temporal stage.
+SINGLE_FRAME_MODE = "detections-only"
 
 
 class UntrainedLibraryWarning(UserWarning):
@@ -530,16 +535,24 @@ def estimate_sequence(
                 ahead=n_jobs > 1,
             )
             walls = []
+            single_frame = config.mode == SINGLE_FRAME_MODE
             with ahead:
                 t_last = time.perf_counter()
                 for i, (f, images, pre) in enumerate(ahead):
                     if f in done and replay:
                         # Rebuild the trellis from the stored frame (no images needed).
                         r = None
-                        temporal.push(done[f])
-                        node = temporal.tracker.online_best()
-                        if node is not None:
-                            online[f] = node
+                        if not single_frame:
+                            temporal.push(done[f])
+                            node = temporal.tracker.online_best()
+                            if node is not None:
+                                online[f] = node
+                    elif single_frame:
+                        replay = False
+                        r = pipeline.process(f, images, prepared=pre)
+                        _write_frame(h5, r, None, None, pipeline.last_detections)
+                        results[f] = r
+                        walls.append(_record_wall(h5, f, t_last))
                     else:
                         if replay and done:
                             temporal.restore_texture(h5)
@@ -567,19 +580,22 @@ def estimate_sequence(
                         progress(i + 1, len(todo), r)
                     t_last = time.perf_counter()
         ordered = [results[f] for f in todo]
-        best_path = temporal.tracker.best_whole_path()
-        table = _pose_table(ordered, best_path, seq.frame_rate, pipeline)
-        write_pose_files(out, "poses", table, seq.frame_rate, pipeline.model)
-        online_table = _pose_table(ordered, online, seq.frame_rate, pipeline)
-        write_pose_files(out, "poses_online", online_table, seq.frame_rate, pipeline.model, formats=("csv", "trc"))
         single = {r.frame: 0 for r in ordered if r.best is not None}
         single_table = _pose_table(ordered, single, seq.frame_rate, pipeline)
+        # Without temporal integration the answer is the best single-frame pose of each frame.
+        best_path = single if single_frame else temporal.tracker.best_whole_path()
+        table = single_table if single_frame else _pose_table(ordered, best_path, seq.frame_rate, pipeline)
+        write_pose_files(out, "poses", table, seq.frame_rate, pipeline.model)
+        if not single_frame:
+            online_table = _pose_table(ordered, online, seq.frame_rate, pipeline)
+            write_pose_files(out, "poses_online", online_table, seq.frame_rate, pipeline.model, formats=("csv", "trc"))
         write_pose_files(out, "poses_single_frame", single_table, seq.frame_rate, pipeline.model, formats=("csv",))
         if texture_figures and temporal.texture is not None and temporal.texture.has_model and best_path:
             _write_texture_figures(out, temporal, ordered, best_path)
         computed = [r for f, r in results.items() if f in todo and f not in done]
         stage_seconds = {
-            s: float(np.mean([r.timings.get(s, 0.0) for r in computed])) if computed else 0.0 for s in ALL_STAGES
+            s: float(np.mean([r.timings.get(s, 0.0) for r in computed])) if computed else 0.0
+            for s in (STAGES if single_frame else ALL_STAGES)
         }
         elapsed = time.perf_counter() - start
         n_found = int(sum(1 for r in ordered if r.best is not None))

@@ -201,6 +201,42 @@ def test_modes_and_temporal_outputs(setup, tmp_path):
         assert (out / "texture_views.png").is_file() == (out / "texture_progression.png").is_file() == (mode == "full")
 
 
+def test_detections_only_stops_after_the_single_frame_cascade(setup, tmp_path):
+    """Issue 5's --detections-only: poses.* are the best single-frame pose of each frame, the same poses a
+    shape-detections run ranks first per frame before its List Viterbi; no temporal stage runs; it resumes."""
+    from mvpose_cli.main import cli
+
+    _, lib, seq, config, _ = setup
+    quick = dataclasses.replace(config, cascade=dataclasses.replace(config.cascade, k_pos_ver_rdr_opt=1))
+    ref = estimate_sequence(seq, lib, tmp_path / "sd", config=dataclasses.replace(quick, mode="shape-detections"),
+                            frames=(0, 4))  # fmt: skip
+    assert ref.n_found == 4
+    out = tmp_path / "single"
+    cfg = dataclasses.replace(quick, mode="detections-only")
+    estimate_sequence(seq, lib, out, config=cfg, frames=(0, 2))
+    report = estimate_sequence(seq, lib, out, config=cfg, frames=(0, 4), resume=True)
+    assert report.mode == "detections-only" and report.resumed_frames == 2 and report.n_found == 4
+    got, want = read_pose_table(out / "poses.csv"), read_pose_table(tmp_path / "sd" / "poses_single_frame.csv")
+    np.testing.assert_array_equal(got.pose, want.pose)
+    np.testing.assert_array_equal(got.root, want.root)
+    np.testing.assert_array_equal(got.pose, read_pose_table(out / "poses_single_frame.csv").pose)
+    assert (out / "poses.trc").is_file() and not (out / "poses_online.csv").exists()
+    run = json.loads((out / "run.json").read_text())
+    assert run["mode"] == "detections-only"
+    assert not {"temporal_integration", "prediction", "texture"} & set(run["seconds_per_frame_mean_by_stage"])
+    with h5py.File(out / "hypotheses.h5") as h5:
+        assert "texture" not in h5
+        for name in sorted(h5["frames"]):
+            assert "trajectories" not in h5["frames"][name] and h5["frames"][name]["source"][()].sum() == 0
+    # The command line: the flag, and a contradiction refused.
+    base = ["estimate", "--seq", str(seq), "--library", str(lib), "--config", str(FAST), "--frames", "0:1"]
+    result = CliRunner().invoke(cli, [*base, "--out", str(tmp_path / "cli"), "--detections-only"])
+    assert result.exit_code == 0, result.output
+    assert "[detections-only]" in result.output and (tmp_path / "cli" / "poses.csv").is_file()
+    both = CliRunner().invoke(cli, [*base, "--out", str(tmp_path / "x"), "--detections-only", "--mode", "full"])
+    assert both.exit_code == 2 and "contradict" in both.output
+
+
 def test_detections_are_reused_exactly_and_mismatches_refused(setup, tmp_path):
     root, lib, seq, config, _ = setup
     cfg = dataclasses.replace(config, mode="shape-detections")
