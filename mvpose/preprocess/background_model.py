@@ -117,6 +117,8 @@ class BackgroundModel:
         plate: np.ndarray,
         config: SegmentationConfig | None = None,
         unseen: np.ndarray | None = None,
+        *,
+        feed: bool = True,
     ):
         cfg = config or SegmentationConfig()
         self.config = cfg
@@ -139,15 +141,17 @@ class BackgroundModel:
                 history=cfg.history, var_threshold=cfg.var_threshold, shadow_threshold=cfg.shadow_threshold
             ),
         )
-        rng = np.random.default_rng(cfg.seed)
-        base = self.plate.astype(np.float32)
-        for _ in range(cfg.plate_feeds):
-            noisy = base + rng.normal(0.0, cfg.plate_noise, base.shape).astype(np.float32)
-            self.mixture.apply(np.clip(noisy, 0, 255).astype(np.uint8), learning_rate=-1.0)
         k = max(w, h) / 640.0
         self._open = _disc(cfg.open_px * k)
         self._close = _disc(cfg.close_px * k)
         self._dilate = _disc(cfg.dilate_px * k)
+        self._sample = np.zeros(0, np.intp)  # the gain compensation's pixels, drawn when the plate is fed
+        self._plate_grey = np.zeros(0, np.float32)
+        if feed:
+            feed_plates([self])
+
+    def _draw_gain_sample(self, rng: np.random.Generator) -> None:
+        """The fixed pixel sample of the gain compensation (up to 4 000 plate pixels of mid grey levels)."""
         grey = cv2.cvtColor(self.plate, cv2.COLOR_BGR2GRAY).ravel()
         idx = rng.choice(grey.size, size=min(grey.size, 4000), replace=False)
         self._sample = idx[(grey[idx] > 20) & (grey[idx] < 235)]
@@ -250,14 +254,57 @@ def map_cameras(fn, n_cameras: int, n_threads: int) -> list:
         return list(pool.map(fn, range(n_cameras)))
 
 
-def _build_models(jobs, config: SegmentationConfig, n_threads: int) -> list[BackgroundModel]:
-    """One :class:`BackgroundModel` per (camera, plate, unseen) job, on up to ``n_threads`` threads.
+def feed_plates(models: list[BackgroundModel], n_threads: int = 1) -> None:
+    """Initialise each model's mixture from its plate: ``plate_feeds`` copies with Gaussian noise of
+    ``plate_noise`` grey levels, learned at OpenCV's automatic rate; then its gain compensation's pixel sample.
 
-    Each model has its own mixture and its own random generator (seeded by the configuration), so building
-    them side by side gives the same models; feeding a plate to the mixture (a numba kernel) and drawing its
-    noise release the GIL.
+    Every model's noise comes from a generator seeded by its configuration's ``seed``, so models whose plates
+    have one shape (and the same seed, noise and feed count) draw the same noise: it is drawn once per shape
+    and feed and given to each of them, on up to ``n_threads`` threads (the mixture's kernel releases the
+    GIL).  Each model ends as if fed alone (tested); the noise is most of the cost (83 M samples for three
+    640 × 480 cameras).
     """
-    return map_cameras(lambda c: BackgroundModel(jobs[c][0], jobs[c][1], config, jobs[c][2]), len(jobs), n_threads)
+    groups: dict[tuple, list[BackgroundModel]] = {}
+    for m in models:
+        c = m.config
+        groups.setdefault((m.plate.shape, c.seed, c.plate_noise, c.plate_feeds), []).append(m)
+    pool = None
+    if int(n_threads) > 1 and len(models) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        pool = ThreadPoolExecutor(max_workers=min(int(n_threads), len(models)))
+    try:
+        for (shape, seed, sigma, feeds), group in groups.items():
+            rng = np.random.default_rng(seed)
+            bases = [m.plate.astype(np.float32) for m in group]
+            for _ in range(feeds):
+                noise = rng.normal(0.0, sigma, shape).astype(np.float32)
+
+                def one(i, noise=noise, bases=bases, group=group):
+                    noisy = bases[i] + noise
+                    group[i].mixture.apply(np.clip(noisy, 0, 255).astype(np.uint8), learning_rate=-1.0)
+
+                if pool is None or len(group) == 1:
+                    for i in range(len(group)):
+                        one(i)
+                else:
+                    list(pool.map(one, range(len(group))))
+            state = rng.bit_generator.state
+            for m in group:  # each model continues from the generator's state after its feeds
+                own = np.random.default_rng(seed)
+                own.bit_generator.state = state
+                m._draw_gain_sample(own)
+    finally:
+        if pool is not None:
+            pool.shutdown()
+
+
+def _build_models(jobs, config: SegmentationConfig, n_threads: int) -> list[BackgroundModel]:
+    """One :class:`BackgroundModel` per (camera, plate, unseen) job, fed together (:func:`feed_plates`) on up to
+    ``n_threads`` threads: the same models as built one by one."""
+    models = [BackgroundModel(cam, plate, config, unseen, feed=False) for cam, plate, unseen in jobs]
+    feed_plates(models, n_threads)
+    return models
 
 
 class SequenceBackground:

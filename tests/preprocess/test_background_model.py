@@ -1,5 +1,8 @@
+import dataclasses
+
 import cv2
 import numpy as np
+import pytest
 
 from mvpose.cameras.pinhole import PinholeCamera
 from mvpose.preprocess.background_model import BackgroundModel, SegmentationConfig
@@ -92,3 +95,46 @@ def test_a_restricted_model_gives_the_whole_image_mask_wherever_it_is_read():
     assert differs > 0  # outside, the restricted model labels nothing
     part.restrict_to(None)
     assert part.mixture.spans is None
+
+
+def _fed_alone(plate, cfg):
+    """One camera's model built the direct way: its own generator, its feeds, then its gain sample."""
+    from mvpose.preprocess.gaussian_mixture import GaussianMixtureBackground, MixtureParameters
+
+    h, w = plate.shape[:2]
+    mixture = GaussianMixtureBackground(
+        (w, h), MixtureParameters(history=cfg.history, var_threshold=cfg.var_threshold, shadow_threshold=0.5)
+    )
+    rng = np.random.default_rng(cfg.seed)
+    base = plate.astype(np.float32)
+    for _ in range(cfg.plate_feeds):
+        noisy = base + rng.normal(0.0, cfg.plate_noise, base.shape).astype(np.float32)
+        mixture.apply(np.clip(noisy, 0, 255).astype(np.uint8), learning_rate=-1.0)
+    grey = cv2.cvtColor(plate, cv2.COLOR_BGR2GRAY).ravel()
+    idx = rng.choice(grey.size, size=min(grey.size, 4000), replace=False)
+    return mixture, idx[(grey[idx] > 20) & (grey[idx] < 235)]
+
+
+@pytest.mark.parametrize("n_threads", [1, 2])
+def test_plates_fed_together_give_the_models_fed_one_by_one(n_threads):
+    """Cameras of one size share their plate noise (drawn once per feed); each model must end as if fed alone:
+    the same mixture state and the same gain-compensation sample, for two sizes and two seeds."""
+    from mvpose.preprocess.background_model import _build_models
+
+    rng = np.random.default_rng(1)
+    sizes = [(80, 60), (80, 60), (64, 48), (80, 60)]
+    plates = [rng.integers(40, 200, (h, w, 3), dtype=np.uint8) for w, h in sizes]
+    cfg = SegmentationConfig(plate_feeds=6)
+    jobs = [(_camera(w, h), p, None) for (w, h), p in zip(sizes, plates, strict=True)]
+    together = _build_models(jobs, cfg, n_threads)
+    other_seed = dataclasses.replace(cfg, seed=3)
+    together += _build_models(jobs[:1], other_seed, n_threads)
+    alone = [_fed_alone(p, cfg) for p in plates] + [_fed_alone(plates[0], other_seed)]
+    for a, (mixture, sample) in zip(together, alone, strict=True):
+        np.testing.assert_array_equal(a.mixture._state, mixture._state)
+        np.testing.assert_array_equal(a.mixture._modes, mixture._modes)
+        np.testing.assert_array_equal(a._sample, sample)
+        assert a.mixture.n_frames == mixture.n_frames == 6 and len(a._sample) > 50
+    # Different plates of one size learned different models; another seed drew other noise.
+    assert not np.array_equal(together[0].mixture._state, together[1].mixture._state)
+    assert not np.array_equal(together[0].mixture._state, together[4].mixture._state)
