@@ -172,7 +172,7 @@ def estimate_command(
             raise click.UsageError(f"--detections-only and --mode {mode} contradict each other; give one of them")
         mode = "detections-only"
     start = time.perf_counter()
-    bar = StepProgress()
+    bar = StepProgress(unit="frames")
     try:
         if method == "papf":
             from mvpose.baseline.papf import load_papf_config

@@ -3,6 +3,7 @@
 On a terminal: one click progress bar per step, with an ETA.  Otherwise (a log
 file, a pipe, CI): a plain line per step when it starts and then at most every
 ``interval_s`` seconds and when it ends, with the count, the elapsed time and the ETA.
+With a ``unit`` (e.g. ``"frames"``) both also show the rate so far, in units per second.
 """
 
 from __future__ import annotations
@@ -21,8 +22,9 @@ def _hms(seconds: float) -> str:
 class StepProgress:
     """Reports each step's progress; a new step name closes the previous one."""
 
-    def __init__(self, stream=None, *, interval_s: float = 30.0) -> None:
+    def __init__(self, stream=None, *, interval_s: float = 30.0, unit: str | None = None) -> None:
         self.stream = sys.stderr if stream is None else stream
+        self.unit = unit
         isatty = getattr(self.stream, "isatty", None)
         self.tty = bool(isatty and isatty())
         self.interval_s = float(interval_s)
@@ -40,13 +42,18 @@ class StepProgress:
             self.t0 = self.last_line = time.monotonic()
             if self.tty:
                 self.bar = click.progressbar(
-                    length=max(total, 1), label=f"{step:<24}", show_eta=True, show_pos=True, file=self.stream
+                    length=max(total, 1),
+                    label=f"{step:<24}",
+                    show_eta=True,
+                    show_pos=True,
+                    file=self.stream,
+                    item_show_func=None if self.unit is None else (lambda rate: rate),
                 )
                 self.bar.__enter__()
             else:
                 click.echo(f"{step}: {done}/{total}", file=self.stream)
         if self.bar is not None:
-            self.bar.update(done - self.done)
+            self.bar.update(done - self.done, self._rate(done, time.monotonic() - self.t0))
         elif done != self.done:
             now = time.monotonic()
             if done >= total or now - self.last_line >= self.interval_s:
@@ -54,11 +61,20 @@ class StepProgress:
                 eta = elapsed / done * (total - done) if done > 0 else float("nan")
                 pct = 100.0 * done / max(total, 1)
                 eta_s = _hms(eta) if eta == eta else "?"
+                rate = self._rate(done, elapsed)
                 click.echo(
-                    f"{step}: {done}/{total} ({pct:.0f} %), {_hms(elapsed)} elapsed, ETA {eta_s}", file=self.stream
+                    f"{step}: {done}/{total} ({pct:.0f} %), {_hms(elapsed)} elapsed, ETA {eta_s}"
+                    + (f", {rate}" if rate else ""),
+                    file=self.stream,
                 )
                 self.last_line = now
         self.done = done
+
+    def _rate(self, done: int, elapsed: float) -> str | None:
+        """``"2.5 frames/s"`` (the unit's rate since the step began), or None without a unit or time."""
+        if self.unit is None or done <= 0 or elapsed <= 0:
+            return None
+        return f"{done / elapsed:.3g} {self.unit}/s"
 
     def close(self) -> None:
         if self.bar is not None:

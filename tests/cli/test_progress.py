@@ -22,3 +22,34 @@ def test_plain_lines_without_a_terminal(monkeypatch):
         "assignment: 4/4 (100 %), 0:01:40 elapsed, ETA 0:00:00",
         "sub-trees: 0/2",
     ]
+
+
+def test_a_unit_adds_the_rate_so_far(monkeypatch):
+    clock = iter([0.0, 4.0, 8.0])
+    monkeypatch.setattr("mvpose_cli.progress.time.monotonic", lambda: next(clock))
+    out = io.StringIO()
+    p = StepProgress(out, interval_s=30.0, unit="frames")
+    p("estimating", 0, 20)
+    p("estimating", 10, 20)  # t = 4: within the interval, no line
+    p("estimating", 20, 20)  # t = 8: 20 frames in 8 s
+    p.close()
+    assert out.getvalue().splitlines() == [
+        "estimating: 0/20",
+        "estimating: 20/20 (100 %), 0:00:08 elapsed, ETA 0:00:00, 2.5 frames/s",
+    ]
+
+
+def test_the_terminal_bar_shows_the_rate(monkeypatch):
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    clock = iter([0.0, 0.0, 2.0, 4.0])  # the step's start, then one reading per update
+    monkeypatch.setattr("mvpose_cli.progress.time.monotonic", lambda: next(clock))
+    out = Terminal()
+    p = StepProgress(out, unit="frames")
+    p("estimating", 0, 8)
+    p("estimating", 4, 8)
+    p("estimating", 8, 8)
+    p.close()
+    assert "2 frames/s" in out.getvalue()
