@@ -56,3 +56,23 @@ def temporal_medians(samples, valid, out, count):
                         out[r, c, ch] = buf[n_s // 2]
                     else:
                         out[r, c, ch] = (buf[n_s // 2 - 1] + buf[n_s // 2]) // 2
+
+
+@njit(cache=True, nogil=True)
+def moved_pixels(samples, plate, threshold, out):
+    """``out`` (S, H, W) bool: whether sample pixel ``samples[s, r, c]`` (S, H, W, C) uint8 differs from ``plate``
+    (H, W, C) uint8 by at least ``threshold`` grey levels in some channel.
+
+    The same as ``np.abs(samples.astype(np.int16) - plate[None]).max(axis=-1) >= threshold``, without its
+    three temporary copies of the stack.
+    """
+    n_s, h, w, n_c = samples.shape
+    for s in range(n_s):
+        for r in range(h):
+            for c in range(w):
+                big = 0
+                for ch in range(n_c):
+                    d = abs(np.int64(samples[s, r, c, ch]) - np.int64(plate[r, c, ch]))
+                    if d > big:
+                        big = d
+                out[s, r, c] = float(big) >= threshold

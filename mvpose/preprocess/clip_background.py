@@ -71,6 +71,20 @@ def masked_median(samples: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, n
     return out, count
 
 
+def moved(samples: np.ndarray, plate: np.ndarray, threshold: float) -> np.ndarray:
+    """(S, H, W) bool: the pixels of ``samples`` (S, H, W, 3) uint8 that differ from ``plate`` (H, W, 3) uint8 by
+    at least ``threshold`` grey levels in some channel (a numba kernel; numpy's int16 difference, exactly)."""
+    from mvpose.preprocess._clip_background_kernels import moved_pixels
+
+    samples = np.ascontiguousarray(samples, dtype=np.uint8)
+    plate = np.ascontiguousarray(plate, dtype=np.uint8)
+    if samples.ndim != 4 or plate.shape != samples.shape[1:]:
+        raise ValueError(f"moved: samples (S, H, W, C) and plate (H, W, C), got {samples.shape}, {plate.shape}")
+    out = np.empty(samples.shape[:3], np.bool_)
+    moved_pixels(samples, plate, float(threshold), out)
+    return out
+
+
 def _sample_indices(frames: range, n_samples: int) -> list[int]:
     n = len(frames)
     k = min(n, max(3, int(n_samples)))
@@ -166,7 +180,7 @@ def learn_plates(
             stack[s] = reduce_image(seq.read_camera(c, index), cameras[c])
         normalised = normalise_gains(stack, np.median(stack, axis=0).astype(np.uint8))
         med = np.median(normalised, axis=0).astype(np.uint8)
-        ok = np.abs(normalised.astype(np.int16) - med[None]).max(axis=-1) < motion_threshold
+        ok = ~moved(normalised, med, motion_threshold)
         return normalised, ok, masked_median(normalised, ok)[0]
 
     first = map_cameras(pass_1, len(cameras), n_threads)
@@ -205,10 +219,9 @@ def learn_plates(
         plates = _fill_still_subject([p[:3] for p in parts], cameras, grid)
         if not whole_bodies:
             drift = subject_drift_m(track)
-        foreground = [
-            np.abs(samples[c].astype(np.int16) - plates[c][None]).max(axis=-1) >= motion_threshold
-            for c in range(len(cameras))
-        ]
+        foreground = map_cameras(
+            lambda c, plates=plates: moved(samples[c], plates[c], motion_threshold), len(cameras), n_threads
+        )
     # A subject who stays in place hides the same pixels in every frame: their fill is the best guess, and a
     # colour cut there takes the parts that look like the background nearby (a head against a grey wall) for
     # background.  One who moved on (the shared real trial: 0.4 m) was elsewhere at times, and the fill where

@@ -1,4 +1,4 @@
-"""The temporal medians of the two-pass plates (``clip_background.masked_median``) against numpy's sort."""
+"""The two-pass plates' kernels (``clip_background.masked_median``, ``moved``) against numpy."""
 
 import numpy as np
 import pytest
@@ -39,3 +39,19 @@ def test_masked_median_equals_the_sorted_stack(n_samples):
 def test_masked_median_checks_shapes():
     with pytest.raises(ValueError, match="valid"):
         masked_median(np.zeros((3, 4, 5, 3), np.uint8), np.ones((3, 4, 4), bool))
+
+
+@pytest.mark.parametrize("threshold", [25.0, 24.5, 0.0, 300.0])
+def test_moved_pixels_equal_numpys_int16_difference(threshold):
+    from mvpose.preprocess.clip_background import moved
+
+    rng = np.random.default_rng(4)
+    samples = rng.integers(0, 256, (7, 9, 11, 3), dtype=np.uint8)
+    plate = rng.integers(0, 256, (9, 11, 3), dtype=np.uint8)
+    samples[2] = np.clip(plate.astype(np.int16) + 25, 0, 255)  # exactly at the threshold
+    want = np.abs(samples.astype(np.int16) - plate[None]).max(axis=-1) >= threshold
+    got = moved(samples, plate, threshold)
+    np.testing.assert_array_equal(got, want)
+    assert got.dtype == bool and (0 < want.mean() < 1 or threshold in (0.0, 300.0))
+    with pytest.raises(ValueError, match="plate"):
+        moved(samples, plate[:-1], threshold)
