@@ -268,35 +268,22 @@ def feed_plates(models: list[BackgroundModel], n_threads: int = 1) -> None:
     for m in models:
         c = m.config
         groups.setdefault((m.plate.shape, c.seed, c.plate_noise, c.plate_feeds), []).append(m)
-    pool = None
-    if int(n_threads) > 1 and len(models) > 1:
-        from concurrent.futures import ThreadPoolExecutor
+    for (shape, seed, sigma, feeds), group in groups.items():
+        rng = np.random.default_rng(seed)
+        bases = [m.plate.astype(np.float32) for m in group]
+        for _ in range(feeds):
+            noise = rng.normal(0.0, sigma, shape).astype(np.float32)
 
-        pool = ThreadPoolExecutor(max_workers=min(int(n_threads), len(models)))
-    try:
-        for (shape, seed, sigma, feeds), group in groups.items():
-            rng = np.random.default_rng(seed)
-            bases = [m.plate.astype(np.float32) for m in group]
-            for _ in range(feeds):
-                noise = rng.normal(0.0, sigma, shape).astype(np.float32)
+            def one(i, noise=noise, bases=bases, group=group):
+                noisy = bases[i] + noise
+                group[i].mixture.apply(np.clip(noisy, 0, 255).astype(np.uint8), learning_rate=-1.0)
 
-                def one(i, noise=noise, bases=bases, group=group):
-                    noisy = bases[i] + noise
-                    group[i].mixture.apply(np.clip(noisy, 0, 255).astype(np.uint8), learning_rate=-1.0)
-
-                if pool is None or len(group) == 1:
-                    for i in range(len(group)):
-                        one(i)
-                else:
-                    list(pool.map(one, range(len(group))))
-            state = rng.bit_generator.state
-            for m in group:  # each model continues from the generator's state after its feeds
-                own = np.random.default_rng(seed)
-                own.bit_generator.state = state
-                m._draw_gain_sample(own)
-    finally:
-        if pool is not None:
-            pool.shutdown()
+            map_cameras(one, len(group), n_threads)
+        state = rng.bit_generator.state
+        for m in group:  # each model continues from the generator's state after its feeds
+            own = np.random.default_rng(seed)
+            own.bit_generator.state = state
+            m._draw_gain_sample(own)
 
 
 def _build_models(jobs, config: SegmentationConfig, n_threads: int) -> list[BackgroundModel]:
