@@ -200,7 +200,7 @@ def motion_steps(motion: Iterable, frame_rate: float) -> np.ndarray:
             if isinstance(src, np.ndarray) and src.ndim == 3 and src.shape[1:] == (8, 3):
                 raise MvposeError(
                     f"motion[{i}] is a keypoint track (F, 8, 3): keypoints carry no joint angles, and the PAPF "
-                    "diffuses (π, x); pass MotionClips (e.g. mvpose.train.transition_model.table_clips of a "
+                    "diffuses (π, x); pass MotionClips (e.g. mvpose.models.transition_model.table_clips of a "
                     "ground-truth table, or retargeted BVH takes) or (poses, roots) pairs"
                 )
             try:

@@ -17,7 +17,7 @@ Traversal (§3.4.3):
    (integer pixels, no interpolation; a point off the image counts
    ``outside_penalty_px``);
 3. the posterior p(s_l+ | O_1:l) of eq. 5 with trained likelihoods
-   (:class:`mvpose.train.matching_likelihoods.MatchingLikelihoods`); search
+   (:class:`mvpose.models.matching_likelihoods.MatchingLikelihoods`); search
    continues below candidates with posterior >= τ_l;
 4. the children of a surviving candidate are matched at the locations of the
    finer grid γ_{l+1} within ±γ_l/2 of the parent location (per axis:
@@ -57,7 +57,7 @@ from mvpose.estimate.thread_jobs import ChunkPool
 
 if TYPE_CHECKING:
     from mvpose.library.exemplar_tree import ExemplarTree
-    from mvpose.train.matching_likelihoods import MatchingLikelihoods
+    from mvpose.models.matching_likelihoods import MatchingLikelihoods
 
 DEFAULT_OUTSIDE_PENALTY_PX = 20.0
 
@@ -469,7 +469,7 @@ def matcher_from_library(lib, config, *, likelihoods=None, **options) -> Hierarc
     tree = lib.exemplar_tree()
     ex = lib.config["exemplars"]
     if likelihoods is None:
-        from mvpose.train.matching_likelihoods import MatchingLikelihoods
+        from mvpose.models.matching_likelihoods import MatchingLikelihoods
 
         if lib.has("matching"):
             likelihoods = MatchingLikelihoods.from_arrays(lib.arrays("matching"))

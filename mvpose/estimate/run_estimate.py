@@ -273,10 +273,10 @@ def _pose_table(results: list[FrameResult], choice: dict[int, int], frame_rate: 
 def transition_model_for(library_path, library, frame_rate: float):
     """The transition model of eq. 17 at ``frame_rate``: the library's trained one, else (with a warning) one fitted
     to the package's procedural motion (mvpose.motion.procedural), which is generic but better than nothing."""
-    from mvpose.train.transition_model import TransitionModel
+    from mvpose.models.transition_model import TransitionModel
 
     if library.has("models"):
-        from mvpose.train.train import load_models
+        from mvpose.models.trained_models import load_models
 
         model = load_models(library_path).transition
     else:

@@ -141,7 +141,7 @@ class SingleFramePipeline:
         self.matcher = matcher_from_library(lib, config.matching)
         self.selection_pdfs = None
         if lib.has("models"):
-            from mvpose.train.train import load_models
+            from mvpose.models.trained_models import load_models
 
             self.selection_pdfs = load_models(library_path).selection
         leaf_renderer = ExemplarRenderer(self.model, self.exemplar_config)

@@ -88,7 +88,7 @@ class Trajectories:
 class TrajectoryTracker:
     """The per-sequence state of §3.7: window of trellis frames, List Viterbi and whole-sequence Viterbi.
 
-    ``transition`` : a :class:`mvpose.train.transition_model.TransitionModel` at the sequence frame rate;
+    ``transition`` : a :class:`mvpose.models.transition_model.TransitionModel` at the sequence frame rate;
     ``window`` : T frames; ``k_traj`` : K_traj trajectories.
     """
 

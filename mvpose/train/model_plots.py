@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from mvpose.errors import MvposeError
-from mvpose.train.selection_pdfs import _FAMILY_NAMES, _pdf
+from mvpose.models.selection_pdfs import _FAMILY_NAMES, _pdf
 
 
 def _pyplot():

@@ -22,7 +22,7 @@ points and distance transform).
 * s⁻: the best ``max_negatives`` other leaves detected by the hierarchical
   matcher (§3.4.3) on the image, at their detected locations, each labelled
   with its first-level ancestor (0 … |S_1| − 1) for the per-ancestor
-  saliency PDFs of :class:`mvpose.train.selection_pdfs.SelectionPdfs`.
+  saliency PDFs of :class:`mvpose.models.selection_pdfs.SelectionPdfs`.
 """
 
 from __future__ import annotations

@@ -18,8 +18,8 @@ Steps (each timed; progress through ``progress(step, done, total)``):
 3. *Pose-selection PDFs* of eq. 6 on the same images
    (:mod:`mvpose.train.selection_training`): s⁺ = the correct leaf at the true
    location, s⁻ = the other leaves the matcher (with the just-trained
-   likelihoods and τ) detects; :meth:`SelectionPdfs.fit`.
-4. *Transition model* of eq. 17 (:class:`TransitionModel`): from the subject's
+   likelihoods and τ) detects; :meth:`mvpose.models.selection_pdfs.SelectionPdfs.fit`.
+4. *Transition model* of eq. 17 (:class:`mvpose.models.transition_model.TransitionModel`): from the subject's
    ground truth of the training sequences and, with ``motion_bvh``, the
    *training* split of the BVH takes (:func:`mvpose.motion.takes.split_takes`),
    retargeted onto the generic body; at ``frame_rate`` (default: the
@@ -29,7 +29,8 @@ Steps (each timed; progress through ``progress(step, done, total)``):
    (rewritten atomically with every other section and attribute kept, plus a
    ``models_provenance`` attribute), or into a separate model file ``out``
    with the same layout, which also records the library's identity so that
-   :func:`load_models` refuses it for another library.
+   :func:`mvpose.models.trained_models.load_models` refuses it for another
+   library (:func:`mvpose.models.trained_models.write_models`).
 
 Train and test sequences must be disjoint (leave-one-out, as the paper):
 this module trains on exactly the sequences it is given.
@@ -38,7 +39,6 @@ this module trains on exactly the sequences it is given.
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -48,23 +48,12 @@ import numpy as np
 
 from mvpose import __version__
 from mvpose.errors import LibraryError, MvposeError, SequenceError
+from mvpose.models.trained_models import TrainedModels, write_models
 
 Progress = Callable[[str, int, int], None]
 
-MODELS_SECTION = "models"
-MODEL_PARTS = ("matching", "selection", "transition")
 #: A frame's subject blob must lie within this ground distance (m) of the true root.
 SUBJECT_GATE_M = 0.5
-
-
-@dataclass(frozen=True, eq=False)
-class TrainedModels:
-    """The three learned models and their provenance (a JSON-able dict)."""
-
-    matching: object  # MatchingLikelihoods
-    selection: object  # SelectionPdfs
-    transition: object  # TransitionModel
-    provenance: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True, eq=False)
@@ -201,7 +190,7 @@ def labelled_images(
 # ----------------------------------------------------------------------------- step 4
 def _transition_model(tables, motion_bvh, frame_rate: float, progress: Progress | None):
     from mvpose.body.body_model import load_body_model
-    from mvpose.train.transition_model import TransitionModel, table_clips
+    from mvpose.models.transition_model import TransitionModel, table_clips
 
     body = load_body_model()
     clips, takes = [], []
@@ -229,100 +218,6 @@ def _transition_model(tables, motion_bvh, frame_rate: float, progress: Progress 
     return model, takes
 
 
-# ----------------------------------------------------------------------------- storage
-def models_to_arrays(models: TrainedModels) -> dict[str, np.ndarray]:
-    """The ``models`` section: ``<part>.<name>`` datasets of the three models."""
-    out = {}
-    for part in MODEL_PARTS:
-        for name, a in getattr(models, part).to_arrays().items():
-            out[f"{part}.{name}"] = np.asarray(a)
-    return out
-
-
-def _split_parts(arrays: dict, where: str) -> dict[str, dict[str, np.ndarray]]:
-    parts: dict[str, dict[str, np.ndarray]] = {p: {} for p in MODEL_PARTS}
-    for key, a in arrays.items():
-        part, _, name = key.partition(".")
-        if part in parts:
-            parts[part][name] = np.asarray(a) if np.ndim(a) else np.asarray(a)[()]
-    missing = [p for p, v in parts.items() if not v]
-    if missing:
-        raise LibraryError(f"{where}: the models section lacks {missing}; rerun `mvpose train`")
-    return parts
-
-
-def _library_tree_signature(lib) -> dict:
-    return {
-        "identity_fingerprint": lib.attrs.get("identity_fingerprint"),
-        "body_fingerprint": lib.attrs.get("body_fingerprint"),
-        "level_offsets": [int(v) for v in np.asarray(lib.array("tree", "level_offsets"))],
-    }
-
-
-def write_models(library_path: str | Path, models: TrainedModels, out: str | Path | None = None) -> Path:
-    """Write ``models`` into the library file (atomic rewrite, all else kept) or into the model file ``out``."""
-    from mvpose.library.build import open_library
-    from mvpose.library.library_file import rewrite_library, write_library
-
-    lib = open_library(library_path)
-    section = models_to_arrays(models)
-    if out is None:
-        return rewrite_library(lib, {MODELS_SECTION: section}, {"models_provenance": models.provenance})
-    attrs = dict(lib.attrs)
-    extra = {"models_provenance": models.provenance, "model_file": True,
-             "library": {"path": str(Path(library_path).resolve()), **_library_tree_signature(lib)}}  # fmt: skip
-    return write_library(
-        Path(out), {MODELS_SECTION: section}, config=lib.config, body=lib.body,
-        body_fingerprint=attrs["body_fingerprint"], identity_fingerprint=attrs["identity_fingerprint"],
-        extra_attrs=extra,
-    )  # fmt: skip
-
-
-def load_models(library_path: str | Path, model_path: str | Path | None = None) -> TrainedModels:
-    """The models trained for a library: from its ``models`` section, or from the model file ``model_path``.
-
-    A model file written for another library (other identity fingerprint, body
-    model or tree) is refused with a :class:`LibraryError`.
-    """
-    from mvpose.library.build import open_library
-    from mvpose.library.library_file import LibraryFile
-    from mvpose.train.matching_likelihoods import MatchingLikelihoods
-    from mvpose.train.selection_pdfs import SelectionPdfs
-    from mvpose.train.transition_model import TransitionModel
-
-    lib = open_library(library_path)
-    if model_path is None:
-        src = lib
-        if not lib.has(MODELS_SECTION):
-            raise LibraryError(
-                f"{library_path} holds no trained models; run `mvpose train --library {library_path} --seqs ...`"
-            )
-    else:
-        src = LibraryFile.open(model_path, verify=True)
-        info = json.loads(src.attrs.get("library", "null") or "null")
-        if not src.attrs.get("model_file") or not isinstance(info, dict):
-            raise LibraryError(f"{model_path} is not an mvpose model file (write one with `mvpose train --out`)")
-        want = _library_tree_signature(lib)
-        have = {k: info.get(k) for k in want}
-        if have != want:
-            what = [k for k in want if have[k] != want[k]]
-            raise LibraryError(
-                f"{model_path} was trained for another library ({info.get('path')}; differs in {', '.join(what)}) "
-                f"than {library_path}; retrain with `mvpose train --library {library_path} --out {model_path}`"
-            )
-    parts = _split_parts(src.arrays(MODELS_SECTION), str(src.path))
-    prov = json.loads(src.attrs.get("models_provenance", "{}"))
-    try:
-        return TrainedModels(
-            MatchingLikelihoods.from_arrays(parts["matching"]),
-            SelectionPdfs.from_arrays(parts["selection"]),
-            TransitionModel.from_arrays(parts["transition"]),
-            prov,
-        )
-    except ValueError as exc:
-        raise LibraryError(f"{src.path}: the trained models are malformed ({exc}); rerun `mvpose train`") from None
-
-
 # ----------------------------------------------------------------------------- orchestration
 def train_models(
     library: str | Path,
@@ -345,8 +240,8 @@ def train_models(
     import numba
     import scipy
 
+    from mvpose.models.selection_pdfs import SelectionPdfs
     from mvpose.train.matching_likelihoods import MatchingSample, train_matching_likelihoods
-    from mvpose.train.selection_pdfs import SelectionPdfs
     from mvpose.train.selection_training import LeafExemplars, SelectionObservations, selection_observations
 
     library = Path(library)
@@ -446,10 +341,6 @@ def train_models(
 __all__ = [
     "LabelledImage",
     "TrainReport",
-    "TrainedModels",
     "labelled_images",
-    "load_models",
-    "models_to_arrays",
     "train_models",
-    "write_models",
 ]

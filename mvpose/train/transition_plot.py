@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from mvpose.errors import MvposeError
-from mvpose.train.transition_model import (
+from mvpose.models.transition_model import (
     CONDITIONAL_KEYPOINTS,
     CONDITIONAL_NAMES,
     COUNT_NAMES,

@@ -31,7 +31,7 @@ def setup(tmp_path_factory, tiny_library_path):
 
 
 def test_train_writes_models_and_prints_summary(setup, tmp_path):
-    from mvpose.train.train import load_models
+    from mvpose.models.trained_models import load_models
 
     _, lib, seq = setup
     into = tmp_path / "lib.h5"
@@ -54,7 +54,7 @@ def test_train_writes_models_and_prints_summary(setup, tmp_path):
 
 def test_train_out_writes_a_separate_model_file(setup, tmp_path):
     from mvpose.library.build import open_library
-    from mvpose.train.train import load_models
+    from mvpose.models.trained_models import load_models
 
     _, lib, seq = setup
     mfile = tmp_path / "m.h5"

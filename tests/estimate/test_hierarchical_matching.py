@@ -22,8 +22,8 @@ from mvpose.library.build import open_library
 from mvpose.library.exemplar_tree import ExemplarTree
 from mvpose.library.exemplars import ExemplarRenderer, chamfer_matrix
 from mvpose.library.library_config import load_library_config
+from mvpose.models.matching_likelihoods import MatchingLikelihoods
 from mvpose.render.edges import distance_transform, silhouette_edges
-from mvpose.train.matching_likelihoods import MatchingLikelihoods
 
 TINY = Path(__file__).resolve().parents[2] / "configs" / "library" / "tiny.toml"
 

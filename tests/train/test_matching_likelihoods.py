@@ -11,9 +11,9 @@ from mvpose.library.build import open_library
 from mvpose.library.library_config import load_library_config
 from mvpose.library.library_file import LibraryFile, write_library
 from mvpose.library.pose_grid import PoseGrid
+from mvpose.models.matching_likelihoods import MatchingLikelihoods
 from mvpose.render.edges import distance_transform, silhouette_edges
 from mvpose.train.matching_likelihoods import (
-    MatchingLikelihoods,
     ancestors,
     correct_leaf,
     path_posteriors,

@@ -56,7 +56,7 @@ def _equal_models(a, b) -> None:
 
 def test_library_holds_models_and_load_returns_them(setup, trained):
     from mvpose.library.build import open_library
-    from mvpose.train.train import load_models
+    from mvpose.models.trained_models import load_models
 
     _, lib, seq = setup
     into, report = trained
@@ -90,7 +90,7 @@ def test_library_holds_models_and_load_returns_them(setup, trained):
 def test_model_file_is_tied_to_its_library(setup, trained, tmp_path):
     from mvpose.library.build import open_library
     from mvpose.library.library_file import write_library
-    from mvpose.train.train import load_models, write_models
+    from mvpose.models.trained_models import load_models, write_models
 
     _, lib, _ = setup
     _, report = trained
@@ -209,7 +209,7 @@ def test_estimation_matcher_uses_the_trained_likelihoods_and_thresholds(trained)
     from mvpose.estimate.estimate_config import MatchingConfig
     from mvpose.estimate.hierarchical_matching import matcher_from_library
     from mvpose.library.library_file import LibraryFile
-    from mvpose.train.train import load_models
+    from mvpose.models.trained_models import load_models
 
     into, _ = trained
     models = load_models(into)

@@ -3,7 +3,7 @@ import pytest
 from scipy import integrate, stats
 
 from mvpose.errors import MvposeError
-from mvpose.train.selection_pdfs import LOGNORMAL, NORMAL, SelectionPdfs, fit_best
+from mvpose.models.selection_pdfs import LOGNORMAL, NORMAL, SelectionPdfs, fit_best
 
 
 def test_fit_recovers_known_distributions_and_picks_the_family():

@@ -1,4 +1,4 @@
-"""Tests of the transition model of eq. 17 (mvpose.train.transition_model)."""
+"""Tests of the transition model of eq. 17 (mvpose.models.transition_model)."""
 
 from __future__ import annotations
 
@@ -12,10 +12,8 @@ from scipy.interpolate import RegularGridInterpolator
 
 from mvpose.body.body_model import load_body_model
 from mvpose.body.kinematics import keypoints
-from mvpose.motion.procedural import generate_motion
-from mvpose.sequence.pose_table import PoseTable
-from mvpose.train import _transition_kernels as _k
-from mvpose.train.transition_model import (
+from mvpose.models import _transition_kernels as _k
+from mvpose.models.transition_model import (
     CONDITIONAL_KEYPOINTS,
     CONDITIONAL_NAMES,
     MARGINAL_KEYPOINTS,
@@ -24,6 +22,8 @@ from mvpose.train.transition_model import (
     TransitionModelError,
     table_clips,
 )
+from mvpose.motion.procedural import generate_motion
+from mvpose.sequence.pose_table import PoseTable
 
 SHARED_BVH = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "mocap-bandai-namco" / "bvh"
 needs_shared = pytest.mark.skipif(not SHARED_BVH.is_dir(), reason=f"shared BVH takes not found at {SHARED_BVH}")

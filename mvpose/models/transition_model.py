@@ -50,9 +50,9 @@ import numpy as np
 from mvpose.body.body_model import BodyModel, load_body_model
 from mvpose.body.kinematics import keypoints as fk_keypoints
 from mvpose.errors import MvposeError
+from mvpose.models import _transition_kernels as _k
 from mvpose.motion.clip import MotionClip, resample
 from mvpose.sequence.pose_table import PoseTable
-from mvpose.train import _transition_kernels as _k
 
 FORMAT = "mvpose.transition_model/1"
 #: Names of the factors of eq. 17, in order; marginals first, then conditionals.
