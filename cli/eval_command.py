@@ -82,6 +82,40 @@ LABELLED_FOLDER = LabelledFolder()
     show_default=True,
     help="A frame is correct when its pose error is below this (cm); the paper uses 10.",
 )
+@click.option(
+    "--keypoints2d",
+    "keypoints_dir",
+    type=click.Path(exists=True, file_okay=False, path_type=Path),
+    metavar="DIR",
+    default=None,
+    help="Also compare each --pred estimate with these 2D detections (OpenPose JSON, DIR/<camera>_json/): "
+    "reprojection distance, PCK and left/right agreement per camera (docs/keypoints2d.md). Needs no ground truth.",
+)
+@click.option(
+    "--seq",
+    "seq_dir",
+    type=click.Path(exists=True, file_okay=False, path_type=Path),
+    metavar="SEQDIR",
+    default=None,
+    help="With --keypoints2d: the sequence folder whose cameras project the estimate  [default: --gt].",
+)
+@click.option(
+    "--min-confidence",
+    type=click.FloatRange(0.0, 1.0),
+    default=0.5,
+    show_default=True,
+    help="With --keypoints2d: detected joints below this confidence are ignored.",
+)
+@click.option(
+    "--subject-height",
+    "subject_height_m",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=1.75,
+    show_default=True,
+    metavar="M",
+    help="With --keypoints2d: the height (m) whose projection at the estimate's torso centre is the "
+    "subject's image height (PCK thresholds, distances as a fraction).",
+)
 @user_errors
 def eval_command(
     preds: tuple[tuple[str | None, Path], ...],
@@ -91,6 +125,10 @@ def eval_command(
     out_dir: Path | None,
     no_plots: bool,
     correct_cm: float,
+    keypoints_dir: Path | None,
+    seq_dir: Path | None,
+    min_confidence: float,
+    subject_height_m: float,
 ) -> None:
     """Score estimates against ground truth with the pose error of eq. 7 (cm), as in §4 of the paper.
 
@@ -105,15 +143,34 @@ def eval_command(
     Results folders with the same label are pooled over their sequences;
     different labels for one sequence are compared side by side.
 
+    With --keypoints2d DIR each --pred estimate is also (without --gt: only)
+    projected into the cameras of --seq and compared with the 2D detections:
+    distance (px, % of the subject's height), PCK and left/right agreement
+    per camera; with --out also keypoints2d_<label>.csv/.json/.png.
+
     \b
     Examples:
       mvpose eval --pred out/est --gt out/sim/smoke
       mvpose eval --gt sim/seq02 --pred full=out/full/seq02 --pred shape-det=out/det/seq02 --out report
       mvpose eval --case sim/seq01 full=out/full/seq01 --case sim/seq02 full=out/full/seq02 --out report
       mvpose eval --cases cases.toml --out report
+      mvpose eval --keypoints2d SEQDIR/keypoints2d-blazepose --seq SEQDIR --pred out/real --out report
     """
     from mvpose.evaluate.eval_report import EvalCase, evaluate, load_cases_file
 
+    if seq_dir is not None and keypoints_dir is None:
+        raise click.UsageError("--seq goes with --keypoints2d DIR (the sequence whose cameras saw the detections)")
+    if keypoints_dir is not None:
+        if not preds or (seq_dir or gt_dir) is None:
+            raise click.UsageError("--keypoints2d needs --pred [LABEL=]OUTDIR and --seq SEQDIR (or --gt SEQDIR)")
+        if gt_dir is None and (cases or cases_file is not None):
+            raise click.UsageError("--pred without --gt is compared with --keypoints2d only; give --case/--cases apart")
+        from mvpose_cli.keypoints_command import echo_keypoint_reprojection
+
+        echo_keypoint_reprojection(preds, seq_dir or gt_dir, keypoints_dir, out_dir, min_confidence=min_confidence,
+                                   subject_height_m=subject_height_m, plots=not no_plots)  # fmt: skip
+        if gt_dir is None:
+            return
     if preds and gt_dir is None:
         raise click.UsageError("--pred needs --gt SEQDIR, the sequence folder with groundtruth.csv")
     if gt_dir is not None and not preds:

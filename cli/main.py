@@ -59,6 +59,11 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
         "check_sequence",
         "Validate a sequence folder and summarise its cameras and frames.",
     ),
+    "triangulate-keypoints": (
+        "mvpose_cli.keypoints_command",
+        "triangulate_keypoints_command",
+        "Baseline: triangulate per-camera 2D keypoint detections (OpenPose JSON) into a results folder.",
+    ),
 }
 
 
