@@ -62,7 +62,7 @@ from mvpose.estimate import _verification_kernels as _k
 from mvpose.estimate.camera_relative import _wrap, camera_azimuth, camera_relative_psi_t
 from mvpose.estimate.padded_contours import PaddedContours
 from mvpose.estimate.pose_selection import PoseCandidates, nms_pose_distance
-from mvpose.estimate.thread_jobs import camera_chunks, run_jobs
+from mvpose.thread_jobs import camera_chunks, run_jobs
 
 #: O (library px) of a camera where no sampled root has foreground support.
 EMPTY_CHAMFER_PX = 20.0

@@ -53,7 +53,7 @@ import numpy as np
 
 from mvpose.estimate import _matching_kernels as _k
 from mvpose.estimate.padded_contours import PaddedContours
-from mvpose.estimate.thread_jobs import ChunkPool
+from mvpose.thread_jobs import ChunkPool
 
 if TYPE_CHECKING:
     from mvpose.library.exemplar_tree import ExemplarTree
@@ -221,7 +221,7 @@ class HierarchicalMatcher:
         border, through precomputed linear contour offsets: no bounds test per point, the same sums.
         ``padded`` : that copy, ``self.contours.padded(dt, self.outside_penalty_px)``, when the caller
         scores several candidate lists on one ``dt`` (made here otherwise).  ``pool`` : a
-        :class:`~mvpose.estimate.thread_jobs.ChunkPool` that scores long lists in chunks side by side (each
+        :class:`~mvpose.thread_jobs.ChunkPool` that scores long lists in chunks side by side (each
         candidate's sum is the same).
         """
         nodes = np.ascontiguousarray(nodes, dtype=np.int64)

@@ -24,7 +24,7 @@ from mvpose.body.kinematics import keypoints as body_keypoints
 from mvpose.estimate import _selection_kernels as _k
 from mvpose.estimate.camera_relative import world_pose_from_relative
 from mvpose.estimate.hierarchical_matching import top_k_indices
-from mvpose.estimate.thread_jobs import chunk_bounds, run_jobs
+from mvpose.thread_jobs import chunk_bounds, run_jobs
 
 #: Distance (px) given to an exemplar whose window holds no image edge point.
 EMPTY_WINDOW_PENALTY_PX = 20.0

@@ -58,10 +58,10 @@ import numpy as np
 from mvpose.body.kinematics import as_pose_batch, forward_kinematics
 from mvpose.cameras.pinhole import PinholeCamera
 from mvpose.estimate import _rendering_kernels as _k
-from mvpose.estimate.thread_jobs import camera_chunks, run_jobs
 from mvpose.render.body_mesh import BodyMesh
 from mvpose.render.edges import distance_transform, silhouette_edges
 from mvpose.render.rasterize import DEFAULT_NEAR
+from mvpose.thread_jobs import camera_chunks, run_jobs
 
 #: σ (px) of p(O_c | π, x) ∝ exp(−O_c / σ) when no fitted PDF is given.  The ranking by shape alone does
 #: not depend on σ (it is Σ_c O_c); σ only weighs shape against the texture term.  2 px is the typical

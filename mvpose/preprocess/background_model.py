@@ -29,9 +29,11 @@ import cv2
 import numpy as np
 
 from mvpose.cameras.pinhole import PinholeCamera
-from mvpose.errors import ConfigError, SequenceError
+from mvpose.errors import SequenceError
 from mvpose.preprocess.gaussian_mixture import GaussianMixtureBackground, MixtureParameters
+from mvpose.preprocess.processing_resolution import processing_camera, processing_factor, reduce_image
 from mvpose.preprocess.unseen_background import refine_unseen
+from mvpose.thread_jobs import map_cameras
 
 
 @dataclass(frozen=True)
@@ -62,26 +64,6 @@ class SegmentationConfig:
     #: instead of background.  Off: on the real trial a ghost beside the subject, rejected by the cut in
     #: only some cameras, then survived carving and the model went back to it (frame 0).
     unseen_disputed: bool = False
-
-
-def processing_factor(size: tuple[int, int], max_side: int = 640) -> float:
-    """Scale factor (<= 1) that brings an image of ``size`` (w, h) to a longest side of about ``max_side`` px."""
-    if max_side < 16:
-        raise ConfigError(f"segmentation max_side must be >= 16 pixels, got {max_side}")
-    return min(1.0, float(max_side) / float(max(size)))
-
-
-def processing_camera(camera: PinholeCamera, factor: float) -> PinholeCamera:
-    """The camera of the image reduced by ``factor`` (the camera itself for factor 1)."""
-    return camera if factor == 1.0 else camera.scaled(factor)
-
-
-def reduce_image(image: np.ndarray, camera: PinholeCamera) -> np.ndarray:
-    """``image`` resized to ``camera.size`` (INTER_AREA), unchanged when it already has that size."""
-    w, h = camera.size
-    if image.shape[:2] == (h, w):
-        return image
-    return cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
 
 
 def _disc(radius_px: float) -> np.ndarray | None:
@@ -238,20 +220,6 @@ class BackgroundModel:
         if self._dilate is not None:
             mask = cv2.dilate(mask, self._dilate)
         return mask
-
-
-def map_cameras(fn, n_cameras: int, n_threads: int) -> list:
-    """``[fn(c) for c in range(n_cameras)]``, on up to ``n_threads`` threads.
-
-    For per-camera work that is independent (the same results on any number of threads) and spends its
-    time where the GIL is released (OpenCV, numpy's medians, numba kernels).
-    """
-    if int(n_threads) <= 1 or n_cameras <= 1:
-        return [fn(c) for c in range(n_cameras)]
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(max_workers=min(int(n_threads), n_cameras)) as pool:
-        return list(pool.map(fn, range(n_cameras)))
 
 
 def feed_plates(models: list[BackgroundModel], n_threads: int = 1) -> None:

@@ -166,9 +166,10 @@ def learn_plates(
     """
     import cv2
 
-    from mvpose.preprocess.background_model import map_cameras, reduce_image
     from mvpose.preprocess.blobs import BlobCriteria
+    from mvpose.preprocess.processing_resolution import reduce_image
     from mvpose.preprocess.volume_carving import VolumeCarver, VoxelGrid
+    from mvpose.thread_jobs import map_cameras
 
     indices = _sample_indices(range(seq.n_frames), n_samples)  # the whole clip, not just the selected frames
 
@@ -324,8 +325,7 @@ def _fill_still_subject(parts, cameras, grid):
     inpainting cannot continue) is a candidate of one camera only, and the pass-1 value, which is the
     real background there, stays.
     """
-    from mvpose.preprocess.foreground_features import reproject_voxels
-    from mvpose.preprocess.volume_carving import VolumeCarver
+    from mvpose.preprocess.volume_carving import VolumeCarver, reproject_voxels
 
     candidates = [np.where(cand, np.uint8(255), np.uint8(0)) for _, _, cand in parts]
     carver = VolumeCarver(grid, cameras, max_misses=0, dilation=1)

@@ -26,32 +26,10 @@ import numpy as np
 
 from mvpose.cameras.pinhole import PinholeCamera
 from mvpose.preprocess import _carving_kernels as _k
-from mvpose.preprocess.background_model import SequenceBackground, reduce_image
+from mvpose.preprocess.background_model import SequenceBackground
 from mvpose.preprocess.blobs import Blob, BlobCriteria, find_blobs, select_subject
-from mvpose.preprocess.volume_carving import VolumeCarver, VoxelGrid
+from mvpose.preprocess.volume_carving import VOXEL_DISC, VolumeCarver, VoxelGrid, reproject_voxels
 from mvpose.render.edges import distance_transform, silhouette_edges
-
-#: Disc radius of a re-projected voxel, in voxel sizes (a cube's half-diagonal is 0.87; its mean half-width ~0.6).
-VOXEL_DISC = 0.6
-
-
-def reproject_voxels(
-    points: np.ndarray, voxel_size: float, camera: PinholeCamera, roi: tuple[int, int, int, int] | None = None
-) -> np.ndarray:
-    """uint8 mask (255 = covered) of voxel centres ``points`` (M, 3, world m) splatted into ``camera``.
-
-    ``roi`` (x0, y0, x1, y1) restricts the output to that pixel box (default: the whole image).
-    """
-    x0, y0, x1, y1 = roi if roi is not None else (0, 0, camera.width, camera.height)
-    mask = np.zeros((y1 - y0, x1 - x0), dtype=np.uint8)
-    p = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
-    if len(p) == 0:
-        return mask
-    depth = camera.depth(p)
-    uv = np.ascontiguousarray(camera.project(p))
-    radius = np.where(depth > 1e-3, VOXEL_DISC * voxel_size * camera.fx / np.maximum(depth, 1e-3), 0.0)
-    _k.splat_discs(uv, np.ascontiguousarray(radius), float(x0), float(y0), mask)
-    return mask
 
 
 def grid_read_mask(grid: VoxelGrid, camera: PinholeCamera) -> np.ndarray:
@@ -323,6 +301,4 @@ __all__ = [
     "Preprocessor",
     "grid_read_mask",
     "preprocess_frame",
-    "reduce_image",
-    "reproject_voxels",
 ]

@@ -207,3 +207,26 @@ def occupied_box(occupancy: np.ndarray, pad: int = 0) -> tuple[slice, slice, sli
     return tuple(
         slice(max(0, int(b[2 * a]) - pad), min(n, int(b[2 * a + 1]) + 1 + pad)) for a, n in enumerate(occ.shape)
     )
+
+
+#: Disc radius of a re-projected voxel, in voxel sizes (a cube's half-diagonal is 0.87; its mean half-width ~0.6).
+VOXEL_DISC = 0.6
+
+
+def reproject_voxels(
+    points: np.ndarray, voxel_size: float, camera: PinholeCamera, roi: tuple[int, int, int, int] | None = None
+) -> np.ndarray:
+    """uint8 mask (255 = covered) of voxel centres ``points`` (M, 3, world m) splatted into ``camera``.
+
+    ``roi`` (x0, y0, x1, y1) restricts the output to that pixel box (default: the whole image).
+    """
+    x0, y0, x1, y1 = roi if roi is not None else (0, 0, camera.width, camera.height)
+    mask = np.zeros((y1 - y0, x1 - x0), dtype=np.uint8)
+    p = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(p) == 0:
+        return mask
+    depth = camera.depth(p)
+    uv = np.ascontiguousarray(camera.project(p))
+    radius = np.where(depth > 1e-3, VOXEL_DISC * voxel_size * camera.fx / np.maximum(depth, 1e-3), 0.0)
+    _k.splat_discs(uv, np.ascontiguousarray(radius), float(x0), float(y0), mask)
+    return mask

@@ -200,7 +200,8 @@ def test_the_read_mask_holds_every_pixel_carving_and_the_features_read(sim_seque
     """Carving's look-up pixels and the discs of every grid voxel (the features' cover at the segmentation's
     size, splatted independently) lie inside :func:`grid_read_mask`; with its 2 px margin it is not the
     whole image of this scene."""
-    from mvpose.preprocess.foreground_features import grid_read_mask, reproject_voxels
+    from mvpose.preprocess.foreground_features import grid_read_mask
+    from mvpose.preprocess.volume_carving import reproject_voxels
 
     seq = open_sequence(sim_sequence)
     pre = Preprocessor.from_sequence(seq, LIBRARY_SCALE)

@@ -1,11 +1,11 @@
-"""Tests of mvpose.estimate.thread_jobs: chunks cover every candidate once; threaded runs equal serial ones."""
+"""Tests of mvpose.thread_jobs: chunks cover every candidate once; threaded runs equal serial ones."""
 
 import threading
 
 import numpy as np
 import pytest
 
-from mvpose.estimate.thread_jobs import ChunkPool, camera_chunks, chunk_bounds, run_jobs
+from mvpose.thread_jobs import ChunkPool, camera_chunks, chunk_bounds, run_jobs
 
 
 @pytest.mark.parametrize(("n", "k"), [(0, 3), (1, 4), (10, 3), (1000, 7), (5, 5), (7, 1)])

@@ -1,4 +1,8 @@
-"""Cameras × chunks of candidates as thread jobs: the cascade's per-camera kernels, balanced over the cores.
+"""Work mapped onto threads: per-camera jobs, and cameras × chunks of candidates balanced over the cores.
+
+The one module that maps work onto a thread pool for the pre-processing (:func:`map_cameras`) and the
+cascade (:func:`run_jobs`, :class:`ChunkPool`).  Threads pay off because the work releases the GIL (numba
+kernels, OpenCV, numpy's sorts and medians); every function returns what the serial loop would.
 
 Running one job per camera leaves cores idle whenever the number of cameras is not a multiple of the
 number of threads (3 cameras on 2 threads: one thread does two cameras while the other waits).  Each
@@ -39,6 +43,18 @@ def camera_chunks(sizes: Sequence[int], n_threads: int, min_chunk: int = 64) -> 
         parts = 1 if int(n_threads) <= 1 else max(1, min(int(n_threads), n // max(1, int(min_chunk))))
         jobs.extend((c, a, b) for a, b in chunk_bounds(n, parts))
     return jobs
+
+
+def map_cameras(fn, n_cameras: int, n_threads: int) -> list:
+    """``[fn(c) for c in range(n_cameras)]``, on up to ``n_threads`` threads.
+
+    For per-camera work that is independent (the same results on any number of threads) and spends its
+    time where the GIL is released (OpenCV, numpy's medians, numba kernels).
+    """
+    if int(n_threads) <= 1 or n_cameras <= 1:
+        return [fn(c) for c in range(n_cameras)]
+    with ThreadPoolExecutor(max_workers=min(int(n_threads), n_cameras)) as pool:
+        return list(pool.map(fn, range(n_cameras)))
 
 
 def run_jobs(fn: Callable, jobs: Sequence, n_threads: int) -> list:
