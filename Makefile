@@ -39,7 +39,7 @@ bench:  ## benchmarks: print time per call / per frame for each stage
 
 MOCAP := $(wildcard $(SHARED)/data/mocap-bandai-namco/bvh)
 
-platform12:  ## the 12-sequence simulated benchmark (mocap-driven when ../shared's takes exist)
+platform12:  ## the 12-sequence simulated benchmark (mocap-driven when $(SHARED) holds the motion-capture takes)
 	$(BIN)/mvpose simulate --config configs/sim/platform12.toml --out $(OUT)/platform12 --preview -j 2 \
 		$(if $(MOCAP),--motion-bvh $(MOCAP))
 

@@ -33,7 +33,7 @@ def check_sequence(seq: Path, frame_rate: float | None, decode: bool) -> None:
     Problems are reported with the file and the fix; size mismatches between
     video and calibration are reported as warnings when they are harmless.
 
-    Example: mvpose check-sequence ../shared/data/pose2sim-balancing --decode
+    Example: mvpose fetch-demo pose2sim data/balancing && mvpose check-sequence data/balancing --decode
     """
     from mvpose.sequence.sequence_folder import open_sequence
 

@@ -78,7 +78,7 @@ def simulate_command(
     Examples:
       mvpose simulate --config configs/sim/smoke.toml --out out/sim --preview
       mvpose simulate --config configs/sim/platform12.toml --out out/platform12 -j 2 \\
-          --motion-bvh ../shared/data/mocap-bandai-namco/bvh
+          --motion-bvh BVHDIR
     """
     from mvpose.errors import ConfigError
     from mvpose.simulate.sim_config import load_simulation_config

@@ -38,7 +38,7 @@ PART_NAMES: tuple[str, ...] = (
 )
 PARENT: tuple[int, ...] = (-1, 0, 0, 0, 3, 4, 0, 6, 7)
 
-#: Keypoints B of eq. 7, in the order of DESIGN.md.
+#: Keypoints B of eq. 7, in the order of docs/contracts.md.
 KEYPOINT_NAMES: tuple[str, ...] = (
     "torso_center",
     "head_center",

@@ -310,7 +310,7 @@ def verify_by_exemplars(
 #: Candidates triangulated first, in rank order (at least 2 K_PosVerEx): most frames need one round.  On
 #: platform-12 (fast preset) ~93 % of a prefix triangulate consistently and eq. 7 at u_PosVerEx suppresses
 #: few, so the K_PosVerEx-th kept candidate lies at rank 101-107 of the consistent ones: 2 K_PosVerEx
-#: suffices, and a larger floor (1 024 until session 18) only triangulates candidates that are never kept.
+#: suffices, and a larger floor only triangulates candidates that are never kept.
 _FIRST_PREFIX = 128
 
 

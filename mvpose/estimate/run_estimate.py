@@ -15,7 +15,7 @@ trajectory's pose.  ``mode`` (Table 1) selects what is used:
 - ``detections-only``: the single-frame cascade alone (no temporal integration, predictions or texture):
   ``poses.*`` hold the best single-frame pose per frame and there is no on-line estimate.
 
-Results folder (DESIGN.md): ``poses.csv`` / ``poses.trc`` / ``poses.json`` — the best whole trajectory
+Results folder (docs/contracts.md): ``poses.csv`` / ``poses.trc`` / ``poses.json`` — the best whole trajectory
 over the sequence (the final answer); ``poses_online.csv`` / ``poses_online.trc`` — the on-line estimate
 (best trajectory at each frame's newest pose, what a live system would report); ``poses_single_frame.csv``
 — the best single-frame hypothesis per frame (no temporal integration); ``hypotheses.h5`` — per frame the

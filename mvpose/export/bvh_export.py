@@ -69,7 +69,7 @@ BVH_JOINTS: tuple[tuple[str, int, bool], ...] = (
     ("RightWrist", 10, True),
     ("RightWrist_End", 11, False),
 )
-#: BVH joint (or End Site) that sits on each keypoint of B (DESIGN.md order).
+#: BVH joint (or End Site) that sits on each keypoint of B (docs/contracts.md order).
 KEYPOINT_JOINTS: tuple[str, ...] = (
     "Torso",
     "Head_End",

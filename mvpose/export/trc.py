@@ -105,7 +105,7 @@ class TrcData:
 
 
 def trc_marker_positions(keypoints) -> np.ndarray:
-    """(N, 9, 3) world positions of :data:`TRC_MARKERS` from keypoints B (N, 8, 3) (DESIGN.md order)."""
+    """(N, 9, 3) world positions of :data:`TRC_MARKERS` from keypoints B (N, 8, 3) (docs/contracts.md order)."""
     kp = np.asarray(keypoints, dtype=np.float64)
     if kp.ndim != 3 or kp.shape[1:] != (len(KEYPOINT_NAMES), 3):
         raise ValueError(f"keypoints must have shape (N, {len(KEYPOINT_NAMES)}, 3), got {kp.shape}")

@@ -1,4 +1,4 @@
-"""The library file: one HDF5 file holding everything ``estimate`` needs offline (DESIGN.md "Library file").
+"""The library file: one HDF5 file holding everything ``estimate`` needs offline (docs/contracts.md).
 
 Layout::
 

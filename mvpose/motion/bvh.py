@@ -18,7 +18,7 @@ write it):
 * End Sites are kept as joints without channels, named ``<parent>_End`` and
   flagged in :attr:`BvhClip.end_site`.
 
-The Bandai Namco takes in ``../shared/data/mocap-bandai-namco/bvh`` give
+The Bandai Namco motion-capture takes (Bandai Namco Research Motiondataset) give
 every joint six channels.  Their ``joint_Root`` stays at the origin; the
 ``Hips`` position channels carry the body's translation (its OFFSET, e.g.
 ``0.8 94.0 -452.2``, is a stale rest position and is NOT added); for every

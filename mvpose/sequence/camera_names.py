@@ -1,6 +1,6 @@
 """Match the camera names of a calibration to the names of media files.
 
-Rule (DESIGN.md, "Sequence folder"): an exact name match first; else a match
+Rule (docs/contracts.md, "Sequence folder"): an exact name match first; else a match
 after normalising both names (lower-case, non-alphanumerics dropped, so
 ``cam_01`` == ``cam01``); nothing else.  Names that still do not match are
 never paired by position or sort order: the caller reports them.

@@ -5,7 +5,7 @@ balancing in a cluttered lab in ``Pose2Sim/Demo_SinglePerson/``.  We download
 that wheel with pip (no install, no dependencies), unpack just the videos and
 the Qualisys calibration, convert the calibration to the Pose2Sim TOML layout,
 and write ``sequence.toml`` (60 fps) and the licence next to them, so that the
-folder follows the sequence-folder contract (DESIGN.md).
+folder follows the sequence-folder contract (docs/contracts.md).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Open and validate a sequence folder (DESIGN.md, "Sequence folder").
+"""Open and validate a sequence folder (docs/contracts.md, "Sequence folder").
 
 Layout::
 

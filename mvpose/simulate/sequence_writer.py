@@ -1,4 +1,4 @@
-"""Write a simulated sequence in the sequence-folder layout (DESIGN.md "Sequence folder").
+"""Write a simulated sequence in the sequence-folder layout (docs/contracts.md, "Sequence folder").
 
 A sequence is written into ``<name>.partial/`` and renamed to ``<name>/``
 only when complete, so an interrupted ``mvpose simulate`` never leaves a

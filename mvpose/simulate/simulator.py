@@ -6,7 +6,7 @@ estimator's generic model, a motion (procedural, or motion capture retargeted
 onto the actor), background people and a passing train, lighting drift and
 steps, cast shadows and sensor noise.  Frames are rendered per camera,
 written as videos (or PNG frames) together with the calibration, empty-scene
-plates, ``groundtruth.csv`` and ``sequence.toml`` (DESIGN.md "Sequence folder").
+plates, ``groundtruth.csv`` and ``sequence.toml`` (docs/contracts.md, "Sequence folder").
 
 Everything is drawn from the configuration seed: the same seed and settings
 give identical ground truth and images.

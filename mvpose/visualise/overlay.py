@@ -67,7 +67,7 @@ _FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
 def skeleton_points(keypoints: np.ndarray) -> np.ndarray:
-    """(..., 9, 3) skeleton points (:data:`SKELETON_NAMES`) from (..., 8, 3) keypoints B (DESIGN.md order)."""
+    """(..., 9, 3) skeleton points (:data:`SKELETON_NAMES`) from (..., 8, 3) keypoints B (docs/contracts.md order)."""
     kp = np.asarray(keypoints, dtype=np.float64)
     if kp.shape[-2:] != (8, 3):
         raise ValueError(f"keypoints must have shape (..., 8, 3) in the order of eq. 7's set B, got {kp.shape}")

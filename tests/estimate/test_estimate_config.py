@@ -39,7 +39,7 @@ def test_balanced_preset_keeps_the_papers_cascade_and_prunes_the_traversal():
     paper = load_estimate_config(PAPER)
     cfg = load_estimate_config(PAPER.parent / "balanced.toml")
     # Every K value and threshold of the paper's cascade; only the optimisation's rim settings, which the
-    # paper leaves open, are coarser (docs/estimate_speed.md, session 15).
+    # paper leaves open, are coarser (docs/estimate_speed.md, "Settings the paper leaves open").
     assert (cfg.cascade.opt_rim_every, cfg.cascade.opt_contour_spacing_px) == (20, 1.5)
     same_rims = dataclasses.replace(
         cfg.cascade,

@@ -18,7 +18,7 @@ from mvpose.sequence.pose_table import (
     write_pose_table,
 )
 
-# The header of DESIGN.md "Tables", spelt out independently of the module's constants.
+# The header of docs/contracts.md "Pose tables", spelt out independently of the module's constants.
 DESIGN_HEADER = (
     "frame,time,person,phi_t,theta_t,psi_t,phi_h,psi_h,phi_s_l,theta_s_l,psi_s_l,theta_e_l,"
     "phi_s_r,theta_s_r,psi_s_r,theta_e_r,root_x,root_y,root_z,"
