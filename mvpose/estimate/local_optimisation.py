@@ -37,27 +37,11 @@ Choices of this implementation (not fixed by the paper):
 * The rim vertices (:class:`~mvpose.render.rim_vertices.ContourSampler`)
   are re-extracted at q_i every ``rim_every`` iterations
   (``config.opt_rim_every``, default 10) and held fixed within the gradient
-  of eq. 12 and in between.  Extracting the
-  rims of 3 views costs ≈ 1.1 ms, a gradient ≈ 0.1 ms, so re-extraction
-  dominates.  Measured (80 iterations, 3 views 640×480, 8 starts; mean /
-  worst final eq. 7 error; time per optimisation on a 2-core machine, with
-  the Python loop that preceded the one-kernel descent):
-
-  ==========  ==================  ==================  ======
-  rim_every   10° / 3 cm starts   20° / 3 cm starts   time
-  ==========  ==================  ==================  ======
-  1           1.63 / 3.21 cm      4.22 / 8.07 cm      ~120–180 ms
-  5           1.64 / 3.21 cm      4.21 / 8.06 cm      ~31 ms
-  80 (never)  1.63 / 2.96 cm      4.79 / 7.92 cm      ~11 ms
-  ==========  ==================  ==================  ======
-
-  Later, with the one-kernel descent, on the 50 hypotheses each of three
-  platform-12 frames (balanced preset, standard library, one thread):
-  every 5 iterations 17.6 ms per hypothesis, every 10 11.8 ms, every 20
-  8.9 ms; against every 5 the optimised poses differ by 0.02–0.03° and
-  0.01–0.02 cm (every 10), 0.05–0.06° and 0.02–0.03 cm (every 20), while the
-  optimisation moves them by 1.8° and 0.9 cm on average; every 3 differs
-  from every 5 as much as every 10 does.  Hence the default of 10.
+  of eq. 12 and in between.  Re-extracting the rims costs an order of
+  magnitude more than a gradient, and re-extracting them more often than
+  every 10 iterations moves the optimised poses by less than the
+  optimisation's own scatter; the measurements behind the default are in
+  ``docs/estimate_speed.md`` ("Settings the paper leaves open").
 
   With ``rim_every > 1`` the D_C of an iteration may be scored with the rims
   of an earlier pose; the kept best is therefore re-scored with its own rims
