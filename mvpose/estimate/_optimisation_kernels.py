@@ -73,17 +73,70 @@ def _chamfer_views(transforms, counts, local, part, ortho, R, t, intr, dist, dts
 
 
 @njit(cache=True, nogil=True)
+def keypoint_term(keypoints, kp_part, ortho, R, t, intr, kp_target, kp_weight, kp_scale, with_gradient, S, G):
+    """The 2D keypoint cue's cost E = Σ_c Σ_j w_cj ρ(|π_c(B_j) − d_cj|² / s_c²), ρ(r²) = r² / (1 + r²).
+
+    keypoints (8, 3) world m (B of eq. 7) on parts ``kp_part`` (8,); π_c the undistorted pinhole of camera
+    c (pinhole cameras only; ``kp_target`` (C, 8, 2) in that camera's undistorted pixels); ``kp_weight``
+    (C, 8) (0: unused); ``kp_scale`` (C,) px.  With ``with_gradient`` the moments of dE/dB_j join S, G as
+    :func:`mvpose.render._chamfer_kernels.chamfer_camera` adds them (G[part] += γ, S[part] += γ pᵀ).
+    """
+    total = 0.0
+    for c in range(kp_target.shape[0]):
+        if ortho[c]:
+            continue
+        fx = intr[c, 0]
+        fy = intr[c, 1]
+        cx = intr[c, 2]
+        cy = intr[c, 3]
+        inv_s2 = 1.0 / (kp_scale[c] * kp_scale[c])
+        for j in range(8):
+            w = kp_weight[c, j]
+            if w == 0.0:
+                continue
+            px = keypoints[j, 0]
+            py = keypoints[j, 1]
+            pz = keypoints[j, 2]
+            X = R[c, 0, 0] * px + R[c, 0, 1] * py + R[c, 0, 2] * pz + t[c, 0]
+            Y = R[c, 1, 0] * px + R[c, 1, 1] * py + R[c, 1, 2] * pz + t[c, 1]
+            Z = R[c, 2, 0] * px + R[c, 2, 1] * py + R[c, 2, 2] * pz + t[c, 2]
+            if Z < 1e-3:
+                continue
+            du = fx * X / Z + cx - kp_target[c, j, 0]
+            dv = fy * Y / Z + cy - kp_target[c, j, 1]
+            r2 = (du * du + dv * dv) * inv_s2
+            total += w * r2 / (1.0 + r2)
+            if with_gradient:
+                k = w * 2.0 * inv_s2 / ((1.0 + r2) * (1.0 + r2))
+                # d(u, v)/d(X, Y, Z), then through R to world: γ = k (du, dv) J_π R.
+                gx = k * du * fx / Z
+                gy = k * dv * fy / Z
+                gz = -k * (du * fx * X + dv * fy * Y) / (Z * Z)
+                q = kp_part[j]
+                for m in range(3):
+                    gm = gx * R[c, 0, m] + gy * R[c, 1, m] + gz * R[c, 2, m]
+                    G[q, m] += gm
+                    S[q, m, 0] += gm * px
+                    S[q, m, 1] += gm * py
+                    S[q, m, 2] += gm * pz
+    return total
+
+
+@njit(cache=True, nogil=True)
 def optimise_pose_kernel(
     q0, a0, lo, hi, max_step, mu, lam, eps, max_iter, rim_every,
     centres, joint_offsets, limb_lengths, dof_part_mask, n_parts,
     s_points, s_normals, s_ndp, s_offsets, s_shapes, s_poles, s_params, s_lo, s_hi, s_part, n_samples, n_refine,
     ortho, R, t, intr, dist, eye, dts, penalty,
+    kp_part, kp_target, kp_weight, kp_scale,
     q_best, history, norms,
 ):  # fmt: skip
     """Gradient descent of eqs. 13–15 from q0 (16,) (angles already clamped); see the module docstring.
 
     Writes the returned pose into ``q_best`` (16,), D_C per iteration into ``history`` and ‖g‖ into
-    ``norms`` (both (max_iter,)).  Returns (iterations, converged, D_C at the start, D_C at q_best).
+    ``norms`` (both (max_iter,)).  With keypoint weights (:func:`keypoint_term`; all 0 for the paper's
+    objective) the descended objective is D_C + E, and ``history`` holds that sum.  Returns (iterations,
+    converged, D_C at the start, D_C at q_best).
     """
     n_cam = ortho.size
     n_pts = s_points.shape[0]
@@ -124,6 +177,10 @@ def optimise_pose_kernel(
         S[:] = 0.0
         G[:] = 0.0
         d = _chamfer_views(transforms, counts, local, part, ortho, R, t, intr, dist, dts, penalty, True, S, G)
+        if np.isfinite(d):
+            d += keypoint_term(
+                keypoints, kp_part, ortho, R, t, intr, kp_target, kp_weight, kp_scale, True, S, G
+            )  # fmt: skip
         if np.isfinite(d):
             reduce_gradient(S, G, axes, pivots, dof_part_mask, g)
         else:
@@ -169,6 +226,10 @@ def optimise_pose_kernel(
         for j in range(4):
             identity[0, j, j] = 1.0
         best_d = _chamfer_views(identity, counts, rim_world, part, ortho, R, t, intr, dist, dts, penalty, False, S, G)
+        if np.isfinite(best_d):
+            best_d += keypoint_term(
+                keypoints, kp_part, ortho, R, t, intr, kp_target, kp_weight, kp_scale, False, S, G
+            )  # fmt: skip
         if best_d > d_start:
             best_d = d_start
             for j in range(16):

@@ -24,6 +24,10 @@ class PreprocessConfig:
     #: Without plates: label the pixels the clip never revealed by a per-frame graph cut on colour
     #: (mvpose.preprocess.unseen_background); false keeps their difference to the inpainted fill.
     refine_unseen: bool = True
+    #: Features in each camera's upright view (mvpose.cameras.upright_view: the subject on the optical axis,
+    #: the world vertical upright, no lens distortion) instead of the camera's own image; false: the paper's
+    #: features in the real image, which assume upright cameras.
+    upright_views: bool = True
 
 
 @dataclass(frozen=True)
@@ -135,6 +139,22 @@ class TextureConfig:
 
 
 @dataclass(frozen=True)
+class KeypointsConfig:
+    """The optional 2D keypoint cue (``--keypoints2d``; :mod:`mvpose.estimate.keypoint_cue`)."""
+
+    #: Scale of the robust reprojection cost at the subject: a joint this far off costs half its confidence.
+    sigma_m: float = field(default=0.05, metadata=meta(unit="m", min=0.001, max=1.0))
+    #: Factor of the term against eq. 9's shape log-likelihood (-sum of O_c / 2 px).
+    weight: float = field(default=1.0, metadata=meta(min=0.0, max=1e4))
+    #: Cost of reading one camera's detections with left and right exchanged (a detector's swap).
+    swap_penalty: float = field(default=2.0, metadata=meta(min=0.0, max=1e4))
+    #: Detected joints below this confidence are not used.
+    min_confidence: float = field(default=0.3, metadata=meta(min=0.0, max=1.0))
+    #: Reprojection error (full-resolution px) beyond which a view is dropped when triangulating the detections.
+    triangulation_px: float = field(default=25.0, metadata=meta(unit="px", min=0.1, max=1e4))
+
+
+@dataclass(frozen=True)
 class EstimateConfig:
     """Everything ``mvpose estimate`` reads from its configuration file."""
 
@@ -149,6 +169,7 @@ class EstimateConfig:
     cascade: CascadeConfig = field(default_factory=CascadeConfig)
     temporal: TemporalConfig = field(default_factory=TemporalConfig)
     texture: TextureConfig = field(default_factory=TextureConfig)
+    keypoints: KeypointsConfig = field(default_factory=KeypointsConfig)
 
     def to_dict(self) -> dict:
         return to_table(self)

@@ -213,7 +213,7 @@ def verify_by_exemplars(
     for c in np.unique(ucam):
         sel = ucam == c
         f = feats[int(c)]
-        lib_px = (ukey[sel, 1:] + 0.5) * f.factor - 0.5
+        lib_px = f.from_full(ukey[sel, 1:])
         samples[sel] = _depth_samples(f.camera, lib_px, root0, int(depth_samples), float(depth_range_m))
     flat = samples.reshape(-1, 3)
 
@@ -301,7 +301,7 @@ def verify_by_exemplars(
     idx = ranked[keep]
     full_px = np.full((idx.size, n_cam, 2), np.nan)
     for c, f in enumerate(feats):
-        full_px[:, c] = (loc[idx, c] + 0.5) / f.factor - 0.5
+        full_px[:, c] = f.to_full(loc[idx, c] - np.asarray(f.roi[:2], dtype=np.float64))
     return VerifiedPoses(
         out_pose[idx], root[idx], score[idx], obs[idx], full_px, consistent[idx], psi_corr[idx], idx.astype(np.int64)
     )

@@ -36,7 +36,6 @@ The head centre of a detection is the midpoint of the ears when both are found
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -64,7 +63,7 @@ def _head_from_ears(joints: np.ndarray, min_confidence: float) -> np.ndarray:
     """(..., 3) head centre (x, y, c) from the ears of ``joints`` (..., len(JOINTS), 3)."""
     le, re = joints[..., _J["l_ear"], :], joints[..., _J["r_ear"], :]
     ok = (le[..., 2] >= min_confidence) & (re[..., 2] >= min_confidence)
-    out = np.full(joints.shape[:-2] + (3,), np.nan)
+    out = np.full((*joints.shape[:-2], 3), np.nan)
     out[..., :2] = np.where(ok[..., None], 0.5 * (le[..., :2] + re[..., :2]), np.nan)
     out[..., 2] = np.where(ok, np.minimum(le[..., 2], re[..., 2]), 0.0)
     return out
@@ -118,9 +117,14 @@ class KeypointCue:
 
     def camera_costs(self, kp: np.ndarray, roots: np.ndarray, obs: np.ndarray) -> np.ndarray:
         """(N, C) E_c of cue keypoints ``kp`` (N, 7, 3) m: the cheaper of labelled and swapped (+ swap_penalty)."""
+        return self._costs(kp, roots, obs)[0]
+
+    def _costs(self, kp: np.ndarray, roots: np.ndarray, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, C) E_c and (N, C) bool: camera c read with left and right exchanged."""
         s = self.settings
         n = kp.shape[0]
         out = np.zeros((n, len(self.cameras)))
+        swap = np.zeros((n, len(self.cameras)), dtype=bool)
         for c, cam in enumerate(self.cameras):
             conf = obs[c, :, 2]
             if not (conf > 0).any():
@@ -132,7 +136,45 @@ class KeypointCue:
             labelled = _robust_cost(uv, det, conf, scale)
             swapped = _robust_cost(uv, det[_SWAP], conf[_SWAP], scale) + s.swap_penalty
             out[:, c] = np.minimum(labelled, swapped)
-        return out
+            swap[:, c] = swapped < labelled
+        return out, swap
+
+    def optimisation_targets(self, model, obs: np.ndarray, poses, roots, cameras, full_index) -> tuple:
+        """The term of :meth:`log_likelihood` for the local optimisation (§3.6.3), per hypothesis.
+
+        ``cameras`` : the optimisation's cameras (the features' cameras), ``full_index`` : each one's index into
+        the sequence cameras.  Each camera keeps the labelling (as detected or exchanged) that fits the start pose
+        best; the detections move into that camera's undistorted pixels (same rays), the scale s_c is taken at
+        the start root, and the weights put −weight Σ E_c on D_C's footing (log p_S ≈ −Σ_c O_c / 2 px, so
+        2 · weight / C per camera).  Returns (K, C, 8, 2) targets, (K, C, 8) weights, (K, C) scales.
+        """
+        from mvpose.cameras.upright_view import transfer_pixels
+
+        s = self.settings
+        p = np.asarray(poses, np.float64).reshape(-1, 13)
+        r = np.asarray(roots, np.float64).reshape(-1, 3)
+        kp = body_keypoints(model, p, r)[:, CUE_KEYPOINTS]
+        _, swap = self._costs(kp, r, obs)
+        n, n_cam = len(p), len(cameras)
+        target = np.zeros((n, n_cam, 8, 2))
+        weight = np.zeros((n, n_cam, 8))
+        scale = np.ones((n, n_cam))
+        factor = 2.0 * s.weight / max(n_cam, 1)
+        for c, (cam, full) in enumerate(zip(cameras, full_index, strict=True)):
+            det = obs[full]
+            conf = det[:, 2]
+            if not (conf > 0).any():
+                continue
+            px = transfer_pixels(self.cameras[full], cam, np.where(conf[:, None] > 0, det[:, :2], 0.0))
+            xy = cam.undistort_pixels(px)
+            und = np.column_stack([cam.fx * xy[:, 0] + cam.cx, cam.fy * xy[:, 1] + cam.cy])
+            depth = np.maximum(np.asarray(cam.depth(r)).reshape(n), 0.1)
+            scale[:, c] = 0.5 * (cam.fx + cam.fy) * s.sigma_m / depth
+            for i in range(n):
+                order = _SWAP if swap[i, c] else np.arange(len(CUE_KEYPOINTS))
+                target[i, c, 1:] = und[order]
+                weight[i, c, 1:] = factor * conf[order]
+        return target, weight, scale
 
     # -- hypotheses --------------------------------------------------------------------------------
     def triangulate(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -62,6 +62,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mvpose.body.body_model import KEYPOINT_PART
 from mvpose.estimate import _optimisation_kernels as _k
 from mvpose.estimate.estimate_config import CascadeConfig
 from mvpose.motion.retarget import ANGLE_BOUNDS
@@ -75,6 +76,8 @@ INITIAL_STEP.flags.writeable = False
 #: Largest step |a_i ⊗ g_i| taken per component and iteration (rad, m).
 MAX_STEP = np.concatenate([np.full(13, 0.1), np.full(3, 0.05)])
 MAX_STEP.flags.writeable = False
+#: The body part of each keypoint B (eq. 7), for the keypoint cue's gradient moments.
+_KEYPOINT_PART = np.ascontiguousarray(KEYPOINT_PART, dtype=np.int64)
 
 _LO = np.concatenate([ANGLE_BOUNDS[:, 0], np.full(3, -np.inf)])
 _HI = np.concatenate([ANGLE_BOUNDS[:, 1], np.full(3, np.inf)])
@@ -194,7 +197,14 @@ def _check_rim_every(rim_every, config: CascadeConfig) -> int:
     return n
 
 
-def _descend(model, q, a, views: tuple, sampler_arrays: tuple, config: CascadeConfig, rim_every) -> OptimisationResult:
+def _no_keypoints(n_cameras: int) -> tuple:
+    """The kernel's keypoint arguments without a keypoint cue: every weight 0 (the paper's objective)."""
+    return (np.zeros((n_cameras, 8, 2)), np.zeros((n_cameras, 8)), np.ones(n_cameras))
+
+
+def _descend(
+    model, q, a, views: tuple, sampler_arrays: tuple, config: CascadeConfig, rim_every, keypoints: tuple | None = None
+) -> OptimisationResult:
     """The kernel's descent from q (16,) with step sizes a (16,); views and sampler arrays already prepared.
 
     Preparing them once per frame matters: the typed list of DTs costs about a millisecond under the GIL.
@@ -210,7 +220,9 @@ def _descend(model, q, a, views: tuple, sampler_arrays: tuple, config: CascadeCo
         q, a, _LO, _HI, MAX_STEP, float(config.opt_mu), float(config.opt_lambda), float(config.opt_epsilon),
         n_max, int(rim_every),
         model.part_centres, model.joint_offsets, model.limb_lengths, np.ascontiguousarray(model.dof_part_mask),
-        int(model.n_parts), *sampler_arrays, *views, -1.0, q_best, history, norms,
+        int(model.n_parts), *sampler_arrays, *views, -1.0,
+        _KEYPOINT_PART, *(keypoints if keypoints is not None else _no_keypoints(len(views[0]))),
+        q_best, history, norms,
     )  # fmt: skip
     return OptimisationResult(
         pose=q_best[:13].copy(),
@@ -267,6 +279,7 @@ def optimise_candidates(
     initial_step=None,
     rim_every: int | None = None,
     n_threads: int = 1,
+    keypoints: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> list[OptimisationResult]:
     """Optimise the ``config.k_pos_ver_rdr_opt`` best hypotheses (§3.6.3).
 
@@ -274,6 +287,8 @@ def optimise_candidates(
     render verification stage leaves them); the first min(N, K_PosVerRdrOpt)
     are refined independently, on ``n_threads`` threads (the results do not
     depend on it).  Re-ranking by the likelihood of eq. 9 is the caller's job.
+    ``keypoints`` : the 2D keypoint cue's term added to D_C (``_optimisation_kernels.keypoint_term``): per
+    hypothesis (K, C, 8, 2) targets in each camera's undistorted pixels, (K, C, 8) weights, (K, C) scales (px).
     """
     p = np.atleast_2d(np.asarray(poses, dtype=np.float64))
     r = np.atleast_2d(np.asarray(roots, dtype=np.float64))
@@ -290,7 +305,10 @@ def optimise_candidates(
     views, sampler_arrays = _views(cameras, dts), _sampler_arrays(sampler)
 
     def one(j: int) -> OptimisationResult:
-        return _descend(model, qs[j], a, views, sampler_arrays, config, rim_every)
+        kp = None
+        if keypoints is not None:
+            kp = tuple(np.ascontiguousarray(arr[j], dtype=np.float64) for arr in keypoints)
+        return _descend(model, qs[j], a, views, sampler_arrays, config, rim_every, kp)
 
     if int(n_threads) > 1 and k > 1:
         from concurrent.futures import ThreadPoolExecutor

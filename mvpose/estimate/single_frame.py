@@ -175,6 +175,7 @@ class SingleFramePipeline:
             criteria=criteria,
             voxel_size=config.preprocess.voxel_size_m,
             n_threads=self.n_jobs,
+            upright=config.preprocess.upright_views,
         )
         m = self.model
         # Root below the blob's top: head top above the torso centre in the generic body.
@@ -186,6 +187,10 @@ class SingleFramePipeline:
         self.last_full_cameras = None
         self.last_full_images = None
         self.last_detections = None
+        #: The 2D keypoint cue (:class:`~mvpose.estimate.keypoint_cue.KeypointCue`) or None.
+        self.keypoint_cue = None
+        self.last_keypoints = None
+        self.last_cameras_in_view: list[int] = []
 
     def _empty(self, frame: int, timings: dict, counts: dict) -> FrameResult:
         return FrameResult(frame, False, np.zeros((0, 13)), np.zeros((0, 3)), np.zeros(0), counts, timings)
@@ -199,6 +204,7 @@ class SingleFramePipeline:
         texture: Callable[[list, list, np.ndarray, np.ndarray], np.ndarray] | None = None,
         detections: tuple[np.ndarray, np.ndarray] | None = None,
         prepared: PreparedFrame | None = None,
+        keypoints: np.ndarray | None = None,
     ) -> FrameResult:
         """Run the cascade on one multi-view frame.
 
@@ -210,12 +216,15 @@ class SingleFramePipeline:
         same library and detection settings (see :func:`detection_signature`); matching, selection and exemplar
         verification are then skipped.  ``prepared`` : what :meth:`prepare` returned for this frame (run ahead,
         :mod:`mvpose.estimate.frames_ahead`; stored detections then go to :meth:`prepare`); None: prepare it
-        here (with ``detections``).
+        here (with ``detections``).  ``keypoints`` : this frame's 2D detections (C, 7, 3) from
+        :attr:`keypoint_cue` (:meth:`~mvpose.estimate.keypoint_cue.KeypointCue.frame`): their triangulated poses
+        join the candidates and their term joins eq. 9's score; None: the paper's cascade.
         """
         from mvpose.estimate.rendering_verification import verify_by_rendering
 
         cas = self.config.cascade
         self.last_features = None
+        self.last_keypoints = None
         self.last_full_cameras = None
         self.last_full_images = None
         self.last_detections = None
@@ -243,17 +252,32 @@ class SingleFramePipeline:
         if len(ver_pose) + len(pred_pose) == 0:
             return self._empty(frame, timings, counts)
 
+        if keypoints is None and self.keypoint_cue is not None:
+            keypoints = self.keypoint_cue.frame(frame)
+        cue = self.keypoint_cue if keypoints is not None else None
+        self.last_keypoints = keypoints if cue is not None else None
+        self.last_cameras_in_view = list(usable)
+        if cue is not None:
+            t = time.perf_counter()
+            kp_pose, kp_root = cue.hypotheses(self.model, keypoints, prepared.approx_root)
+            ver_pose, ver_root = np.concatenate([kp_pose, ver_pose]), np.concatenate([kp_root, ver_root])
+            counts["keypoint_hypotheses"] = len(kp_pose)
+            timings["keypoint_hypotheses"] = time.perf_counter() - t
         cand_pose = np.concatenate([ver_pose, pred_pose])
         cand_root = np.concatenate([ver_root, pred_root])
         cand_source = np.concatenate([np.zeros(len(ver_pose), np.int8), np.ones(len(pred_pose), np.int8)])
         counts["predictions"] = len(pred_pose)
         tex = None
-        if texture is not None:
+        if texture is not None or cue is not None:
             full_images = self.last_full_images
             full_cameras = self.last_full_cameras
+            model = self.model
 
             def tex(p, r):
-                return texture(full_images, full_cameras, p, r)
+                total = np.zeros(len(p)) if texture is None else texture(full_images, full_cameras, p, r)
+                if cue is not None:
+                    total = total + cue.log_likelihood(model, keypoints, p, r)
+                return total
 
         t = time.perf_counter()
         # Eq. 9 with this frame's features, texture hook and edge setting, for the candidates and again after
@@ -405,7 +429,14 @@ class SingleFramePipeline:
         cams = [cf.camera for cf in sub]
         dts = [_full_dt(cf) for cf in sub]
         cas = replace(self.config.cascade, k_pos_ver_rdr_opt=len(pose))
-        results = optimise_candidates(self.model, pose, root, cams, dts, self.sampler, cas, n_threads=self.n_jobs)
+        kp = None
+        if self.keypoint_cue is not None and self.last_keypoints is not None:
+            kp = self.keypoint_cue.optimisation_targets(
+                self.model, self.last_keypoints, pose, root, cams, self.last_cameras_in_view
+            )
+        results = optimise_candidates(
+            self.model, pose, root, cams, dts, self.sampler, cas, n_threads=self.n_jobs, keypoints=kp
+        )
         return np.array([r.pose for r in results]).reshape(-1, 13), np.array([r.root for r in results]).reshape(-1, 3)
 
     def detection_signature(self) -> str:

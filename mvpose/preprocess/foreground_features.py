@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from mvpose.cameras.pinhole import PinholeCamera
+from mvpose.cameras.upright_view import transfer_pixels, upright_view
 from mvpose.preprocess import _carving_kernels as _k
 from mvpose.preprocess.background_model import SequenceBackground
 from mvpose.preprocess.blobs import Blob, BlobCriteria, find_blobs, select_subject
@@ -85,11 +86,27 @@ class CameraFeatures:
     factor: float
     camera: PinholeCamera
     depth: float
+    full_camera: PinholeCamera | None = None
+
+    @property
+    def upright(self) -> bool:
+        """True when ``camera`` is an upright view (:mod:`mvpose.cameras.upright_view`) of ``full_camera``."""
+        return self.full_camera is not None
 
     def to_full(self, pixels: np.ndarray) -> np.ndarray:
         """ROI pixel coordinates (..., 2) (x = column, y = row) -> full-resolution pixels."""
         p = np.asarray(pixels, dtype=np.float64) + np.array(self.roi[:2], dtype=np.float64)
+        if self.full_camera is not None:
+            return transfer_pixels(self.camera, self.full_camera, p.reshape(-1, 2)).reshape(p.shape)
         return (p + 0.5) / self.factor - 0.5
+
+    def from_full(self, pixels: np.ndarray) -> np.ndarray:
+        """Full-resolution pixels (..., 2) -> pixels of ``camera`` (not ROI-relative); inverse of
+        :meth:`to_full` plus the ROI origin."""
+        p = np.asarray(pixels, dtype=np.float64)
+        if self.full_camera is not None:
+            return transfer_pixels(self.full_camera, self.camera, p.reshape(-1, 2)).reshape(p.shape)
+        return (p + 0.5) * self.factor - 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,6 +133,11 @@ class FrameFeatures:
         return self.subject is not None
 
 
+#: Margin (px) of an upright view's image around the features' ROI: room for the render region of rendering
+#: verification (``render_pad_px``) and for the local optimisation's contours beyond the ROI.
+UPRIGHT_MARGIN_PX = 24
+
+
 def camera_features(
     name: str,
     image: np.ndarray,
@@ -126,44 +148,89 @@ def camera_features(
     voxel_size: float,
     library_scale: float,
     margin_m: float = 0.15,
+    upright: bool = True,
 ) -> CameraFeatures | None:
-    """Features of one camera from the subject's upper voxels ``points`` (M, 3); ``None`` when out of view."""
+    """Features of one camera from the subject's upper voxels ``points`` (M, 3); ``None`` when out of view.
+
+    ``upright`` True: the features are made in the upright view of ``camera`` towards the voxels' centre
+    (:func:`mvpose.cameras.upright_view.upright_view`: no distortion, the world vertical upright, the centre
+    on the optical axis, library scale at the centre's distance), so that they look like the library's
+    exemplars whatever the camera's roll and pitch; False: in ``camera`` itself, scaled to the library scale.
+    """
     centre = points.mean(axis=0)
     depth = float(camera.depth(centre[None])[0])
     if depth <= 0.1:
         return None
     image_scale = camera.fx / depth
     factor = library_scale / image_scale
-    cam_s = camera.scaled(factor)
-    uv = cam_s.project(points[camera.depth(points) > 0.05])
-    if len(uv) == 0:
+    front = points[camera.depth(points) > 0.05]
+    if len(front) == 0:
         return None
     pad = margin_m * library_scale
-    x0 = max(0, int(np.floor(uv[:, 0].min() - pad)))
-    y0 = max(0, int(np.floor(uv[:, 1].min() - pad)))
-    x1 = min(cam_s.width, int(np.ceil(uv[:, 0].max() + pad)) + 1)
-    y1 = min(cam_s.height, int(np.ceil(uv[:, 1].max() + pad)) + 1)
+    if upright:
+        probe = upright_view(camera, centre, library_scale)
+        uv = probe.project(front) + np.asarray(probe.K[:2, 2])
+        bx0 = int(np.floor(uv[:, 0].min() - pad))
+        by0 = int(np.floor(uv[:, 1].min() - pad))
+        bx1 = int(np.ceil(uv[:, 0].max() + pad)) + 1
+        by1 = int(np.ceil(uv[:, 1].max() + pad)) + 1
+        m = UPRIGHT_MARGIN_PX
+        cam_s = upright_view(camera, centre, library_scale, (bx0 - m, by0 - m, bx1 + m, by1 + m))
+        x0, y0, x1, y1 = m, m, m + bx1 - bx0, m + by1 - by0
+        depth_s = float(cam_s.depth(centre[None])[0])
+    else:
+        cam_s = camera.scaled(factor)
+        uv = cam_s.project(front)
+        x0 = max(0, int(np.floor(uv[:, 0].min() - pad)))
+        y0 = max(0, int(np.floor(uv[:, 1].min() - pad)))
+        x1 = min(cam_s.width, int(np.ceil(uv[:, 0].max() + pad)) + 1)
+        y1 = min(cam_s.height, int(np.ceil(uv[:, 1].max() + pad)) + 1)
+        depth_s = depth
     if x1 - x0 < 2 or y1 - y0 < 2:
         return None
     roi = (x0, y0, x1, y1)
     cover = reproject_voxels(points, voxel_size, cam_s, roi)
-    # Segmentation (processing size) resampled into the ROI at the matching scale: map each ROI
-    # pixel centre to the processing image (pixel-centre rule) and sample the nearest pixel.
     g = seg_camera.width / camera.width  # processing factor of this camera
-    sx = g / factor
-    cols = np.clip(np.floor((np.arange(x0, x1) + 0.5) * sx), 0, seg_camera.width - 1).astype(np.intp)
-    rows = np.clip(np.floor((np.arange(y0, y1) + 0.5) * sx), 0, seg_camera.height - 1).astype(np.intp)
-    seg = segmentation[np.ix_(rows, cols)]
+    if upright:
+        # Each ROI pixel centre's ray, into the processing image (lens distortion included): nearest pixel.
+        jj, ii = np.meshgrid(np.arange(x0, x1, dtype=np.float64), np.arange(y0, y1, dtype=np.float64))
+        px = transfer_pixels(cam_s, seg_camera, np.stack([jj.ravel(), ii.ravel()], axis=1))
+        cols = np.clip(np.floor(px[:, 0] + 0.5), 0, seg_camera.width - 1).astype(np.intp)
+        rows = np.clip(np.floor(px[:, 1] + 0.5), 0, seg_camera.height - 1).astype(np.intp)
+        seg = segmentation[rows, cols].reshape(y1 - y0, x1 - x0)
+    else:
+        # Segmentation (processing size) resampled into the ROI at the matching scale: map each ROI
+        # pixel centre to the processing image (pixel-centre rule) and sample the nearest pixel.
+        sx = g / factor
+        cols = np.clip(np.floor((np.arange(x0, x1) + 0.5) * sx), 0, seg_camera.width - 1).astype(np.intp)
+        rows = np.clip(np.floor((np.arange(y0, y1) + 0.5) * sx), 0, seg_camera.height - 1).astype(np.intp)
+        seg = segmentation[np.ix_(rows, cols)]
     mask = np.where((cover != 0) & (seg != 0), np.uint8(255), np.uint8(0))
     edges = silhouette_edges(mask)
     dt = distance_transform(edges)
-    full = (
-        int(np.floor((x0 + 0.5) / factor - 0.5)),
-        int(np.floor((y0 + 0.5) / factor - 0.5)),
-        int(np.ceil((x1 - 0.5) / factor - 0.5)) + 1,
-        int(np.ceil((y1 - 0.5) / factor - 0.5)) + 1,
-    )
+    if upright:
+        corners = transfer_pixels(
+            cam_s, camera, np.array([[x0, y0], [x1 - 1, y0], [x0, y1 - 1], [x1 - 1, y1 - 1]], dtype=np.float64)
+        )
+        lo = np.floor(corners.min(axis=0)).astype(int)
+        hi = np.ceil(corners.max(axis=0)).astype(int) + 1
+        full = (int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
+    else:
+        full = (
+            int(np.floor((x0 + 0.5) / factor - 0.5)),
+            int(np.floor((y0 + 0.5) / factor - 0.5)),
+            int(np.ceil((x1 - 0.5) / factor - 0.5)) + 1,
+            int(np.ceil((y1 - 0.5) / factor - 0.5)) + 1,
+        )
     full = (max(0, full[0]), max(0, full[1]), min(camera.width, full[2]), min(camera.height, full[3]))
+    if upright:
+        # The colour image resampled into the ROI through the same rays (bilinear).
+        jj, ii = np.meshgrid(np.arange(x0, x1, dtype=np.float64), np.arange(y0, y1, dtype=np.float64))
+        pf = transfer_pixels(cam_s, camera, np.stack([jj.ravel(), ii.ravel()], axis=1)).astype(np.float32)
+        map_x = pf[:, 0].reshape(y1 - y0, x1 - x0)
+        map_y = pf[:, 1].reshape(y1 - y0, x1 - x0)
+        scaled = cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return CameraFeatures(name, mask, edges, dt, scaled, roi, full, image_scale, factor, cam_s, depth_s, camera)
     crop = image[full[1] : full[3], full[0] : full[2]]
     # The crop, resized so that its pixels line up with the ROI of the scaled camera.
     M = np.array([[factor, 0.0, 0.5 * factor - 0.5 + factor * full[0] - x0], [0.0, factor, 0.0]])
@@ -192,6 +259,7 @@ class Preprocessor:
         max_misses: int | None = None,
         frame_rate: float = 25.0,
         max_speed: float = 3.0,
+        upright: bool = True,
     ):
         if not library_scale > 0:
             raise ValueError(f"library_scale must be > 0 px/m, got {library_scale}")
@@ -203,6 +271,7 @@ class Preprocessor:
         # The mixture segments only the pixels carving and the features can read (exact: the rest are never read).
         background.restrict_to([grid_read_mask(self.grid, cam) for cam in background.cameras])
         self.criteria = criteria or BlobCriteria()
+        self.upright = bool(upright)
         self.gate_m = max_speed / frame_rate + 0.3
         self.prior_xy: np.ndarray | None = None
         #: Per camera the subject's reprojected voxels of the last frame (dilated): not learned as background.
@@ -241,6 +310,7 @@ class Preprocessor:
             self.prior_xy,
             self.gate_m,
             self.protect,
+            upright=self.upright,
         )
         if result.subject is not None:
             self.prior_xy = result.subject.ground_xy.copy()
@@ -266,6 +336,7 @@ def preprocess_frame(
     prior_xy: np.ndarray | None = None,
     gate_m: float = 0.5,
     protect: list[np.ndarray] | None = None,
+    upright: bool = True,
 ) -> FrameFeatures:
     """§3.3 for one frame set: foreground, carving, blobs, subject selection, per-camera features.
 
@@ -288,7 +359,15 @@ def preprocess_frame(
             if seg[c] is None:  # no signal from this camera in this frame
                 continue
             feats[c] = camera_features(
-                cam.name, images[c], seg[c], background.cameras[c], cam, points, carver.grid.voxel_size, library_scale
+                cam.name,
+                images[c],
+                seg[c],
+                background.cameras[c],
+                cam,
+                points,
+                carver.grid.voxel_size,
+                library_scale,
+                upright=upright,
             )
     t4 = time.perf_counter()
     timings = {"segmentation": t1 - t0, "carving": t2 - t1, "blobs": t3 - t2, "features": t4 - t3, "total": t4 - t0}

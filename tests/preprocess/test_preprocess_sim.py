@@ -17,8 +17,9 @@ LIBRARY_SCALE = 60.0  # px/m
 def _to_full(cf, shape):
     """Cleaned ROI mask of CameraFeatures ``cf`` resampled to the full-resolution image (nearest)."""
     ys, xs = np.mgrid[0 : shape[0], 0 : shape[1]]
-    us = np.floor((xs + 0.5) * cf.factor).astype(int) - cf.roi[0]
-    vs = np.floor((ys + 0.5) * cf.factor).astype(int) - cf.roi[1]
+    uv = cf.from_full(np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float64))
+    us = (np.floor(uv[:, 0] + 0.5).astype(int) - cf.roi[0]).reshape(shape)
+    vs = (np.floor(uv[:, 1] + 0.5).astype(int) - cf.roi[1]).reshape(shape)
     ok = (us >= 0) & (vs >= 0) & (us < cf.mask.shape[1]) & (vs < cf.mask.shape[0])
     out = np.zeros(shape, bool)
     out[ok] = cf.mask[vs[ok], us[ok]] > 0
@@ -78,9 +79,10 @@ def test_features_scale_roi_and_distance_transform(with_plates):
     r = results[-1]
     for c, cf in enumerate(r.cameras):
         cam = seq.cameras[c]
-        assert cf.image_scale == pytest.approx(cam.fx / cf.depth)
+        assert cf.upright and cf.full_camera is cam
         assert cf.factor * cf.image_scale == pytest.approx(LIBRARY_SCALE)
-        assert cf.camera.fx == pytest.approx(cam.fx * cf.factor)
+        assert cf.camera.fx / cf.depth == pytest.approx(LIBRARY_SCALE)
+        assert np.allclose(cf.camera.dist, 0.0) and np.allclose(cf.camera.centre, cam.centre)
         x0, y0, x1, y1 = cf.roi
         assert cf.mask.shape == cf.edges.shape == cf.dt.shape == cf.image.shape[:2] == (y1 - y0, x1 - x0)
         # ROI pixels map back inside the full-resolution ROI
