@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from mvpose.evaluate.eval_report import evaluate
-from mvpose.keypoints2d.openpose_json import read_keypoints2d, write_openpose_camera
+from mvpose.keypoints2d.openpose_json import pick_subject, read_keypoints2d, write_openpose_camera
 from mvpose.keypoints2d.skeletons import BLAZEPOSE, BODY_25, COCO_17, JOINTS, KeypointError
 from mvpose.keypoints2d.synthetic import joints_from_keypoints, project_joints_to_detections
 from mvpose.keypoints2d.triangulate import (
@@ -109,3 +109,23 @@ def test_results_folder_is_scored_by_eval(rig, tmp_path):
     report = evaluate([(out, seq)], None)
     assert report.cases[0].summary.n_scored == len(kp)
     assert report.cases[0].summary.mean_cm < 0.01
+
+
+def test_a_larger_bystander_in_two_cameras_is_replaced_by_the_subject(rig, tmp_path):
+    _, _, cameras, kp = rig
+    dets = project_joints_to_detections(cameras, joints_from_keypoints(kp), COCO_17)
+    for c in (0, 3):  # in cam_01 and cam_04 a bystander, drawn larger than the subject, comes first
+        subject = dets[c][:, 0]
+        centre = np.nanmean(subject[..., :2], axis=1, keepdims=True)
+        bystander = subject.copy()
+        bystander[..., :2] = centre + 1.6 * (subject[..., :2] - centre) + np.array([35.0, 10.0])
+        dets[c] = np.stack([bystander, subject], axis=1)
+    for cam, det in zip(cameras, dets, strict=True):
+        write_openpose_camera(tmp_path, cam.name, {i: det[i] for i in range(len(kp))})
+    detections = read_keypoints2d(tmp_path)
+    assert detections.camera("cam_01").n_people.tolist() == [2] * len(kp)
+    assert (pick_subject(detections.camera("cam_01"), COCO_17).person == 0).all()  # the first pass's pick
+    result = triangulate_detections(cameras, detections, np.arange(len(kp)))
+    made = np.isfinite(joints_from_keypoints(kp)).all(axis=2)
+    assert result.used[made].all()  # the second pass picked the subject in every camera
+    np.testing.assert_allclose(result.keypoints, kp, atol=1e-5)
