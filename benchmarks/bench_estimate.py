@@ -4,8 +4,8 @@ Builds the tiny library and simulates the smoke sequence in a temporary folder, 
 whole estimate with the fast and the paper presets.  Pass ``--library LIB.h5 --seq DIR [DIR ...]`` to
 time another library or sequences, and ``--presets`` for other presets (names under configs/estimate/ or
 TOML paths).  With several sequences it also prints the mean over all their frames after the first (the
-figure that counts: the time per frame varies with the motion, see docs/estimate_speed.md).  The issue's
-platform-12 figures come from
+figure that counts: the time per frame varies with the motion, see docs/estimate_speed.md).  The
+platform-12 figures of docs/estimate_speed.md come from
 
     python benchmarks/bench_estimate.py --library STANDARD.h5 --seq P12/seq01-gestures --frames 6
     python benchmarks/bench_estimate.py --library STANDARD.h5 --frames 30 \

@@ -1,4 +1,4 @@
-"""Renderer benchmarks (issue 2): silhouettes, exemplars, rim extraction, D_C + gradient.
+"""Renderer benchmarks: silhouettes, exemplars, rim extraction, D_C + gradient.
 
 Run from the repository root::
 

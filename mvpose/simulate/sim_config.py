@@ -64,7 +64,7 @@ class SequenceSpec:
     blackout_cameras: tuple[int, ...] = field(default=(), metadata=meta(min=0, max=15))
     blackout_s: tuple[float, float] = field(default=(0.0, 0.0), metadata=meta(unit="s", min=0.0, max=600.0))
     #: Write the empty-scene plates (``background/``).  False mimics real footage in which the subject is
-    #: in view in every frame, so ``estimate`` must learn the background from the clip (issue 8).
+    #: in view in every frame, so ``estimate`` must learn the background from the clip.
     plates: bool = True
 
 

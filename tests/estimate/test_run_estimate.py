@@ -60,7 +60,7 @@ def test_results_folder_and_accuracy(setup):
             g = h5["frames"][name]
             kp = keypoints(model, g["pose"][:10], g["root"][:10])
             top10.append((np.linalg.norm(kp - gt.keypoints[i], axis=2).mean(axis=1) * 100).min())
-    # The issue's check: the best of the top 10 after optimisation is within 10 cm for most frames.
+    # The best of the top 10 after optimisation is within 10 cm for most frames.
     assert np.mean(np.array(top10) < 10.0) >= 0.8, np.round(top10, 1)
     best = np.linalg.norm(est.keypoints - gt.keypoints, axis=2).mean(axis=1) * 100
     assert np.median(best) < 12.0, np.round(best, 1)
@@ -202,7 +202,7 @@ def test_modes_and_temporal_outputs(setup, tmp_path):
 
 
 def test_detections_only_stops_after_the_single_frame_cascade(setup, tmp_path):
-    """Issue 5's --detections-only: poses.* are the best single-frame pose of each frame, the same poses a
+    """--detections-only: poses.* are the best single-frame pose of each frame, the same poses a
     shape-detections run ranks first per frame before its List Viterbi; no temporal stage runs; it resumes."""
     from mvpose_cli.main import cli
 

@@ -96,7 +96,7 @@ def test_inequalities_match_brute_force_loop(body):
             ok = False
         if ok:
             kept.add((i, j, k, m))
-    assert len(kept) == 2520  # the count of 2 520 of 3 456
+    assert len(kept) == 2520  # 2 520 of 3 456 arm combos pass eq. 21
     assert {tuple(int(x) for x in row) for row in g.arm_codes} == kept
     assert g.stats["arm_after_21"] == 2520
     assert not inequalities_21(0.0, 100.0, 60.0, 0.0)  # θs > -0.5 ψs + 110 with ψs > 40

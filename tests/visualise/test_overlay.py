@@ -202,7 +202,7 @@ def test_compose_places_tiles_and_header():
 
 
 def test_four_portrait_cameras_draw_a_reasonable_frame(model):
-    """The issue's case: 4 portrait 1088x1920 views give a 1224 px wide frame at 540 px."""
+    """The real trial's case: 4 portrait 1088x1920 views give a 1224 px wide frame at 540 px."""
     cams = []
     for k in range(4):
         a = np.pi / 2 * k + 0.3
