@@ -25,9 +25,10 @@ class PreprocessConfig:
     #: (mvpose.preprocess.unseen_background); false keeps their difference to the inpainted fill.
     refine_unseen: bool = True
     #: Features in each camera's upright view (mvpose.cameras.upright_view: the subject on the optical axis,
-    #: the world vertical upright, no lens distortion) instead of the camera's own image; false: the paper's
-    #: features in the real image, which assume upright cameras.
-    upright_views: bool = True
+    #: the world vertical upright, no lens distortion) instead of the camera's own image (the paper's, which
+    #: assumes upright cameras).  On a rolled rig it makes the detections better (exemplar verification) but
+    #: not the final poses, and on upright rigs it costs accuracy (docs/upright_views.md): off by default.
+    upright_views: bool = False
 
 
 @dataclass(frozen=True)

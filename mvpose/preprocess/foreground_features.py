@@ -148,7 +148,7 @@ def camera_features(
     voxel_size: float,
     library_scale: float,
     margin_m: float = 0.15,
-    upright: bool = True,
+    upright: bool = False,
 ) -> CameraFeatures | None:
     """Features of one camera from the subject's upper voxels ``points`` (M, 3); ``None`` when out of view.
 
@@ -259,7 +259,7 @@ class Preprocessor:
         max_misses: int | None = None,
         frame_rate: float = 25.0,
         max_speed: float = 3.0,
-        upright: bool = True,
+        upright: bool = False,
     ):
         if not library_scale > 0:
             raise ValueError(f"library_scale must be > 0 px/m, got {library_scale}")
@@ -336,7 +336,7 @@ def preprocess_frame(
     prior_xy: np.ndarray | None = None,
     gate_m: float = 0.5,
     protect: list[np.ndarray] | None = None,
-    upright: bool = True,
+    upright: bool = False,
 ) -> FrameFeatures:
     """§3.3 for one frame set: foreground, carving, blobs, subject selection, per-camera features.
 

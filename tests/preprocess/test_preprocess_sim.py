@@ -79,10 +79,10 @@ def test_features_scale_roi_and_distance_transform(with_plates):
     r = results[-1]
     for c, cf in enumerate(r.cameras):
         cam = seq.cameras[c]
-        assert cf.upright and cf.full_camera is cam
+        assert not cf.upright
+        assert cf.image_scale == pytest.approx(cam.fx / cf.depth)
         assert cf.factor * cf.image_scale == pytest.approx(LIBRARY_SCALE)
-        assert cf.camera.fx / cf.depth == pytest.approx(LIBRARY_SCALE)
-        assert np.allclose(cf.camera.dist, 0.0) and np.allclose(cf.camera.centre, cam.centre)
+        assert cf.camera.fx == pytest.approx(cam.fx * cf.factor)
         x0, y0, x1, y1 = cf.roi
         assert cf.mask.shape == cf.edges.shape == cf.dt.shape == cf.image.shape[:2] == (y1 - y0, x1 - x0)
         # ROI pixels map back inside the full-resolution ROI
@@ -93,6 +93,28 @@ def test_features_scale_roi_and_distance_transform(with_plates):
         np.testing.assert_allclose(cf.dt, exact, atol=1e-3)
         assert set(np.unique(cf.edges)) <= {0, 255} and (cf.edges > 0).sum() > 20
     assert set(r.timings) == {"segmentation", "carving", "blobs", "features", "total"}
+
+
+def test_upright_features_match_the_subject_too(with_plates):
+    """The features in each camera's upright view (no distortion, the blob's centre on the axis at library scale)
+    cover the same subject as those in the camera itself."""
+    seq, pre, results, sil, _ = with_plates
+    r = results[-1]
+    from mvpose.preprocess.foreground_features import camera_features
+
+    points = pre.carver.grid.index_to_world(r.subject.upper)
+    for c, cam in enumerate(seq.cameras):
+        images = [np.zeros((cam.height, cam.width, 3), np.uint8)]
+        cf = camera_features(
+            cam.name, images[0], r.segmentation[c], pre.background.cameras[c], cam, points,
+            pre.carver.grid.voxel_size, LIBRARY_SCALE, upright=True,
+        )  # fmt: skip
+        assert cf.upright and cf.full_camera is cam
+        assert cf.camera.fx / cf.depth == pytest.approx(LIBRARY_SCALE)
+        assert np.allclose(cf.camera.dist, 0.0) and np.allclose(cf.camera.centre, cam.centre)
+        np.testing.assert_allclose(cf.camera.project(points.mean(axis=0)[None])[0], cf.camera.K[:2, 2], atol=1e-6)
+        full, above = sil[r.frame][c]
+        assert _iou(_to_full(cf, full.shape), above) > 0.6, c
 
 
 @pytest.fixture(scope="module")
