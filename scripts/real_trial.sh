@@ -8,6 +8,8 @@
 #   its training takes; built once into OUT/lean.h5 (about 6 minutes) and reused by later runs.
 #   LIBRARY=FILE picks another library (e.g. a tiny one: seconds to build, no lean, worse poses);
 #   CONFIG=FILE the estimate preset (default configs/estimate/lean_fast.toml).
+#   KEYPOINTS2D=DIR per-camera 2D detections (OpenPose JSON layout) used as an extra cue and checked against
+#   (default: SEQDIR/keypoints2d-blazepose when it exists).
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
 bin="$here/.venv/bin"
@@ -35,7 +37,14 @@ if [ ! -f "$library" ]; then
     mv "$out/lean.partial.h5" "$library"
 fi
 rm -rf "$out/estimate"
+# 2D detections of the trial, when there are some (KEYPOINTS2D=DIR, or SEQDIR/keypoints2d-blazepose): an extra cue.
+keypoints="${KEYPOINTS2D:-}"
+[ -z "$keypoints" ] && [ -d "$seq/keypoints2d-blazepose" ] && keypoints="$seq/keypoints2d-blazepose"
+cue=()
+[ -n "$keypoints" ] && cue=(--keypoints2d "$keypoints")
 "$bin/mvpose" estimate --seq "$seq" --library "$library" --out "$out/estimate" \
-    --config "${CONFIG:-$here/configs/estimate/lean_fast.toml}"
+    --config "${CONFIG:-$here/configs/estimate/lean_fast.toml}" "${cue[@]}"
+[ -n "$keypoints" ] && "$bin/mvpose" eval --keypoints2d "$keypoints" --seq "$seq" --pred "$out/estimate" \
+    --out "$out/estimate/keypoints2d_check"
 "$bin/mvpose" render --seq "$seq" --results "$out/estimate" --png-every 10
 echo "results: $out/estimate/ (poses.trc, poses.c3d, poses.bvh, poses.json, poses.csv); overlay: $out/estimate/overlay.mp4"
