@@ -15,6 +15,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("mvpose", "cli")
+#: Installed names of the packages (pyproject's ``package-dir``): the commands import each other as ``mvpose_cli``.
+ALIASES = {"mvpose_cli": "cli"}
 
 
 def _modules() -> dict[str, tuple[Path, bool]]:
@@ -32,6 +34,8 @@ def _modules() -> dict[str, tuple[Path, bool]]:
 
 def _resolve(name: str, modules) -> str | None:
     """The module a dotted name lives in: the longest prefix that is one of ours (None: a third-party name)."""
+    head, dot, rest = name.partition(".")
+    name = ALIASES.get(head, head) + dot + rest
     while name and name not in modules:
         name = name.rpartition(".")[0]
     return name or None
@@ -143,6 +147,8 @@ def test_the_graph_sees_lazy_and_type_checking_imports():
     assert "mvpose.models.matching_likelihoods" in graph["mvpose.estimate.hierarchical_matching"]
     assert "mvpose.library.exemplar_tree" in graph["mvpose.estimate.hierarchical_matching"]
     assert "mvpose.models.trained_models" in graph["mvpose.estimate.single_frame"]
+    # the commands import each other under their installed name
+    assert "cli.errors" in graph["cli.estimate_command"]
 
 
 def test_cycle_finder_on_a_known_graph():
