@@ -6,7 +6,7 @@ import time
 from pathlib import Path
 
 import click
-from mvpose_cli.errors import user_errors
+from mvpose_cli.errors import sigterm_as_interrupt, user_errors
 from mvpose_cli.progress import StepProgress
 
 
@@ -104,6 +104,16 @@ class FrameRange(click.ParamType):
     "Table 1 share one matching pass.",
 )
 @click.option(
+    "--keypoints2d",
+    type=click.Path(exists=True, file_okay=False, path_type=Path),
+    default=None,
+    metavar="DIR",
+    help="Per-camera 2D detections of SEQ in OpenPose's JSON layout (DIR/<camera>_json/*.json, skeletons "
+    "BLAZEPOSE, BODY_25, COCO_17, HALPE_26), used as an extra cue: their triangulated poses join the "
+    "hypotheses and a robust reprojection term joins rendering verification (settings: [keypoints] of "
+    "--config). Without it the system is the paper's.",
+)
+@click.option(
     "--start-xy",
     type=(float, float),
     default=None,
@@ -139,6 +149,7 @@ def estimate_command(
     motion_bvh: Path | None,
     detections_from: Path | None,
     start_xy: tuple[float, float] | None,
+    keypoints2d: Path | None,
     texture_figures: bool,
     resume: bool,
     jobs: int,
@@ -158,7 +169,8 @@ def estimate_command(
     (hypotheses, K best trajectories, texture model) and run.json (timings).
     With --detections-only the temporal stages are skipped and poses.* hold the
     best single-frame pose per frame.
-    Frames are written as they finish; --resume continues an interrupted run.
+    Frames are written as they finish; --resume continues an interrupted run
+    (Ctrl-C, SIGTERM, a full disk) with the same result as a run never stopped.
 
     \b
     Examples:
@@ -174,49 +186,57 @@ def estimate_command(
     start = time.perf_counter()
     bar = StepProgress(unit="frames")
     try:
-        if method == "papf":
-            from mvpose.baseline.papf import load_papf_config
-            from mvpose.baseline.run_papf import estimate_sequence_papf
+        with sigterm_as_interrupt():
+            if method == "papf":
+                from mvpose.baseline.papf import load_papf_config
+                from mvpose.baseline.run_papf import estimate_sequence_papf
 
-            if mode is not None:
-                raise click.UsageError("--mode selects a configuration of the cascade; it does not apply to papf")
-            report = estimate_sequence_papf(
-                seq_dir,
-                out_dir,
-                config=load_papf_config(config_path),
-                library=library,
-                motion_bvh=motion_bvh,
-                frames=frames,
-                resume=resume,
-                n_jobs=jobs,
-                progress=lambda i, n, _r: bar("tracking (papf)", i, n),
-            )
-        else:
-            from dataclasses import replace
+                if mode is not None:
+                    raise click.UsageError("--mode selects a configuration of the cascade; it does not apply to papf")
+                if keypoints2d is not None:
+                    raise click.UsageError("--keypoints2d is a cue of the cascade; it does not apply to papf")
+                report = estimate_sequence_papf(
+                    seq_dir,
+                    out_dir,
+                    config=load_papf_config(config_path),
+                    library=library,
+                    motion_bvh=motion_bvh,
+                    frames=frames,
+                    resume=resume,
+                    n_jobs=jobs,
+                    progress=lambda i, n, _r: bar("tracking (papf)", i, n),
+                )
+            else:
+                from dataclasses import replace
 
-            from mvpose.estimate.estimate_config import load_estimate_config
-            from mvpose.estimate.run_estimate import estimate_sequence
+                from mvpose.estimate.estimate_config import load_estimate_config
+                from mvpose.estimate.run_estimate import estimate_sequence
 
-            if library is None:
-                raise click.UsageError("--library is required with --method cascade (build one: mvpose build-library)")
-            if motion_bvh is not None:
-                raise click.UsageError("--motion-bvh is for --method papf; the cascade's motion model comes from train")
-            config = load_estimate_config(config_path)
-            if mode is not None:
-                config = replace(config, mode=mode)
-            report = estimate_sequence(
-                seq_dir,
-                library,
-                out_dir,
-                config=config,
-                frames=frames,
-                resume=resume,
-                n_jobs=jobs,
-                progress=lambda i, n, _r: bar("estimating", i, n),
-                texture_figures=texture_figures,
-                detections_from=detections_from,
-                start_xy=start_xy,
-            )
+                if library is None:
+                    raise click.UsageError(
+                        "--library is required with --method cascade (build one: mvpose build-library)"
+                    )
+                if motion_bvh is not None:
+                    raise click.UsageError(
+                        "--motion-bvh is for --method papf; the cascade's motion model comes from train"
+                    )
+                config = load_estimate_config(config_path)
+                if mode is not None:
+                    config = replace(config, mode=mode)
+                report = estimate_sequence(
+                    seq_dir,
+                    library,
+                    out_dir,
+                    config=config,
+                    frames=frames,
+                    resume=resume,
+                    n_jobs=jobs,
+                    progress=lambda i, n, _r: bar("estimating", i, n),
+                    texture_figures=texture_figures,
+                    detections_from=detections_from,
+                    start_xy=start_xy,
+                    keypoints2d=keypoints2d,
+                )
     finally:
         bar.close()
     elapsed = time.perf_counter() - start

@@ -26,3 +26,10 @@ class SequenceError(MvposeError, ValueError):
 
 class LibraryError(MvposeError, ValueError):
     """A library file is missing, corrupt, truncated, or built for another body model or grid."""
+
+
+class OutputWriteError(MvposeError, OSError):
+    """A file could not be written (no space left, a read-only or missing folder, ...); the message says what to do.
+
+    Files are written whole or not at all (:mod:`mvpose.atomic_files`), so what was written before stays.
+    """

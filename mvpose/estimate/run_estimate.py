@@ -15,15 +15,29 @@ trajectory's pose.  ``mode`` (Table 1) selects what is used:
 - ``detections-only``: the single-frame cascade alone (no temporal integration, predictions or texture):
   ``poses.*`` hold the best single-frame pose per frame and there is no on-line estimate.
 
-Results folder (docs/contracts.md): ``poses.csv`` / ``poses.trc`` / ``poses.json`` — the best whole trajectory
-over the sequence (the final answer); ``poses_online.csv`` / ``poses_online.trc`` — the on-line estimate
-(best trajectory at each frame's newest pose, what a live system would report); ``poses_single_frame.csv``
-— the best single-frame hypothesis per frame (no temporal integration); ``hypotheses.h5`` — per frame the
-trellis nodes (pose, root, score, source, optimised), the stage-wise ranked hypotheses (Fig. 10), the K best
-trajectories over the window with their scores (Fig. 14) and the latest texture model; ``run.json`` —
-configuration, library identity, versions, per-stage times (Table 4), frame counts.  Frames are appended to
-``hypotheses.h5`` as they finish; ``resume`` continues an interrupted run: the finished frames are replayed
-into the trellis, the texture model is restored, and predictions are re-drawn with the same per-frame seeds.
+Results folder (docs/contracts.md, :mod:`mvpose.export.results_folder`): ``poses.csv`` / ``poses.trc`` /
+``poses.json`` — the best whole trajectory over the sequence (the final answer); ``poses_online.csv`` /
+``poses_online.trc`` — the on-line estimate (best trajectory at each frame's newest pose, what a live system
+would report); ``poses_single_frame.csv`` — the best single-frame hypothesis per frame (no temporal
+integration); ``hypotheses.h5`` — per frame the trellis nodes (pose, root, score, source, optimised), the
+stage-wise ranked hypotheses (Fig. 10), the K best trajectories over the window with their scores (Fig. 14),
+and the texture model; ``run.json`` — configuration, library identity, versions, per-stage times (Table 4),
+frame counts.
+
+Resume.  Frames are written to ``hypotheses.h5`` as they finish, and the pose files are rewritten every
+:data:`CHECKPOINT_SECONDS` or so, so a run stopped in any way leaves a readable folder; an interrupt (Ctrl-C,
+SIGTERM) also writes them before it ends.  ``resume`` continues such a run exactly where it stopped: the
+result is the same, bit for bit, as a run that was never stopped.  Everything a frame depends on from the
+frames before it is rebuilt: the finished frames are decoded and pre-processed again (the background models,
+the tracking prior and the protected regions of §3.3 are the state of the pre-processor; nothing else of a
+frame's detections carries over), their stored hypotheses are replayed into the trellis (trajectories and the
+on-line estimates follow), predictions are drawn with the per-frame seeds, and the texture model is restored
+as it was after the last finished frame (``hypotheses.h5`` keeps it in two slots, so the one a finished frame
+needs is never being overwritten).
+
+The run is four steps: :meth:`_CascadeRun.replay` (a finished frame), :meth:`_CascadeRun.resume_texture`
+(once, before the first computed frame), :meth:`_CascadeRun.step` (a computed frame) and
+:meth:`_CascadeRun.finish` (the pose files and run.json, also for an unfinished run).
 """
 
 from __future__ import annotations
@@ -44,6 +58,8 @@ from mvpose.errors import MvposeError
 from mvpose.estimate.estimate_config import EstimateConfig
 from mvpose.estimate.frames_ahead import FramesAhead, parallel_kernels_threadsafe
 from mvpose.estimate.single_frame import STAGES, FrameResult, SingleFramePipeline
+from mvpose.export.errors import RunInterrupted
+from mvpose.export.results_folder import ResultsFolder, RunIdentity, UncheckedResumeWarning
 
 #: Stages of temporal integration and texture adaptation timed per frame (Table 4).
 TEMPORAL_STAGES = ("temporal_integration", "prediction", "texture")
@@ -56,54 +72,28 @@ MODES = {
 }
 #: The mode that runs no temporal stage.
 SINGLE_FRAME_MODE = "detections-only"
+#: The pose files of a running estimate are rewritten about this often (s; more rarely when writing them takes
+#: long), so that the folder of a run that is killed holds the poses of what it finished.
+CHECKPOINT_SECONDS = 20.0
+#: Groups of hypotheses.h5 that hold a texture model: the current one and the slot the next is written into.
+TEXTURE_SLOTS = ("texture", "texture_next", "texture_swap")
+
+__all__ = [
+    "ALL_STAGES",
+    "MODES",
+    "SINGLE_FRAME_MODE",
+    "TEMPORAL_STAGES",
+    "EstimateReport",
+    "UncheckedResumeWarning",
+    "UntrainedLibraryWarning",
+    "best_of_top_k_errors",
+    "estimate_sequence",
+    "transition_model_for",
+]
 
 
 class UntrainedLibraryWarning(UserWarning):
     """The library holds no trained models; generic stand-ins are used."""
-
-
-class UncheckedResumeWarning(UserWarning):
-    """A resumed results folder records no settings (an older mvpose wrote it), so they cannot be compared."""
-
-
-def _flat_settings(table, prefix: str = "") -> dict:
-    """A nested settings table as {"section.key": value}."""
-    out = {}
-    for k, v in table.items():
-        if isinstance(v, dict):
-            out.update(_flat_settings(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
-def _check_resumed_settings(h5, settings: str, out: Path) -> None:
-    """Refuse to resume ``out`` with other settings than those its finished frames were made with.
-
-    ``settings`` (JSON: the configuration table and the library's content hash) is stored in hypotheses.h5;
-    a file without it (written before settings were recorded) resumes with a warning.
-    """
-    old = h5.attrs.get("settings")
-    if old is None:
-        warnings.warn(
-            f"{out}/hypotheses.h5 records no settings (an older mvpose wrote it): its finished frames cannot be "
-            "checked against this configuration and library",
-            UncheckedResumeWarning,
-            stacklevel=3,
-        )
-        return
-    a, b = _flat_settings(json.loads(old)), _flat_settings(json.loads(settings))
-    diff = [
-        f"{k}: {a.get(k, '(unset)')!r} -> {b.get(k, '(unset)')!r}"
-        for k in sorted(set(a) | set(b))
-        if a.get(k) != b.get(k)
-    ]
-    if diff:
-        shown = "; ".join(diff[:6]) + (f"; and {len(diff) - 6} more" if len(diff) > 6 else "")
-        raise MvposeError(
-            f"{out} was started with other settings than these ({shown}); resume it with the configuration and "
-            "library it was started with, or choose another --out"
-        )
 
 
 @dataclass
@@ -120,12 +110,8 @@ class EstimateReport:
     wall_seconds_per_frame: float = 0.0
 
 
-def _write_frame(h5, r: FrameResult, online: int | None, trajectories, detections=None) -> None:
-    frames = h5.require_group("frames")
-    name = f"{r.frame:06d}"
-    if name in frames:  # recomputed after a resume that could not replay it
-        del frames[name]
-    g = frames.create_group(name)
+def _fill_frame(g, r: FrameResult, online: int | None, trajectories, detections, attrs: dict) -> None:
+    """Write frame ``r`` into the (new) group ``g``; ``attrs`` are further attributes (wall time, texture state)."""
     g["pose"] = np.asarray(r.pose, np.float64).reshape(-1, 13)
     g["root"] = np.asarray(r.root, np.float64).reshape(-1, 3)
     g["score"] = np.asarray(r.score, np.float64)
@@ -148,24 +134,16 @@ def _write_frame(h5, r: FrameResult, online: int | None, trajectories, detection
     g.attrs["online_node"] = -1 if online is None else int(online)
     g.attrs["counts"] = json.dumps(r.counts)
     g.attrs["timings"] = json.dumps(r.timings)
-    h5.flush()
+    for k, v in attrs.items():
+        g.attrs[k] = v
 
 
-def _record_wall(h5, frame: int, since: float) -> float:
-    """Store and return the seconds since ``since`` (the end of the previous frame) as the frame's
-    ``wall_seconds``: decoding, every stage and writing it.  With the next frame prepared ahead the stage
-    times overlap, and their sum exceeds this."""
-    wall = time.perf_counter() - since
-    h5["frames"][f"{frame:06d}"].attrs["wall_seconds"] = wall
-    return wall
-
-
-def _read_frames(h5) -> dict[int, FrameResult]:
-    out = {}
-    for name, g in h5.get("frames", {}).items():
+def _read_frame(frame: int, g) -> FrameResult | None:
+    """The stored frame ``frame`` (None when its group lacks something, e.g. written by an older mvpose)."""
+    try:
         stages = {k[len("stage_") :]: (g[k]["pose"][()], g[k]["root"][()]) for k in g if k.startswith("stage_")}
-        out[int(name)] = FrameResult(
-            int(name),
+        return FrameResult(
+            frame,
             bool(g.attrs["found"]),
             g["pose"][()],
             g["root"][()],
@@ -176,16 +154,15 @@ def _read_frames(h5) -> dict[int, FrameResult]:
             g["source"][()] if "source" in g else None,
             g["optimised"][()] if "optimised" in g else None,
         )
-    return out
+    except KeyError:
+        return None
 
 
-def _write_texture(h5, texture, frame: int) -> None:
-    """The texture model after ``frame`` into the group ``texture`` (what ``--resume`` restores).
-
-    Written every frame: an array whose shape and type are unchanged is overwritten in place, which costs a
-    third of deleting and re-creating it (the model's arrays keep their shapes over a run)."""
-    arrays = texture.to_arrays()
-    g = h5.require_group("texture")
+def _write_arrays(h5, name: str, arrays: dict, frame: int) -> None:
+    """``arrays`` into the group ``name`` (attribute ``frame``); an array whose shape and type are unchanged is
+    overwritten in place, which costs a third of deleting and re-creating it (a texture model's arrays keep their
+    shapes over a run)."""
+    g = h5.require_group(name)
     for k in [k for k in g if k not in arrays]:
         del g[k]
     for k, v in arrays.items():
@@ -198,7 +175,39 @@ def _write_texture(h5, texture, frame: int) -> None:
             del g[k]
         g[k] = v
     g.attrs["frame"] = int(frame)
+
+
+def _promote_texture(h5) -> None:
+    """After the frame that made it is written: the model in ``texture_next`` becomes ``texture`` (the one it
+    replaces becomes the next slot to write into)."""
+    if "texture_next" not in h5:
+        return
+    if "texture" in h5:
+        h5.move("texture", "texture_swap")
+        h5.move("texture_next", "texture")
+        h5.move("texture_swap", "texture_next")
+    else:
+        h5.move("texture_next", "texture")
     h5.flush()
+
+
+def _stored_texture(h5, frame: int | None) -> dict | None:
+    """The stored texture model's arrays as they were after ``frame`` (None: the latest, for a file written
+    before the slots), and the slots tidied so that ``texture`` holds it; None when there is none."""
+    slots = [s for s in TEXTURE_SLOTS if s in h5]
+    if frame is None:
+        chosen = "texture" if "texture" in h5 else None
+    else:
+        chosen = next((s for s in slots if int(h5[s].attrs.get("frame", -2)) == int(frame)), None)
+    if chosen is None:
+        return None
+    arrays = {k: v[()] for k, v in h5[chosen].items()}
+    for s in slots:
+        if s != chosen:
+            del h5[s]
+    if chosen != "texture":
+        h5.move(chosen, "texture")
+    return arrays
 
 
 def best_of_top_k_errors(hypotheses_path, groundtruth_path, ks=(1, 10, 50, 100), model=None) -> dict:
@@ -338,12 +347,17 @@ class _Temporal:
         #: (frame, mean maps) after the 1st, 6th, 36th, 236th acquisition (Fig. 8 shows frames 15, 20, 50, 250).
         self.snapshots: list[tuple[int, dict]] = []
 
-    def restore_texture(self, h5) -> None:
-        if self.texture is not None and "texture" in h5:
+    def restore_texture(self, arrays: dict | None, acquisitions: int, snapshots: list[tuple[int, dict]]) -> None:
+        """The texture model as it was (``arrays`` of :meth:`TextureModel.to_arrays`; None: none learned yet),
+        with its acquisition count and the snapshots of Fig. 8 made so far."""
+        if self.texture is None:
+            return
+        if arrays is not None:
             from mvpose.texture.texture_model import TextureModel
 
-            arrays = {k: v[()] for k, v in h5["texture"].items()}
             self.texture = TextureModel.from_arrays(self.pipeline.model, arrays)
+        self.acquisitions = int(acquisitions)
+        self.snapshots = list(snapshots)
 
     def predictions(self, frame: int):
         if self.mode == "shape-detections" or self.n_predictions <= 0 or self.tracker.length == 0:
@@ -430,17 +444,320 @@ def _stored_detections(h5, frame: int, where):
     return g["detections/pose"][()], g["detections/root"][()]
 
 
-def _write_texture_figures(out: Path, temporal: _Temporal, ordered: list[FrameResult], best_path: dict) -> None:
+def _write_texture_figures(folder: ResultsFolder, temporal: _Temporal, ordered: list[FrameResult], best_path: dict):
     from mvpose.texture.texture_figures import write_progression_figure, write_textured_body_figure
 
     last = max(best_path)
     r = next(r for r in ordered if r.frame == last)
     j = best_path[last]
-    write_textured_body_figure(out / "texture_views.png", temporal.texture, r.pose[j], r.root[j])
+    with folder.atomic("texture_views.png") as tmp:
+        write_textured_body_figure(tmp, temporal.texture, r.pose[j], r.root[j])
     snaps = list(temporal.snapshots)
     if not snaps or snaps[-1][0] != last:
         snaps.append((last, temporal.texture.mean_maps()))
-    write_progression_figure(out / "texture_progression.png", snaps)
+    with folder.atomic("texture_progression.png") as tmp:
+        write_progression_figure(tmp, snaps)
+
+
+class _CascadeRun:
+    """One run of the cascade over the frames of a sequence into a results folder.
+
+    The finished frames at the start of the range are replayed (:meth:`replay`), every frame from the first
+    other one on is computed (:meth:`step`), and :meth:`finish` writes the pose files and run.json (also of
+    an unfinished run: at checkpoints, on an interrupt or after a failed write).  The finished frames are
+    decoded and pre-processed again before the first computed frame, so the pre-processor is where it was.
+    With threads to spare each frame is pre-processed two frames ahead on one thread and detected one frame
+    ahead on another, while the frame before it finishes; where numba's threading layer cannot take two
+    threads' parallel kernels only the pre-processing runs ahead (one frame) and the detections run here.
+    """
+
+    def __init__(
+        self,
+        seq,
+        pipeline: SingleFramePipeline,
+        config: EstimateConfig,
+        transition,
+        folder: ResultsFolder,
+        *,
+        library,
+        source_h5=None,
+        detections_from=None,
+        progress=None,
+        texture_figures: bool = False,
+        checkpoint_seconds: float | None = CHECKPOINT_SECONDS,
+        n_jobs: int = 1,
+        start: float | None = None,
+    ):
+        self.seq = seq
+        self.pipeline = pipeline
+        self.config = config
+        self.transition = transition
+        self.folder = folder
+        self.library = library
+        self.source_h5 = source_h5
+        self.detections_from = detections_from
+        self.progress = progress
+        self.texture_figures = texture_figures
+        self.checkpoint_seconds = checkpoint_seconds
+        self.n_jobs = int(n_jobs)
+        self.start = time.perf_counter() if start is None else start
+        self.single_frame = config.mode == SINGLE_FRAME_MODE
+        self.temporal = _Temporal(pipeline, config, transition, seq.frame_rate)
+        self.todo = list(seq.frames)
+        # The finished frames that are replayed: the longest readable prefix of the range.
+        stored = folder.finished_frames()
+        self.stored = stored
+        self.done: dict[int, FrameResult] = {}
+        for f in self.todo:
+            r = _read_frame(f, stored[f]) if f in stored else None
+            if r is None:
+                break
+            self.done[f] = r
+        self.results: dict[int, FrameResult] = {}
+        self.online: dict[int, int] = {}
+        self.walls: list[float] = []
+        self.texture_frame = -1
+        self._t_last = time.perf_counter()
+        self._last_checkpoint = -np.inf
+        self._checkpoint_cost = 0.0
+
+    # -- the four steps -----------------------------------------------------
+    def replay(self, f: int) -> None:
+        """A finished frame: its stored hypotheses into the trellis (no images needed)."""
+        r = self.done[f]
+        self.results[f] = r
+        if not self.single_frame:
+            self.temporal.push(r)
+            node = self.temporal.tracker.online_best()
+            if node is not None:
+                self.online[f] = node
+
+    def resume_texture(self) -> None:
+        """Before the first computed frame: the texture model, its acquisition count and Fig. 8's snapshots as
+        they were after the last replayed frame."""
+        if self.temporal.texture is None or not self.done:
+            return
+        h5 = self.folder.h5
+        g = self.stored[max(self.done)]
+        tf = g.attrs.get("texture_frame")
+        frame = None if tf is None else int(tf)  # None: written before the texture slots (the latest model)
+        with self.folder.writing():
+            arrays = _stored_texture(h5, frame) if frame is None or frame >= 0 else None
+            if frame is not None and frame < 0:  # no model learned yet: models of later frames are stale
+                for s in [s for s in TEXTURE_SLOTS if s in h5]:
+                    del h5[s]
+        if frame is not None and frame >= 0 and arrays is None:
+            raise MvposeError(
+                f"{self.folder.path / 'hypotheses.h5'} lacks the texture model after frame {frame}, so the run "
+                "cannot continue exactly; choose another --out"
+            )
+        acquisitions = int(g.attrs.get("texture_acquisitions", 0))
+        if tf is None and arrays is not None:
+            acquisitions = int(np.asarray(arrays.get("n_acquisitions", 0)))
+        snapshots = []
+        for name, sg in sorted(h5.get("texture_snapshots", {}).items(), key=lambda kv: int(kv[0])):
+            if int(name) <= acquisitions:
+                snapshots.append((int(sg.attrs["frame"]), {k: v[()] for k, v in sg.items()}))
+        self.temporal.restore_texture(arrays, acquisitions, snapshots)
+        self.texture_frame = -1 if frame is None else frame
+
+    def step(self, f: int, images, pre) -> FrameResult:
+        """A computed frame: the cascade, temporal integration and the texture update; written when complete."""
+        pipeline, temporal, folder = self.pipeline, self.temporal, self.folder
+        folder.check_space(f)
+        node = traj = None
+        acquired = False
+        if self.single_frame:
+            r = pipeline.process(f, images, prepared=pre)
+        else:
+            t = time.perf_counter()
+            preds = temporal.predictions(f)
+            t_pred = time.perf_counter() - t
+            r = pipeline.process(f, images, predictions=preds, texture=temporal.texture_hook(), prepared=pre)
+            t = time.perf_counter()
+            traj, node = temporal.push(r)
+            r.timings["temporal_integration"] = time.perf_counter() - t
+            r.timings["prediction"] = t_pred
+            t = time.perf_counter()
+            n_snapshots = len(temporal.snapshots)
+            acquired = temporal.update_texture(r, node)
+            if acquired:
+                # Into the spare slot: the model the last finished frame needs stays whole until this frame is.
+                self.texture_frame = f
+                with folder.writing():
+                    _write_arrays(folder.h5, "texture_next", temporal.texture.to_arrays(), f)
+                    if len(temporal.snapshots) > n_snapshots:
+                        snap = folder.h5.require_group("texture_snapshots")
+                        name = str(temporal.acquisitions)
+                        if name in snap:
+                            del snap[name]
+                        _write_arrays(snap, name, temporal.snapshots[-1][1], f)
+            r.timings["texture"] = time.perf_counter() - t
+        wall = time.perf_counter() - self._t_last
+        attrs = {"wall_seconds": wall}
+        if not self.single_frame:
+            attrs.update(texture_frame=int(self.texture_frame), texture_acquisitions=int(temporal.acquisitions))
+        detections = pipeline.last_detections
+        folder.write_frame(f, lambda g: _fill_frame(g, r, node, traj, detections, attrs))
+        if acquired:
+            with folder.writing():
+                _promote_texture(folder.h5)
+        self.results[f] = r
+        if node is not None:
+            self.online[f] = node
+        self.walls.append(wall)
+        return r
+
+    def finish(self, complete: bool = True) -> EstimateReport:
+        """The pose files and run.json of the frames finished so far (all of them when ``complete``)."""
+        seq, pipeline, folder, config = self.seq, self.pipeline, self.folder, self.config
+        single_frame = self.single_frame
+        ordered = [self.results[f] for f in self.todo if f in self.results]
+        single = {r.frame: 0 for r in ordered if r.best is not None}
+        # Without temporal integration the answer is the best single-frame pose of each frame.
+        best_path = single if single_frame else self.temporal.tracker.best_whole_path()
+        if ordered:
+            single_table = _pose_table(ordered, single, seq.frame_rate, pipeline)
+            table = single_table if single_frame else _pose_table(ordered, best_path, seq.frame_rate, pipeline)
+            folder.write_pose_files("poses", table, seq.frame_rate, pipeline.model)
+            if not single_frame:
+                online_table = _pose_table(ordered, self.online, seq.frame_rate, pipeline)
+                folder.write_pose_files("poses_online", online_table, seq.frame_rate, pipeline.model, ("csv", "trc"))
+            folder.write_pose_files("poses_single_frame", single_table, seq.frame_rate, pipeline.model, ("csv",))
+        texture = self.temporal.texture
+        if complete and self.texture_figures and texture is not None and texture.has_model and best_path:
+            _write_texture_figures(folder, self.temporal, ordered, best_path)
+        computed = [r for r in ordered if r.frame not in self.done]
+        stages = STAGES if single_frame else ALL_STAGES
+        stage_seconds = {
+            s: float(np.mean([r.timings.get(s, 0.0) for r in computed])) if computed else 0.0 for s in stages
+        }
+        n_found = int(sum(1 for r in ordered if r.best is not None))
+        sources = [int(r.source[j]) for r in ordered if (j := best_path.get(r.frame)) is not None]
+        walls = self.walls
+        run = {
+            "mvpose_version": __version__,
+            "python": platform.python_version(),
+            "complete": bool(complete),
+            "sequence": str(Path(seq.path).resolve()),
+            "library": str(Path(self.library).resolve()),
+            "library_identity": pipeline.library.attrs.get("identity_fingerprint"),
+            "library_content_sha256": pipeline.library.attrs.get("content_sha256"),
+            # Pose selection's leaf DTs: memory-mapped from the library, or rendered as the frames meet them.
+            "library_leaf_dts": "stored" if pipeline.leaf_dts.stored is not None else "rendered on demand",
+            "config": config.to_dict(),
+            "mode": config.mode,
+            "mode_description": MODES.get(config.mode, config.mode),
+            "transition_model": {
+                "frame_rate": self.transition.frame_rate,
+                "sources": list(self.transition.sources)[:20],
+            },
+            "frames": {
+                "first": self.todo[0] if self.todo else None,
+                "count": len(ordered),
+                "requested": len(self.todo),
+                "found": n_found,
+                "resumed": len(self.done),
+                "computed": len(computed),
+                "best_trajectory": len(best_path),
+                "best_trajectory_predictions": int(sum(sources)),
+            },
+            "seconds_per_frame_mean_by_stage": stage_seconds,
+            "seconds_per_frame": float(sum(stage_seconds.values())),
+            # Decoding included, the first computed frame (cold caches) left out when there are more.
+            "wall_seconds_per_frame": float(np.mean(walls[1:] if len(walls) > 1 else walls)) if walls else 0.0,
+            "wall_seconds": time.perf_counter() - self.start,
+            "counts_mean_by_stage": {
+                s: float(np.mean([r.counts.get(s, 0) for r in computed])) if computed else 0.0
+                for s in (*STAGES, "predictions")
+            },
+        }
+        folder.write_run_json(run)
+        return EstimateReport(
+            folder.path, len(ordered), n_found, run["seconds_per_frame"], stage_seconds, len(self.done),
+            config.mode, run["wall_seconds_per_frame"],
+        )  # fmt: skip
+
+    # -- the loop -----------------------------------------------------------
+    def _checkpoint(self) -> None:
+        """The pose files of what is finished, every ``checkpoint_seconds`` (a killed run's folder is readable)."""
+        if self.checkpoint_seconds is None:
+            return
+        now = time.perf_counter()
+        if now - self._last_checkpoint < max(self.checkpoint_seconds, 20.0 * self._checkpoint_cost):
+            return
+        self.finish(complete=False)
+        self._last_checkpoint = time.perf_counter()
+        self._checkpoint_cost = self._last_checkpoint - now
+
+    def _stream(self, computed: list[int]) -> None:
+        pipeline = self.pipeline
+        wanted = set(computed)
+
+        def prepare(f: int, images):
+            stored = _stored_detections(self.source_h5, f, self.detections_from) if f in wanted else None
+            return pipeline.prepare(f, images, stored, detect=False)
+
+        def detect(f: int, pre):
+            return pipeline.detect(pre) if f in wanted else pre
+
+        detect_ahead = self.n_jobs > 1 and parallel_kernels_threadsafe()
+        # Every frame is pre-processed, the replayed ones too (the pre-processor's state carries over).
+        ahead = FramesAhead(
+            self.seq.iter_frames(),
+            prepare,
+            lambda f: True,
+            then=detect if detect_ahead else None,
+            ahead=self.n_jobs > 1,
+        )
+        self.resume_texture()
+        with ahead:
+            self._t_last = time.perf_counter()
+            for i, (f, images, pre) in enumerate(ahead):
+                r = None
+                if f in wanted:
+                    r = self.step(f, images, pre)
+                    self._checkpoint()
+                else:
+                    self.replay(f)
+                if self.progress is not None:
+                    self.progress(i + 1, len(self.todo), r)
+                self._t_last = time.perf_counter()
+
+    def _keep_unfinished(self, exc: BaseException) -> None:
+        """After ``exc`` stopped the loop: write what is finished; an interrupt becomes a RunInterrupted."""
+        saved = ""
+        if self.results:
+            try:
+                self.finish(complete=False)
+                saved = ", poses.*"
+            except Exception as err:  # the pose files are a courtesy here; the frames are in hypotheses.h5
+                saved = f"; the pose files could not be written: {err}"
+        if isinstance(exc, KeyboardInterrupt) and not isinstance(exc, RunInterrupted):
+            n, total = len(self.results), len(self.todo)
+            if n:
+                message = (
+                    f"stopped after {n} of {total} frames; {self.folder.path} holds them (hypotheses.h5{saved}): "
+                    "continue with the same command and --resume"
+                )
+            else:
+                message = "stopped before the first frame was finished; nothing was kept"
+            raise RunInterrupted(message) from None
+
+    def run(self) -> EstimateReport:
+        computed = self.todo[len(self.done) :]
+        try:
+            if computed:
+                self._stream(computed)
+            else:  # every frame is finished: replay them all (no frame to decode)
+                for i, f in enumerate(self.todo):
+                    self.replay(f)
+                    if self.progress is not None:
+                        self.progress(i + 1, len(self.todo), None)
+        except BaseException as exc:
+            self._keep_unfinished(exc)
+            raise
+        return self.finish(complete=True)
 
 
 def estimate_sequence(
@@ -456,9 +773,13 @@ def estimate_sequence(
     texture_figures: bool = False,
     detections_from: str | Path | None = None,
     start_xy: tuple[float, float] | None = None,
+    keypoints2d: str | Path | None = None,
+    checkpoint_seconds: float | None = CHECKPOINT_SECONDS,
 ) -> EstimateReport:
     """Run the whole system (``config.mode``, Table 1) over ``frames`` of ``seq_dir``; write the results folder.
 
+    ``resume``: continue the run in ``out_dir`` (the same result, bit for bit, as a run never stopped; refused
+    when the folder was started with other settings, on another sequence or at another first frame).
     ``texture_figures`` (mode ``full``): also write ``texture_views.png`` (the learned texture model on the
     last pose of the best trajectory, from several viewpoints, Fig. 7) and ``texture_progression.png`` (its
     mean maps after 1, 6, 36 and 236 acquisitions and at the end, Fig. 8).
@@ -467,173 +788,48 @@ def estimate_sequence(
     rendering verification onwards runs (how the configurations of Table 1 share one detection pass).
     ``start_xy``: (x, y) m, world floor position of the subject at the first frame; in a scene with several
     people it picks which one to follow (default: the blob nearest to no prior, i.e. the first found).
+    ``keypoints2d``: a folder of per-camera 2D detections (OpenPose JSON layout) used as an extra cue
+    (:mod:`mvpose.estimate.keypoint_cue`, settings in ``config.keypoints``); None: the paper's system.
+    ``checkpoint_seconds``: how often the pose files are rewritten while the run goes on (None: only at the end).
+    An interrupt (KeyboardInterrupt) writes the pose files of the finished frames and raises
+    :class:`~mvpose.export.errors.RunInterrupted`; a failed write raises :class:`~mvpose.errors.OutputWriteError`.
     """
-    import h5py
-
-    from mvpose.export.results_files import write_pose_files
-    from mvpose.sequence.sequence_folder import open_sequence
+    from mvpose.sequence.sequence_folder import open_sequence, sequence_identity
 
     config = config or EstimateConfig()
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    hyp_path = out / "hypotheses.h5"
-    if hyp_path.exists() and not resume:
-        raise MvposeError(
-            f"{out} already holds results (hypotheses.h5); pass --resume to continue, or choose another --out"
-        )
-    seq = open_sequence(seq_dir, frames=frames)
     start = time.perf_counter()
+    ResultsFolder.refuse_existing(out, resume)
+    seq = open_sequence(seq_dir, frames=frames)
     with seq:
         pipeline = SingleFramePipeline(library, seq, config, n_jobs=n_jobs)
+        settings = {"config": config.to_dict(), "library": pipeline.library.attrs.get("content_sha256")}
+        if keypoints2d is not None:
+            from mvpose.estimate.keypoint_cue import load_keypoint_cue
+
+            pipeline.keypoint_cue = load_keypoint_cue(keypoints2d, seq.cameras, config.keypoints)
+            settings["keypoints2d"] = str(Path(keypoints2d).resolve())
         if start_xy is not None:
             xy = np.asarray(start_xy, dtype=np.float64).reshape(-1)
             if xy.shape != (2,) or not np.isfinite(xy).all():
                 raise MvposeError(f"start_xy must be two finite numbers (x, y) in metres, got {start_xy!r}")
             pipeline.preprocessor.prior_xy = xy
+            settings["start_xy"] = [float(v) for v in xy]
         transition = transition_model_for(library, pipeline.library, seq.frame_rate)
-        temporal = _Temporal(pipeline, config, transition, seq.frame_rate)
-        todo = list(seq.frames)
-        online: dict[int, int] = {}
-        source_h5 = _open_detections(detections_from, pipeline, hyp_path)
+        identity = RunIdentity(
+            "cascade", settings, sequence_identity(seq), seq.frames.start, str(Path(seq_dir).resolve())
+        )
+        source_h5 = _open_detections(detections_from, pipeline, out / "hypotheses.h5")
         with (
             contextlib.closing(source_h5) if source_h5 is not None else contextlib.nullcontext(),
-            h5py.File(hyp_path, "a") as h5,
+            ResultsFolder.open(out, identity, resume=resume) as folder,
         ):
-            settings = json.dumps(
-                {"config": config.to_dict(), "library": pipeline.library.attrs.get("content_sha256")}, sort_keys=True
-            )
-            done = _read_frames(h5) if resume else {}
-            if done and h5.attrs.get("mode", config.mode) != config.mode:
-                raise MvposeError(
-                    f"{out} was started in mode {h5.attrs['mode']!r}; resume it with the same mode, not {config.mode!r}"
-                )
-            if done:
-                _check_resumed_settings(h5, settings, out)
-            h5.attrs["detection_signature"] = pipeline.detection_signature()
-            h5.attrs["mode"] = config.mode
-            h5.attrs["settings"] = settings
-            resumed = len([f for f in todo if f in done])
-            results = dict(done)
-            replay = True
-            # The finished frames at the start are replayed from the file; every frame from the first other
-            # one on is computed.  With threads to spare, each is pre-processed two frames ahead on one
-            # thread and detected one frame ahead on another, while the frame before it finishes; where
-            # numba's threading layer cannot take two threads' parallel kernels only the pre-processing runs
-            # ahead (one frame) and the detections run here.
-            first = next((i for i, f in enumerate(todo) if f not in done), len(todo))
-            computed_frames = set(todo[first:])
-            detect_ahead = n_jobs > 1 and parallel_kernels_threadsafe()
-
-            def prepare(f: int, images):
-                return pipeline.prepare(f, images, _stored_detections(source_h5, f, detections_from), detect=False)
-
-            ahead = FramesAhead(
-                seq.iter_frames(),
-                prepare,
-                computed_frames.__contains__,
-                then=(lambda f, pre: pipeline.detect(pre)) if detect_ahead else None,
-                ahead=n_jobs > 1,
-            )
-            walls = []
-            single_frame = config.mode == SINGLE_FRAME_MODE
-            with ahead:
-                t_last = time.perf_counter()
-                for i, (f, images, pre) in enumerate(ahead):
-                    if f in done and replay:
-                        # Rebuild the trellis from the stored frame (no images needed).
-                        r = None
-                        if not single_frame:
-                            temporal.push(done[f])
-                            node = temporal.tracker.online_best()
-                            if node is not None:
-                                online[f] = node
-                    elif single_frame:
-                        replay = False
-                        r = pipeline.process(f, images, prepared=pre)
-                        _write_frame(h5, r, None, None, pipeline.last_detections)
-                        results[f] = r
-                        walls.append(_record_wall(h5, f, t_last))
-                    else:
-                        if replay and done:
-                            temporal.restore_texture(h5)
-                        replay = False
-                        t = time.perf_counter()
-                        preds = temporal.predictions(f)
-                        t_pred = time.perf_counter() - t
-                        r = pipeline.process(
-                            f, images, predictions=preds, texture=temporal.texture_hook(), prepared=pre
-                        )
-                        t = time.perf_counter()
-                        traj, node = temporal.push(r)
-                        r.timings["temporal_integration"] = time.perf_counter() - t
-                        r.timings["prediction"] = t_pred
-                        t = time.perf_counter()
-                        if temporal.update_texture(r, node):
-                            _write_texture(h5, temporal.texture, f)
-                        r.timings["texture"] = time.perf_counter() - t
-                        _write_frame(h5, r, node, traj, pipeline.last_detections)
-                        results[f] = r
-                        if node is not None:
-                            online[f] = node
-                        walls.append(_record_wall(h5, f, t_last))
-                    if progress is not None:
-                        progress(i + 1, len(todo), r)
-                    t_last = time.perf_counter()
-        ordered = [results[f] for f in todo]
-        single = {r.frame: 0 for r in ordered if r.best is not None}
-        single_table = _pose_table(ordered, single, seq.frame_rate, pipeline)
-        # Without temporal integration the answer is the best single-frame pose of each frame.
-        best_path = single if single_frame else temporal.tracker.best_whole_path()
-        table = single_table if single_frame else _pose_table(ordered, best_path, seq.frame_rate, pipeline)
-        write_pose_files(out, "poses", table, seq.frame_rate, pipeline.model)
-        if not single_frame:
-            online_table = _pose_table(ordered, online, seq.frame_rate, pipeline)
-            write_pose_files(out, "poses_online", online_table, seq.frame_rate, pipeline.model, formats=("csv", "trc"))
-        write_pose_files(out, "poses_single_frame", single_table, seq.frame_rate, pipeline.model, formats=("csv",))
-        if texture_figures and temporal.texture is not None and temporal.texture.has_model and best_path:
-            _write_texture_figures(out, temporal, ordered, best_path)
-        computed = [r for f, r in results.items() if f in todo and f not in done]
-        stage_seconds = {
-            s: float(np.mean([r.timings.get(s, 0.0) for r in computed])) if computed else 0.0
-            for s in (STAGES if single_frame else ALL_STAGES)
-        }
-        elapsed = time.perf_counter() - start
-        n_found = int(sum(1 for r in ordered if r.best is not None))
-        sources = [int(r.source[j]) for r in ordered if (j := best_path.get(r.frame)) is not None]
-        run = {
-            "mvpose_version": __version__,
-            "python": platform.python_version(),
-            "sequence": str(Path(seq_dir).resolve()),
-            "library": str(Path(library).resolve()),
-            "library_identity": pipeline.library.attrs.get("identity_fingerprint"),
-            "library_content_sha256": pipeline.library.attrs.get("content_sha256"),
-            # Pose selection's leaf DTs: memory-mapped from the library, or rendered as the frames meet them.
-            "library_leaf_dts": "stored" if pipeline.leaf_dts.stored is not None else "rendered on demand",
-            "config": config.to_dict(),
-            "mode": config.mode,
-            "mode_description": MODES.get(config.mode, config.mode),
-            "transition_model": {"frame_rate": transition.frame_rate, "sources": list(transition.sources)[:20]},
-            "frames": {
-                "first": todo[0] if todo else None,
-                "count": len(todo),
-                "found": n_found,
-                "resumed": resumed,
-                "computed": len(computed),
-                "best_trajectory": len(best_path),
-                "best_trajectory_predictions": int(sum(sources)),
-            },
-            "seconds_per_frame_mean_by_stage": stage_seconds,
-            "seconds_per_frame": float(sum(stage_seconds.values())),
-            # Decoding included, the first computed frame (cold caches) left out when there are more.
-            "wall_seconds_per_frame": float(np.mean(walls[1:] if len(walls) > 1 else walls)) if walls else 0.0,
-            "wall_seconds": elapsed,
-            "counts_mean_by_stage": {
-                s: float(np.mean([r.counts.get(s, 0) for r in computed])) if computed else 0.0
-                for s in (*STAGES, "predictions")
-            },
-        }
-        (out / "run.json").write_text(json.dumps(run, indent=2))
-    return EstimateReport(
-        out, len(todo), n_found, run["seconds_per_frame"], stage_seconds, resumed, config.mode,
-        run["wall_seconds_per_frame"],
-    )  # fmt: skip
+            with folder.writing():
+                folder.h5.attrs["detection_signature"] = pipeline.detection_signature()
+                folder.h5.attrs["mode"] = config.mode
+            run = _CascadeRun(
+                seq, pipeline, config, transition, folder, library=library, source_h5=source_h5,
+                detections_from=detections_from, progress=progress, texture_figures=texture_figures,
+                checkpoint_seconds=checkpoint_seconds, n_jobs=n_jobs, start=start,
+            )  # fmt: skip
+            return run.run()

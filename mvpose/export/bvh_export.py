@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mvpose.atomic_files import write_text_atomic
 from mvpose.body.body_model import BodyModel
 from mvpose.export._rows import person_rows
 from mvpose.motion.bvh import BvhClip, format_bvh
@@ -233,5 +234,4 @@ def write_bvh_export(
 ) -> Path:
     """Write one person's poses as a BVH file (see the module docstring); returns the path."""
     path = Path(path)
-    path.write_text(format_bvh(bvh_clip(model, table, frame_rate, person=person, units=units)), encoding="utf-8")
-    return path
+    return write_text_atomic(path, format_bvh(bvh_clip(model, table, frame_rate, person=person, units=units)))

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mvpose.atomic_files import atomic_path
 from mvpose.export._rows import person_rows
 from mvpose.export.errors import ExportFormatError
 from mvpose.export.trc import TRC_MARKERS, trc_marker_positions
@@ -83,7 +84,7 @@ def write_c3d(path: str | Path, table: PoseTable, frame_rate: float, *, person: 
     writer.add_frames(batch)
     writer.set_start_frame(int(frames[0]) + 1)
     path = Path(path)
-    with path.open("wb") as handle, warnings.catch_warnings():
+    with atomic_path(path) as tmp, tmp.open("wb") as handle, warnings.catch_warnings():
         # The c3d package warns that a file has no analog channels: none are meant.
         warnings.filterwarnings("ignore", message="No analog data", category=UserWarning)
         writer.write(handle)

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mvpose.atomic_files import write_text_atomic
 from mvpose.export.errors import ExportFormatError
 from mvpose.sequence.pose_table import (
     ANGLE_COLUMNS,
@@ -114,8 +115,7 @@ def write_poses_json(path: str | Path, table: PoseTable, *, frame_rate: float | 
     path = Path(path)
     text = json.dumps(poses_document(table, frame_rate=frame_rate), indent=1, allow_nan=False)
     text = _DEG_PLACEHOLDER.sub(r"\1", text)
-    path.write_text(text + "\n", encoding="utf-8")
-    return path
+    return write_text_atomic(path, text + "\n")
 
 
 def _fail(path: Path, msg: str):

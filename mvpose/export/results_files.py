@@ -1,11 +1,12 @@
-"""The pose files of a results folder (``../shared/DESIGN.md``), written together from one pose table.
+"""The pose files of a results folder (:mod:`mvpose.export.results_folder`), written together from one pose table.
 
 ``write_pose_files(out, "poses", table, frame_rate, model)`` writes
 ``poses.csv`` (the pose table), ``poses.trc`` (Pose2Sim/OpenSim markers),
 ``poses.json``, ``poses.bvh`` (the upper-body skeleton animated, for
 animation tools) and ``poses.c3d`` (the markers in world millimetres, for
 biomechanics tools).  The BVH needs at least one estimated frame; without one
-it is left out (the other files still record the empty frames).
+it is left out (the other files still record the empty frames).  Each file is written whole or not at
+all (:mod:`mvpose.atomic_files`).
 """
 
 from __future__ import annotations

@@ -20,8 +20,10 @@ proper rotation, no mirroring).  Layout (tab separated)::
 
 ``Frame#`` is the 1-based frame number (``frame + 1``), one row for every
 frame from the first to the last frame of the table; a frame without an
-estimate has empty cells.  Floats are written with ``repr``, so write -> read
-is exact.
+estimate has ``NaN`` cells (OpenSim and Pose2Sim read them as missing markers;
+OpenSim refuses a row of empty cells).  Floats are written with ``repr``, so
+write -> read is exact.  The file is written whole or not at all
+(:mod:`mvpose.atomic_files`).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mvpose.atomic_files import write_text_atomic
 from mvpose.export._rows import person_rows
 from mvpose.export.errors import ExportFormatError
 from mvpose.sequence.pose_table import KEYPOINT_NAMES, PoseTable
@@ -125,7 +128,8 @@ def trc_marker_positions(keypoints) -> np.ndarray:
 
 
 def _num(x: float) -> str:
-    return "" if math.isnan(x) else repr(float(x))
+    # OpenSim refuses a row with empty cells ("Unexpected number of columns"); NaN cells load as missing markers.
+    return "NaN" if math.isnan(x) else repr(float(x))
 
 
 def _rate(x: float) -> str:
@@ -181,8 +185,7 @@ def write_trc(path: str | Path, table: PoseTable, frame_rate: float, *, person: 
     several (rows with ``person == -1`` are frames without an estimate).
     """
     path = Path(path)
-    path.write_text(trc_text(table, frame_rate, person=person, file_name=path.name), encoding="utf-8")
-    return path
+    return write_text_atomic(path, trc_text(table, frame_rate, person=person, file_name=path.name))
 
 
 def _cells(line: str) -> list[str]:
@@ -191,7 +194,7 @@ def _cells(line: str) -> list[str]:
 
 
 def read_trc(path: str | Path) -> TrcData:
-    """Read a TRC file (tab- or space-separated); empty cells become NaN."""
+    """Read a TRC file (tab- or space-separated); empty and ``NaN`` cells become NaN."""
     path = Path(path)
     if not path.is_file():
         raise ExportFormatError(f"TRC file {path} does not exist")

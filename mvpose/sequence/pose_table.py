@@ -1,4 +1,4 @@
-"""Read and write pose tables: ``groundtruth.csv`` and ``poses.csv`` (DESIGN.md, "Tables").
+"""Read and write pose tables: ``groundtruth.csv`` and ``poses.csv``.
 
 One row per frame and person.  Columns, in this order: ``frame`` (0-based),
 ``time`` (s), ``person`` (0-based), the 13 angles of π (eq. 3) in DEGREES
@@ -16,6 +16,7 @@ with exact decimal arithmetic: a radian value is written as the shortest
 decimal number of degrees that reads back (degrees * pi / 180, correctly
 rounded) to the same float64, so table -> file -> table is bit-exact for
 every column and file -> table -> file is byte-exact for files written here.
+A table is written whole or not at all (:mod:`mvpose.atomic_files`).
 """
 
 from __future__ import annotations
@@ -176,9 +177,11 @@ def _fmt_int(x: int) -> str:
 
 def write_pose_table(path: str | Path, table: PoseTable) -> None:
     """Write ``table`` as CSV (degrees for angles, ``repr`` precision for floats)."""
+    from mvpose.atomic_files import atomic_path
+
     path = Path(path)
     keypoints = table.keypoints.reshape(len(table), 3 * len(KEYPOINT_NAMES))
-    with path.open("w", newline="", encoding="utf-8") as f:
+    with atomic_path(path) as tmp, tmp.open("w", newline="", encoding="utf-8") as f:
         writer = csv.writer(f, lineterminator="\n")
         writer.writerow(table.columns)
         for i in range(len(table)):
@@ -213,8 +216,8 @@ def _check_header(path: Path, header: list[str]) -> bool:
             parts.append(f"duplicated column(s) {', '.join(duplicates)}")
         raise SequenceError(
             f"{path}: bad header: {'; '.join(parts)}. A pose table has the columns "
-            f"{', '.join(GROUNDTRUTH_COLUMNS)}, and poses.csv also {', '.join(ESTIMATE_COLUMNS)} "
-            f"(see DESIGN.md 'Tables')"
+            f"{', '.join(GROUNDTRUTH_COLUMNS)}, and poses.csv also {', '.join(ESTIMATE_COLUMNS)}; "
+            "write the header row with these names"
         )
     return has_extras
 

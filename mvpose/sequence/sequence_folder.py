@@ -18,6 +18,7 @@ synchronised frame set at a time.
 
 from __future__ import annotations
 
+import hashlib
 import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -257,6 +258,45 @@ class Sequence:
             f"Sequence({str(self.path)!r}, cameras={self.camera_names}, n_frames={self.n_frames}, "
             f"frame_rate={self.frame_rate})"
         )
+
+
+#: Bytes hashed at the start of each media file by :func:`sequence_identity`.
+IDENTITY_HEAD_BYTES = 1 << 20
+
+
+def _file_head_sha256(path: Path) -> str:
+    with path.open("rb") as fh:
+        return hashlib.sha256(fh.read(IDENTITY_HEAD_BYTES)).hexdigest()
+
+
+def sequence_identity(seq: Sequence) -> dict:
+    """What tells one sequence from another, wherever its folder lies (JSON-able; compare with ``==``).
+
+    The calibration file's SHA-256, the cameras and their decoded sizes, the frame count and rate, and per
+    camera its media: a video's size and the SHA-256 of its first MiB, or an image folder's file names and
+    sizes and the SHA-256 of its first MiB of the first image.  Cheap (no frame is decoded); a results folder
+    records it so that ``--resume`` refuses to continue a run on another sequence.
+    """
+    calibration = seq.path / "calibration.toml"
+    media = []
+    for name, source in zip(seq.camera_names, seq.sources, strict=True):
+        path = Path(source.path)
+        if path.is_dir():
+            files = list(getattr(source, "files", []))
+            listing = hashlib.sha256(
+                "\n".join(f"{p.name}:{p.stat().st_size}" for p in files).encode()
+            ).hexdigest()
+            head = _file_head_sha256(files[0]) if files else ""
+            media.append({"camera": name, "images": len(files), "listing_sha256": listing, "head_sha256": head})
+        else:
+            media.append({"camera": name, "video_bytes": path.stat().st_size, "head_sha256": _file_head_sha256(path)})
+    return {
+        "calibration_sha256": hashlib.sha256(calibration.read_bytes()).hexdigest() if calibration.is_file() else "",
+        "cameras": [f"{c.name} {int(c.size[0])}x{int(c.size[1])}" for c in seq.cameras],
+        "n_frames": int(seq.n_frames),
+        "frame_rate": float(seq.frame_rate),
+        "media": media,
+    }
 
 
 def _match_media(root: Path, calib_names: list[str], media: dict[str, Path]) -> dict[str, str]:

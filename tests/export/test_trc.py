@@ -26,7 +26,8 @@ def test_header_is_the_trc_layout(tmp_path, table):
     sub = lines[4].split("\t")
     assert sub[:2] == ["", ""] and sub[2:5] == ["X1", "Y1", "Z1"] and sub[-3:] == ["X9", "Y9", "Z9"]
     missing_row = lines[5 + 3].split("\t")  # frame index 3 has no estimate
-    assert missing_row[0] == "9" and missing_row[2:] == [""] * 27
+    # NaN cells, not empty ones: OpenSim refuses a row of empty cells ("Unexpected number of columns").
+    assert missing_row[0] == "9" and missing_row[2:] == ["NaN"] * 27
     assert len(lines) == 5 + 12 + 1 and lines[-1] == ""
 
 
