@@ -74,6 +74,10 @@ class CascadeConfig:
     u_pos_ver_rdr_cm: float = field(default=0.0, metadata=meta(unit="cm", min=0.0, max=100.0))
     k_pos_ver_rdr: int = field(default=800, metadata=meta(min=1, max=100_000))
     k_pos_ver_rdr_opt: int = field(default=50, metadata=meta(min=0, max=100_000))
+    #: Front/back twins (mvpose.estimate.facing_twins): the twin of each of this many best exemplar-verified
+    #: detections joins rendering verification, and the best candidate of the other facing is optimised as
+    #: well, so that each frame scores both facings on equal terms.  0: the paper's cascade.
+    facing_twins: int = field(default=0, metadata=meta(min=0, max=100_000))
     #: Image → rendered half of eq. 9's chamfer: -1 counts every foreground edge pixel of the subject;
     #: a margin ≥ 0 (px, library scale) only those that close to each rendering's bounding box.
     rdr_edge_margin_px: int = field(default=-1, metadata=meta(unit="px", min=-1, max=10_000))

@@ -30,6 +30,7 @@ from mvpose.body.kinematics import keypoints as body_keypoints
 from mvpose.config.schema import to_table
 from mvpose.errors import MvposeError
 from mvpose.estimate.estimate_config import EstimateConfig
+from mvpose.estimate.facing_twins import other_facing, twin_poses
 
 #: Hypotheses kept per verification stage for the Fig. 10 measure.
 STAGE_KEEP = 100
@@ -263,6 +264,11 @@ class SingleFramePipeline:
             ver_pose, ver_root = np.concatenate([kp_pose, ver_pose]), np.concatenate([kp_root, ver_root])
             counts["keypoint_hypotheses"] = len(kp_pose)
             timings["keypoint_hypotheses"] = time.perf_counter() - t
+        n_twins = min(int(cas.facing_twins), len(ver_pose))
+        if n_twins > 0:
+            ver_pose = np.concatenate([ver_pose, twin_poses(ver_pose[:n_twins])])
+            ver_root = np.concatenate([ver_root, ver_root[:n_twins]])
+            counts["facing_twins"] = n_twins
         cand_pose = np.concatenate([ver_pose, pred_pose])
         cand_root = np.concatenate([ver_root, pred_root])
         cand_source = np.concatenate([np.zeros(len(ver_pose), np.int8), np.ones(len(pred_pose), np.int8)])
@@ -300,19 +306,27 @@ class SingleFramePipeline:
         source = cand_source[rdr.order]
         optimised = np.zeros(len(score), dtype=bool)
         k_opt = min(cas.k_pos_ver_rdr_opt, len(score))
-        if k_opt > 0:
-            opt_pose, opt_root = self.optimise(pose[:k_opt], root[:k_opt])
-            again = verify(opt_pose, opt_root, None, sub, k_keep=k_opt)
-            pose = np.concatenate([again.pose, pose[k_opt:]])
-            root = np.concatenate([again.root, root[k_opt:]])
-            score = np.concatenate([again.score, score[k_opt:]])
-            source = np.concatenate([source[:k_opt][again.order], source[k_opt:]])
-            optimised[:k_opt] = True
+        sel = np.arange(k_opt)
+        if k_opt > 0 and cas.facing_twins > 0:
+            # The best candidate of the other facing is optimised too, so both facings leave this frame refined.
+            away = np.flatnonzero(other_facing(pose[0], pose))
+            if away.size and away[0] >= k_opt:
+                sel = np.append(sel, away[0])
+        if sel.size > 0:
+            opt_pose, opt_root = self.optimise(pose[sel], root[sel])
+            again = verify(opt_pose, opt_root, None, sub, k_keep=sel.size)
+            rest = np.setdiff1d(np.arange(len(score)), sel)
+            pose = np.concatenate([again.pose, pose[rest]])
+            root = np.concatenate([again.root, root[rest]])
+            score = np.concatenate([again.score, score[rest]])
+            source = np.concatenate([source[sel][again.order], source[rest]])
+            optimised = np.zeros(len(score), dtype=bool)
+            optimised[: sel.size] = True
             order = np.argsort(-score, kind="stable")
             pose, root, score = pose[order], root[order], score[order]
             source, optimised = source[order], optimised[order]
         timings["optimisation"] = time.perf_counter() - t
-        counts["optimisation"] = int(k_opt)
+        counts["optimisation"] = int(sel.size)
         stages["optimisation"] = (pose[:STAGE_KEEP], root[:STAGE_KEEP])
         return FrameResult(frame, True, pose, root, score, counts, timings, stages, source, optimised)
 
