@@ -18,9 +18,10 @@ estimate per frame, ``source`` = :data:`PAPF_SOURCE`), ``poses.trc``, ``poses.js
 and ``hypotheses.h5``: per frame ``frames/<000123>/pose (N, 13), root (N, 3), score (N,)`` the
 final particles ranked by log-likelihood (eq. 9), best first, plus ``weight (N,)``,
 ``estimate_pose (13,)``, ``estimate_root (3,)`` and attributes (found, estimate log-likelihood,
-β and survival per layer, timings).  Frames are appended as they finish; ``resume`` restores
-the filter from the last finished frame (and feeds the finished frames to the background model
-again), so a resumed run reproduces an uninterrupted one exactly.
+β and survival per layer, timings).  The folder is a :class:`mvpose.export.results_folder.ResultsFolder`
+like the cascade's: frames are appended whole as they finish, and the pose files are rewritten now and then
+and on an interrupt; ``resume`` restores the filter from the last finished frame (and feeds the finished
+frames to the background model again), so a resumed run reproduces an uninterrupted one exactly.
 """
 
 from __future__ import annotations
@@ -55,6 +56,8 @@ if TYPE_CHECKING:
     from mvpose.estimate.estimate_config import PreprocessConfig
 
 FORMAT = "mvpose.papf_hypotheses/1"
+#: The pose files of a running PAPF are rewritten about this often (s), as the cascade's.
+CHECKPOINT_SECONDS = 20.0
 #: ``source`` of the rows of poses.csv.
 PAPF_SOURCE = "papf"
 STAGES = ("preprocess", "likelihood", "filter")
@@ -182,8 +185,8 @@ def _initial_pose(seq, first: int) -> tuple[np.ndarray, np.ndarray]:
     return gt.pose[rows[0]].copy(), gt.root[rows[0]].copy()
 
 
-def _write_frame(h5, r: PAPFFrame) -> None:
-    g = h5.require_group("frames").create_group(f"{r.frame:06d}")
+def _fill_frame(g, r: PAPFFrame) -> None:
+    """Write frame ``r`` into the (new) group ``g``."""
     g["pose"] = np.asarray(r.pose, np.float64).reshape(-1, N_ANGLES)
     g["root"] = np.asarray(r.root, np.float64).reshape(-1, 3)
     g["score"] = np.asarray(r.score, np.float64)
@@ -197,7 +200,6 @@ def _write_frame(h5, r: PAPFFrame) -> None:
     g.attrs["survival"] = json.dumps(r.survival)
     g.attrs["timings"] = json.dumps(r.timings)
     g.attrs["counts"] = json.dumps({"particles": len(r.score), "layers": len(r.betas)})
-    h5.flush()
 
 
 def _read_frame(g, frame: int) -> PAPFFrame:
@@ -218,32 +220,14 @@ def _read_frame(g, frame: int) -> PAPFFrame:
     )
 
 
-def _run_identity(config: PAPFConfig, preprocess, library_scale: float, first: int, diffusion_source: str) -> dict:
+def _run_settings(config: PAPFConfig, preprocess, library_scale: float, diffusion_source: str) -> dict:
+    """What a run's finished frames depend on besides the sequence and the first frame (a resumed run keeps it)."""
     return {
-        "config": json.dumps(config.to_dict(), sort_keys=True),
-        "preprocess": json.dumps(dataclasses.asdict(preprocess), sort_keys=True),
+        "config": config.to_dict(),
+        "preprocess": dataclasses.asdict(preprocess),
         "library_scale": float(library_scale),
-        "first_frame": int(first),
         "diffusion_source": diffusion_source,
     }
-
-
-def _check_resumable(h5, identity: dict, out: Path) -> None:
-    if h5.attrs.get("format") != FORMAT:
-        raise MvposeError(
-            f"{out / 'hypotheses.h5'} was not written by the PAPF baseline (format {h5.attrs.get('format')!r}); "
-            "choose another --out"
-        )
-    for key, value in identity.items():
-        stored = h5.attrs.get(key)
-        stored = stored.decode() if isinstance(stored, bytes) else stored
-        same = np.isclose(stored, value) if isinstance(value, float) else stored == value
-        if not same:
-            raise MvposeError(
-                f"{out / 'hypotheses.h5'} was written with another {key} ({stored!r}, now {value!r}); a resumed "
-                "PAPF run must use the same settings and first frame. Rerun with the old settings, or choose "
-                "another --out"
-            )
 
 
 def _pose_table(results: list[PAPFFrame], frame_rate: float, model: BodyModel):
@@ -280,6 +264,7 @@ def estimate_sequence_papf(
     progress: Callable[[int, int, PAPFFrame | None], None] | None = None,
     preprocess: PreprocessConfig | None = None,
     n_jobs: int = 1,
+    checkpoint_seconds: float | None = CHECKPOINT_SECONDS,
 ) -> PAPFReport:
     """Track the subject of ``seq_dir`` over ``frames`` with the PAPF baseline and write the results folder.
 
@@ -287,28 +272,25 @@ def estimate_sequence_papf(
     library file whose exemplar scale (px/m) the features are made at (default 60 px/m).
     ``motion_bvh``: a BVH take or a folder of takes (its training split) for the diffusion covariance;
     default: the built-in procedural motion (:func:`default_diffusion_covariance`).  ``frames``:
-    (start, stop) 0-based, stop exclusive or None.  ``resume``: continue the run in ``out_dir``.
-    ``progress(done, total, frame_result_or_None)`` after each frame.  ``preprocess``: the
-    cascade's :class:`mvpose.estimate.estimate_config.PreprocessConfig` (default: the paper's).
-    ``n_jobs``: threads over cameras in the likelihood (results do not depend on it).
+    (start, stop) 0-based, stop exclusive or None.  ``resume``: continue the run in ``out_dir`` (refused with
+    other settings, another sequence or another first frame).  ``progress(done, total, frame_result_or_None)``
+    after each frame.  ``preprocess``: the cascade's :class:`mvpose.estimate.estimate_config.PreprocessConfig`
+    (default: the paper's).  ``n_jobs``: threads over cameras in the likelihood (results do not depend on it).
+    ``checkpoint_seconds``: how often the pose files are rewritten while the run goes on (None: at the end only).
+    An interrupt writes the pose files of the finished frames and raises
+    :class:`~mvpose.export.errors.RunInterrupted`.
     """
-    import h5py
-
     from mvpose.estimate.estimate_config import PreprocessConfig
-    from mvpose.export.results_files import write_pose_files
+    from mvpose.export.results_folder import ResultsFolder, RunIdentity
     from mvpose.preprocess.blobs import BlobCriteria
     from mvpose.preprocess.foreground_features import Preprocessor
     from mvpose.render.body_mesh import BodyMesh
-    from mvpose.sequence.sequence_folder import open_sequence
+    from mvpose.sequence.sequence_folder import open_sequence, sequence_identity
 
     config = config or PAPFConfig()
     preprocess = preprocess or PreprocessConfig()
     out = Path(out_dir)
-    hyp_path = out / "hypotheses.h5"
-    if hyp_path.exists() and not resume:
-        raise MvposeError(
-            f"{out} already holds results (hypotheses.h5); pass --resume to continue, or choose another --out"
-        )
+    ResultsFolder.refuse_existing(out, resume)
     model = load_body_model()
     start = time.perf_counter()
     seq = open_sequence(seq_dir, frames=frames)
@@ -318,11 +300,14 @@ def estimate_sequence_papf(
         init_pose, init_root = _initial_pose(seq, first)
         library_scale, scale_source = _library_scale(library)
         diffusion_source = _diffusion_source(motion_bvh, seq.frame_rate)
-        identity = _run_identity(config, preprocess, library_scale, first, diffusion_source)
-        started = False
-        if hyp_path.exists():
-            with h5py.File(hyp_path, "r") as h5:
-                started = "diffusion_covariance" in h5 or "frames" in h5
+        identity = RunIdentity(
+            "papf",
+            _run_settings(config, preprocess, library_scale, diffusion_source),
+            sequence_identity(seq),
+            first,
+            str(Path(seq_dir).resolve()),
+        )
+        started = resume and ResultsFolder.has_finished_frames(out)
         if not started:  # before any file is written, so that a failure here leaves no half-made run behind
             if motion_bvh is None:
                 covariance = default_diffusion_covariance(seq.frame_rate)
@@ -330,32 +315,40 @@ def estimate_sequence_papf(
             else:
                 clips, diffusion_detail = _bvh_clips(Path(motion_bvh), model)
                 covariance = diffusion_covariance_from_motion(clips, seq.frame_rate)
-        out.mkdir(parents=True, exist_ok=True)
-        with h5py.File(hyp_path, "a") as h5:
+        criteria = BlobCriteria.for_upper_body(preprocess.h_torso_cm / 100.0)
+        pre = Preprocessor.from_sequence(
+            seq,
+            library_scale,
+            frame_rate=seq.frame_rate,
+            criteria=criteria,
+            voxel_size=preprocess.voxel_size_m,
+        )
+        with ResultsFolder.open(out, identity, resume=resume) as folder:
+            h5 = folder.h5
             if started:
-                _check_resumable(h5, identity, out)
+                if "diffusion_covariance" not in h5:
+                    raise MvposeError(f"{out / 'hypotheses.h5'} lacks the diffusion covariance; choose another --out")
                 covariance = np.asarray(h5["diffusion_covariance"][()], dtype=np.float64)
                 diffusion_detail = str(h5.attrs.get("diffusion_detail", diffusion_source))
             else:
-                for key, value in identity.items():
-                    h5.attrs[key] = value
-                h5.attrs["format"] = FORMAT
-                h5.attrs["method"] = "papf"
-                h5.attrs["diffusion_detail"] = diffusion_detail
-                h5["diffusion_covariance"] = covariance
-                h5.flush()
-            stored = h5.get("frames", {})
+                with folder.writing():
+                    h5.attrs["format"] = FORMAT
+                    h5.attrs["diffusion_detail"] = diffusion_detail
+                    if "diffusion_covariance" in h5:
+                        del h5["diffusion_covariance"]
+                    h5["diffusion_covariance"] = covariance
+                    h5.flush()
+            stored = folder.finished_frames()
             done: dict[int, PAPFFrame] = {}
             for f in todo:  # the finished frames must be a prefix of the range (the filter is recursive)
-                name = f"{f:06d}"
-                if name not in stored:
+                if f not in stored:
                     break
-                done[f] = _read_frame(stored[name], f)
-            later = sorted(int(k) for k in stored if int(k) not in done)
-            if later:
+                done[f] = _read_frame(stored[f], f)
+            later = sorted(f for f in stored if f not in done and f >= first)
+            if later and later[0] < todo[-1] + 1:
                 raise MvposeError(
-                    f"{hyp_path} holds frames {later[:5]}{'...' if len(later) > 5 else ''} after a gap in the range "
-                    f"[{todo[0]}, {todo[-1] + 1}); the filter cannot continue from them. Choose another --out"
+                    f"{out / 'hypotheses.h5'} holds frames {later[:5]}{'...' if len(later) > 5 else ''} after a gap in "
+                    f"the range [{todo[0]}, {todo[-1] + 1}); the filter cannot continue from them. Choose another --out"
                 )
 
             tracker = PAPFTracker(model, config, covariance)
@@ -369,85 +362,95 @@ def estimate_sequence_papf(
                     last.estimate_pose,
                     last.estimate_root,
                 )
-            criteria = BlobCriteria.for_upper_body(preprocess.h_torso_cm / 100.0)
-            pre = Preprocessor.from_sequence(
-                seq,
-                library_scale,
-                frame_rate=seq.frame_rate,
-                criteria=criteria,
-                voxel_size=preprocess.voxel_size_m,
-            )
             mesh = BodyMesh.from_model(model, 12, 16)
             results = dict(done)
-            prior_root = np.asarray(init_root, dtype=np.float64)
-            for i, (f, images) in enumerate(seq.iter_frames()):
-                if f in done:
-                    # Keep the adaptive background model (and the subject mask it is kept from learning)
-                    # where an uninterrupted run would have it: the same pre-processing with the same prior.
-                    pre.prior_xy = prior_root[:2].copy()
-                    pre.process(f, images)
-                    prior_root = np.asarray(done[f].estimate_root, dtype=np.float64)
-                    r = None
-                else:
-                    r = _track_frame(f, images, pre, tracker, model, mesh, config, n_jobs)
-                    _write_frame(h5, r)
-                    results[f] = r
-                if progress is not None:
-                    progress(i + 1, len(todo), r)
 
-        ordered = [results[f] for f in todo]
+            def finish(complete: bool) -> PAPFReport:
+                return _finish_papf(
+                    folder, seq, todo, results, done, model, config, preprocess, covariance, diffusion_detail,
+                    library_scale, scale_source, start, complete,
+                )  # fmt: skip
+
+            prior_root = np.asarray(init_root, dtype=np.float64)
+            try:
+                for i, (f, images) in enumerate(seq.iter_frames()):
+                    if f in done:
+                        # Keep the adaptive background model (and the subject mask it is kept from learning)
+                        # where an uninterrupted run would have it: the same pre-processing with the same prior.
+                        pre.prior_xy = prior_root[:2].copy()
+                        pre.process(f, images)
+                        prior_root = np.asarray(done[f].estimate_root, dtype=np.float64)
+                        r = None
+                    else:
+                        r = _track_frame(f, images, pre, tracker, model, mesh, config, n_jobs)
+                        folder.write_frame(f, lambda g, r=r: _fill_frame(g, r))
+                        results[f] = r
+                        folder.checkpoint(lambda: finish(False), checkpoint_seconds)
+                    if progress is not None:
+                        progress(i + 1, len(todo), r)
+            except BaseException as exc:
+                folder.keep_unfinished(exc, len(results), len(todo), lambda: finish(False))
+                raise
+            return finish(True)
+
+
+def _finish_papf(
+    folder, seq, todo, results, done, model, config, preprocess, covariance, diffusion_detail, library_scale,
+    scale_source, start, complete,
+) -> PAPFReport:  # fmt: skip
+    """The pose files and run.json of the frames finished so far (all of them when ``complete``)."""
+    ordered = [results[f] for f in todo if f in results]
+    if ordered:
         table = _pose_table(ordered, seq.frame_rate, model)
-        write_pose_files(out, "poses", table, seq.frame_rate, model)
-        computed = [results[f] for f in todo if f not in done]
-        stage_seconds = {
-            s: float(np.mean([r.timings.get(s, 0.0) for r in computed])) if computed else 0.0 for s in STAGES
-        }
-        frame_seconds = {str(r.frame): float(r.timings.get("total", 0.0)) for r in ordered}
-        per_frame = [r.timings.get("total", 0.0) for r in computed]
-        n_found = int(sum(r.found for r in ordered))
-        sigma = np.sqrt(np.diag(covariance))
-        run = {
-            "mvpose_version": __version__,
-            "python": platform.python_version(),
-            "sequence": str(Path(seq_dir).resolve()),
-            "method": "papf",
-            "mode": "PAPF baseline (§4.3; Deutscher & Reid 2005, hierarchical partitioned annealing)",
-            "source_column": PAPF_SOURCE,
-            "config": config.to_dict(),
-            "layers": [
-                {"partition": spec, "dofs": [DOF_NAMES[i] for i in d], "diffusion_scale": scale}
-                for spec, d, scale in zip(
-                    config.partitions, config.partition_dofs(), config.diffusion_scale, strict=True
-                )
-            ],
-            "preprocess": dataclasses.asdict(preprocess),
-            "library_scale_px_per_m": library_scale,
-            "library_scale_source": scale_source,
-            "initialisation": {"frame": first, "from": "groundtruth.csv, person 0"},
-            "diffusion": {
-                "source": diffusion_detail,
-                "sigma_per_frame": {
-                    name: (float(np.degrees(s)) if k < N_ANGLES else float(s))
-                    for k, (name, s) in enumerate(zip(DOF_NAMES, sigma, strict=True))
-                },
-                "sigma_units": "deg for angles, m for the root",
-                "covariance": np.asarray(covariance).reshape(N_DOF, N_DOF).tolist(),
-                "covariance_sha256": hashlib.sha256(np.ascontiguousarray(covariance).tobytes()).hexdigest(),
+        folder.write_pose_files("poses", table, seq.frame_rate, model)
+    computed = [r for r in ordered if r.frame not in done]
+    stage_seconds = {s: float(np.mean([r.timings.get(s, 0.0) for r in computed])) if computed else 0.0 for s in STAGES}
+    frame_seconds = {str(r.frame): float(r.timings.get("total", 0.0)) for r in ordered}
+    per_frame = [r.timings.get("total", 0.0) for r in computed]
+    n_found = int(sum(r.found for r in ordered))
+    sigma = np.sqrt(np.diag(covariance))
+    run = {
+        "mvpose_version": __version__,
+        "python": platform.python_version(),
+        "complete": bool(complete),
+        "sequence": str(Path(seq.path).resolve()),
+        "method": "papf",
+        "mode": "PAPF baseline (§4.3; Deutscher & Reid 2005, hierarchical partitioned annealing)",
+        "source_column": PAPF_SOURCE,
+        "config": config.to_dict(),
+        "layers": [
+            {"partition": spec, "dofs": [DOF_NAMES[i] for i in d], "diffusion_scale": scale}
+            for spec, d, scale in zip(config.partitions, config.partition_dofs(), config.diffusion_scale, strict=True)
+        ],
+        "preprocess": dataclasses.asdict(preprocess),
+        "library_scale_px_per_m": library_scale,
+        "library_scale_source": scale_source,
+        "initialisation": {"frame": todo[0], "from": "groundtruth.csv, person 0"},
+        "diffusion": {
+            "source": diffusion_detail,
+            "sigma_per_frame": {
+                name: (float(np.degrees(s)) if k < N_ANGLES else float(s))
+                for k, (name, s) in enumerate(zip(DOF_NAMES, sigma, strict=True))
             },
-            "frames": {
-                "first": first,
-                "count": len(todo),
-                "found": n_found,
-                "resumed": len(done),
-                "computed": len(computed),
-            },
-            "seconds_per_frame": float(np.mean(per_frame)) if per_frame else 0.0,
-            "seconds_per_frame_mean_by_stage": stage_seconds,
-            "frame_seconds": frame_seconds,
-            "wall_seconds": time.perf_counter() - start,
-        }
-        (out / "run.json").write_text(json.dumps(run, indent=2))
-    return PAPFReport(out, len(todo), n_found, run["seconds_per_frame"], stage_seconds, len(done))
+            "sigma_units": "deg for angles, m for the root",
+            "covariance": np.asarray(covariance).reshape(N_DOF, N_DOF).tolist(),
+            "covariance_sha256": hashlib.sha256(np.ascontiguousarray(covariance).tobytes()).hexdigest(),
+        },
+        "frames": {
+            "first": todo[0],
+            "count": len(ordered),
+            "requested": len(todo),
+            "found": n_found,
+            "resumed": len(done),
+            "computed": len(computed),
+        },
+        "seconds_per_frame": float(np.mean(per_frame)) if per_frame else 0.0,
+        "seconds_per_frame_mean_by_stage": stage_seconds,
+        "frame_seconds": frame_seconds,
+        "wall_seconds": time.perf_counter() - start,
+    }
+    folder.write_run_json(run)
+    return PAPFReport(folder.path, len(ordered), n_found, run["seconds_per_frame"], stage_seconds, len(done))
 
 
 def _track_frame(f, images, pre, tracker: PAPFTracker, model, mesh, config: PAPFConfig, n_jobs: int) -> PAPFFrame:

@@ -58,7 +58,6 @@ from mvpose.errors import MvposeError
 from mvpose.estimate.estimate_config import EstimateConfig
 from mvpose.estimate.frames_ahead import FramesAhead, parallel_kernels_threadsafe
 from mvpose.estimate.single_frame import STAGES, FrameResult, SingleFramePipeline
-from mvpose.export.errors import RunInterrupted
 from mvpose.export.results_folder import ResultsFolder, RunIdentity, UncheckedResumeWarning
 
 #: Stages of temporal integration and texture adaptation timed per frame (Table 4).
@@ -518,8 +517,6 @@ class _CascadeRun:
         self.walls: list[float] = []
         self.texture_frame = -1
         self._t_last = time.perf_counter()
-        self._last_checkpoint = -np.inf
-        self._checkpoint_cost = 0.0
 
     # -- the four steps -----------------------------------------------------
     def replay(self, f: int) -> None:
@@ -679,17 +676,6 @@ class _CascadeRun:
         )  # fmt: skip
 
     # -- the loop -----------------------------------------------------------
-    def _checkpoint(self) -> None:
-        """The pose files of what is finished, every ``checkpoint_seconds`` (a killed run's folder is readable)."""
-        if self.checkpoint_seconds is None:
-            return
-        now = time.perf_counter()
-        if now - self._last_checkpoint < max(self.checkpoint_seconds, 20.0 * self._checkpoint_cost):
-            return
-        self.finish(complete=False)
-        self._last_checkpoint = time.perf_counter()
-        self._checkpoint_cost = self._last_checkpoint - now
-
     def _stream(self, computed: list[int]) -> None:
         pipeline = self.pipeline
         wanted = set(computed)
@@ -717,32 +703,13 @@ class _CascadeRun:
                 r = None
                 if f in wanted:
                     r = self.step(f, images, pre)
-                    self._checkpoint()
+                    # The pose files of what is finished, now and then: a killed run's folder is readable.
+                    self.folder.checkpoint(lambda: self.finish(complete=False), self.checkpoint_seconds)
                 else:
                     self.replay(f)
                 if self.progress is not None:
                     self.progress(i + 1, len(self.todo), r)
                 self._t_last = time.perf_counter()
-
-    def _keep_unfinished(self, exc: BaseException) -> None:
-        """After ``exc`` stopped the loop: write what is finished; an interrupt becomes a RunInterrupted."""
-        saved = ""
-        if self.results:
-            try:
-                self.finish(complete=False)
-                saved = ", poses.*"
-            except Exception as err:  # the pose files are a courtesy here; the frames are in hypotheses.h5
-                saved = f"; the pose files could not be written: {err}"
-        if isinstance(exc, KeyboardInterrupt) and not isinstance(exc, RunInterrupted):
-            n, total = len(self.results), len(self.todo)
-            if n:
-                message = (
-                    f"stopped after {n} of {total} frames; {self.folder.path} holds them (hypotheses.h5{saved}): "
-                    "continue with the same command and --resume"
-                )
-            else:
-                message = "stopped before the first frame was finished; nothing was kept"
-            raise RunInterrupted(message) from None
 
     def run(self) -> EstimateReport:
         computed = self.todo[len(self.done) :]
@@ -755,7 +722,7 @@ class _CascadeRun:
                     if self.progress is not None:
                         self.progress(i + 1, len(self.todo), None)
         except BaseException as exc:
-            self._keep_unfinished(exc)
+            self.folder.keep_unfinished(exc, len(self.results), len(self.todo), lambda: self.finish(complete=False))
             raise
         return self.finish(complete=True)
 

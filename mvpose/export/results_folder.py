@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
@@ -38,6 +39,7 @@ from mvpose.atomic_files import (
     write_text_atomic,
 )
 from mvpose.errors import MvposeError, OutputWriteError
+from mvpose.export.errors import RunInterrupted
 
 HYPOTHESES = "hypotheses.h5"
 RUN_JSON = "run.json"
@@ -114,6 +116,8 @@ class ResultsFolder:
         self.created = created
         self._largest_frame = 0
         self._broken = False
+        self._last_checkpoint = float("-inf")
+        self._checkpoint_cost = 0.0
 
     # -- opening ----------------------------------------------------------
     @staticmethod
@@ -311,6 +315,40 @@ class ResultsFolder:
         """A temporary path to write the folder's file ``name`` into, renamed into place when the block ends."""
         with atomic_path(self.path / name, self.resume_hint()) as tmp:
             yield tmp
+
+    # -- unfinished runs --------------------------------------------------
+    def checkpoint(self, write: Callable[[], Any], every_seconds: float | None) -> None:
+        """Call ``write()`` (the pose files of what is finished) when ``every_seconds`` have passed since the last
+        time, or twenty times as long as it took then; None: never.  The first call writes."""
+        if every_seconds is None:
+            return
+        now = time.perf_counter()
+        if now - self._last_checkpoint < max(float(every_seconds), 20.0 * self._checkpoint_cost):
+            return
+        write()
+        self._last_checkpoint = time.perf_counter()
+        self._checkpoint_cost = self._last_checkpoint - now
+
+    def keep_unfinished(self, exc: BaseException, n_finished: int, n_total: int, write: Callable[[], Any]) -> None:
+        """After ``exc`` stopped a run: ``write()`` the pose files and run.json of its ``n_finished`` frames (when
+        there are any; a failure there is only noted), then, for an interrupt, raise :class:`RunInterrupted` with
+        a message that says how to continue; other errors are left to the caller to re-raise."""
+        saved = ""
+        if n_finished:
+            try:
+                write()
+                saved = ", poses.*"
+            except Exception as err:  # a courtesy: the frames themselves are in hypotheses.h5
+                saved = f"; the pose files could not be written: {err}"
+        if isinstance(exc, KeyboardInterrupt) and not isinstance(exc, RunInterrupted):
+            if n_finished:
+                message = (
+                    f"stopped after {n_finished} of {n_total} frames; {self.path} holds them ({HYPOTHESES}{saved}): "
+                    "continue with the same command and --resume"
+                )
+            else:
+                message = "stopped before the first frame was finished; nothing was kept"
+            raise RunInterrupted(message) from None
 
     # -- closing ----------------------------------------------------------
     def close(self) -> None:

@@ -99,7 +99,7 @@ def test_resume_reproduces_an_uninterrupted_run(sequence, tmp_path):
     with h5py.File(tmp_path / "full" / "hypotheses.h5") as fa, h5py.File(tmp_path / "part" / "hypotheses.h5") as fb:
         np.testing.assert_array_equal(fa["frames/000003/pose"][()], fb["frames/000003/pose"][()])
     # A resumed run must keep its settings.
-    with pytest.raises(MvposeError, match="another config"):
+    with pytest.raises(MvposeError, match=r"other settings than these \(config\.seed: 5 -> 6\)"):
         estimate_sequence_papf(
             sequence, tmp_path / "part", config=PAPFConfig(particles=40, seed=6), frames=(0, 4), resume=True
         )
