@@ -177,8 +177,11 @@ def build_library(
     )
 
 
-def open_library(path: str | Path, *, model: BodyModel | None = None, verify: bool = False) -> LibraryFile:
-    """Open a library built for ``model`` (the generic body when None); refuses one built for another body."""
+def open_library(path: str | Path, *, model: BodyModel | None = None, verify: bool | None = None) -> LibraryFile:
+    """Open a library built for ``model`` (the generic body when None); refuses one built for another body.
+
+    ``verify``: the content-hash check of :meth:`LibraryFile.open` (None: once per file).
+    """
     model = model or load_body_model()
     lib = LibraryFile.open(path, body_fingerprint=model.fingerprint(), verify=verify)
     return lib

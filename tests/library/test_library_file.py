@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import h5py
 import numpy as np
 import pytest
@@ -58,9 +60,11 @@ def test_corrupt_arrays_are_found_by_verification(lib_path):
     path, _ = lib_path
     with h5py.File(path, "r+") as f:
         f["grid"]["codes"][0, 0] += 1
-    LibraryFile.open(path)  # structure intact: opens
+    LibraryFile.open(path, verify=False)  # structure intact: opens unchecked
     with pytest.raises(LibraryError, match="corrupt"):
         LibraryFile.open(path, verify=True)
+    with pytest.raises(LibraryError, match="do not match their recorded hash"):
+        LibraryFile.open(path)  # the default checks a file it has not seen intact
 
 
 def test_not_a_library(tmp_path):
@@ -75,3 +79,60 @@ def test_not_a_library(tmp_path):
         LibraryFile.open(junk)
     with pytest.raises(LibraryError, match="not found"):
         LibraryFile.open(tmp_path / "missing.h5")
+
+
+def _flip_bytes(path, section, name, where=0.5, n=16):
+    """Corrupt ``n`` bytes of a dataset in place, as a damaged disk or copy would (no HDF5 call)."""
+    with h5py.File(path, "r") as f:
+        ds = f[section][name]
+        offset, size = ds.id.get_offset(), ds.dtype.itemsize * ds.size
+    at = offset + int(where * (size - n))
+    data = bytearray(path.read_bytes())
+    data[at : at + n] = bytes(255 - b for b in data[at : at + n])
+    path.write_bytes(bytes(data))
+
+
+def test_a_corrupt_library_is_refused_on_open_and_an_intact_one_hashed_once(tiny_library_path, tmp_path, monkeypatch):
+    import shutil
+
+    import mvpose.library.library_file as library_file
+    from mvpose.library.build import open_library
+
+    monkeypatch.setenv("MVPOSE_CACHE_DIR", str(tmp_path / "cache"))
+    calls = []
+    real = library_file._file_content_hash
+    monkeypatch.setattr(library_file, "_file_content_hash", lambda *a: calls.append(1) or real(*a))
+    lib = shutil.copy(tiny_library_path, tmp_path / "tiny.h5")
+    open_library(lib)
+    open_library(lib)  # the same file, unchanged: remembered as intact
+    assert len(calls) == 1
+    open_library(lib, verify=True)  # verify=True always hashes
+    assert len(calls) == 2
+    # Flipped bytes in the leaf DTs (the issue's case: accepted silently before): the file changed, so it is
+    # hashed again, and refused.
+    _flip_bytes(Path(lib), "leaf_dts", "dts")
+    with pytest.raises(LibraryError, match="corrupt: its arrays do not match their recorded hash"):
+        open_library(lib)
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "match"),
+    [
+        ("level_offsets", 10**12, "level offsets"),
+        ("leaf_offsets", 10**12, "leaf offsets"),
+        ("first_child", 10**12, "child indices"),
+        ("leaf_of_pose", -5, "not leaves"),
+    ],
+)
+def test_a_corrupt_tree_is_an_error_before_any_allocation(tiny_library_path, tmp_path, name, value, match):
+    import shutil
+
+    from mvpose.library.build import open_library
+
+    lib = Path(shutil.copy(tiny_library_path, tmp_path / "tiny.h5"))
+    with h5py.File(lib, "r+") as f:  # the write changes the content hash too: opened unchecked below
+        a = f["tree"][name]
+        a[len(a) // 2] = value
+    opened = open_library(lib, verify=False)
+    with pytest.raises(LibraryError, match=f"exemplar tree has .*{match}"):
+        opened.exemplar_tree()
