@@ -1,14 +1,16 @@
 """Strict loading of TOML files into frozen, typed dataclasses.
 
 Configuration is validated once, at the boundary: an unknown key, a wrong
-type or a value out of range is a :class:`~mvpose.errors.ConfigError` that
-names the file, the key and the allowed values.  Range limits and units live
+type, a number that is not finite (TOML's ``nan``, ``inf``) or a value out
+of range is a :class:`~mvpose.errors.ConfigError` that names the file, the
+key and the allowed values.  Range limits and units live
 in each field's ``metadata`` (``field(metadata=meta(min=0, unit="m"))``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
@@ -86,6 +88,8 @@ def _convert(value: Any, tp: Any, where: str, md: dict[str, Any]) -> Any:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
         value = float(value)
+        if not math.isfinite(value):  # TOML accepts nan and inf; no setting means them
+            raise ConfigError(f"{where}: {value!r} is not a finite number; give a number")
     elif tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where}: expected an integer, got {value!r}")

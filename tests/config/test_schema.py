@@ -42,3 +42,35 @@ def test_valid_table_round_trips():
 def test_errors_name_file_key_and_allowed_values(table, message):
     with pytest.raises(ConfigError, match=message):
         from_table(Outer, table, "f.toml")
+
+
+@dataclass(frozen=True)
+class Weights:
+    scale: float = field(default=1.0, metadata=meta(min=0.0))
+    weights: tuple[float, ...] = ()
+    limit: float | None = None
+
+
+@pytest.mark.parametrize(
+    ("table", "message"),
+    [
+        ({"scale": float("nan")}, r"w\.toml\.scale: nan is not a finite number"),
+        ({"scale": float("inf")}, r"w\.toml\.scale: inf is not a finite number"),
+        ({"weights": [1.0, float("-inf")]}, r"w\.toml\.weights\[1\]: -inf is not a finite number"),
+        ({"limit": float("nan")}, r"w\.toml\.limit: nan is not a finite number"),
+    ],
+)
+def test_numbers_must_be_finite(table, message):
+    # TOML accepts nan and inf; a NaN setting used to run silently (opt_lambda = nan) or fail deep inside.
+    with pytest.raises(ConfigError, match=message):
+        from_table(Weights, table, "w.toml")
+
+
+def test_a_nan_in_an_estimate_config_file_is_refused(tmp_path):
+    from mvpose.estimate.estimate_config import load_estimate_config
+
+    path = tmp_path / "nan.toml"
+    for key in ("opt_lambda", "u_pos_sel_cm"):
+        path.write_text(f"[cascade]\n{key} = nan\n")
+        with pytest.raises(ConfigError, match=rf"cascade\.{key}: nan is not a finite number"):
+            load_estimate_config(path)
