@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 
 from mvpose.errors import SequenceError
+from mvpose.sequence.camera_checks import SequenceWarning, check_decoded_size, check_intrinsics, check_rig
 from mvpose.sequence.camera_names import match_camera_names
 from mvpose.sequence.frame_source import (
     IMAGE_EXTENSIONS,
@@ -42,10 +43,6 @@ if TYPE_CHECKING:
     from mvpose.cameras.pinhole import PinholeCamera
 
 FrameSource = VideoFrameSource | ImageFolderFrameSource
-
-
-class SequenceWarning(UserWarning):
-    """A sequence folder is usable but something in it is off (size, extra file, ...)."""
 
 
 def _warn(message: str) -> None:
@@ -96,6 +93,16 @@ def _frame_range(frames: object, n_frames: int, root: Path) -> range:
             f"the sequence has {n_frames} frames; choose a non-empty range inside it"
         )
     return frames
+
+
+def _within_common_frames(frames: object, n_common: int) -> bool:
+    """Whether ``frames`` names an end (the stop of a tuple, range or slice) that every camera reaches."""
+    stop = None
+    if isinstance(frames, tuple) and len(frames) == 2:
+        stop = frames[1]
+    elif isinstance(frames, (range, slice)):
+        stop = frames.stop
+    return stop is not None and 0 < int(stop) <= n_common
 
 
 class BackgroundPlates(Mapping):
@@ -283,9 +290,7 @@ def sequence_identity(seq: Sequence) -> dict:
         path = Path(source.path)
         if path.is_dir():
             files = list(getattr(source, "files", []))
-            listing = hashlib.sha256(
-                "\n".join(f"{p.name}:{p.stat().st_size}" for p in files).encode()
-            ).hexdigest()
+            listing = hashlib.sha256("\n".join(f"{p.name}:{p.stat().st_size}" for p in files).encode()).hexdigest()
             head = _file_head_sha256(files[0]) if files else ""
             media.append({"camera": name, "images": len(files), "listing_sha256": listing, "head_sha256": head})
         else:
@@ -349,22 +354,12 @@ def _background_files(root: Path, calib_names: list[str]) -> dict[str, Path | No
 
 
 def _adopt_decoded_size(camera: PinholeCamera, source: FrameSource) -> PinholeCamera:
+    """``camera`` at the size its frames decode to, after :func:`check_decoded_size` (which refuses a calibration
+    for another video size)."""
     w, h = source.size
-    cw, ch = (int(v) for v in camera.size)
-    if (w, h) == (cw, ch):
+    if (w, h) == tuple(int(v) for v in camera.size):
         return camera
-    if not (0.0 <= camera.cx < w and 0.0 <= camera.cy < h):
-        raise SequenceError(
-            f"{source.path}: camera {camera.name} decodes as {w}x{h} but the calibration says "
-            f"{cw}x{ch}, and its principal point ({camera.cx:.1f}, {camera.cy:.1f}) lies outside "
-            f"the decoded image: the calibration does not fit this video; recalibrate or supply "
-            f"the video at the calibrated size"
-        )
-    _warn(
-        f"{source.path}: camera {camera.name} decodes as {w}x{h} but the calibration says "
-        f"{cw}x{ch}; using the decoded size {w}x{h} with the calibrated intrinsics (principal "
-        f"point ({camera.cx:.1f}, {camera.cy:.1f}) lies inside the image)"
-    )
+    check_decoded_size(camera, (w, h), source.path)
     return camera.with_image_size(w, h)
 
 
@@ -393,8 +388,8 @@ def _resolve_frame_rate(
         return float(argument)
     else:
         raise SequenceError(
-            f"{root}: the frame rate is unknown (image folders carry none); add frame_rate = <fps> "
-            f"to {root / 'sequence.toml'} or pass frame_rate="
+            f"{root}: the frame rate is unknown (image folders carry none); add a line frame_rate = <fps> "
+            f"to {root / 'sequence.toml'} (create the file if it is missing)"
         )
     if argument is not None and abs(argument - rate) > 1e-9 * rate:
         _warn(f"frame_rate={argument!r} is ignored: {origin} gives {rate:g} frames per second")
@@ -415,7 +410,9 @@ def open_sequence(
     video containers give one (needed for image folders).  ``frames``
     selects the frames :meth:`Sequence.iter_frames` streams by default.
     When the cameras have different frame counts this raises, unless
-    ``truncate_to_shortest`` (then it warns and keeps the common frames).
+    ``truncate_to_shortest`` or ``frames`` ends within the common frames
+    (then it warns and keeps the common frames).  The calibration is checked
+    against the decoded frames and the scene (:mod:`mvpose.sequence.camera_checks`).
     ``verify`` decodes the last frame of every video so that a truncated
     file fails here rather than mid-run.  Raises :class:`SequenceError` (or
     ``CalibrationError`` for a bad calibration); warns with
@@ -458,14 +455,16 @@ def open_sequence(
         n_frames = min(counts)
         if max(counts) != n_frames:
             listing = ", ".join(f"{n}: {c}" for n, c in zip(names, counts, strict=True))
-            if not truncate_to_shortest:
+            if not (truncate_to_shortest or _within_common_frames(frames, n_frames)):
                 raise SequenceError(
                     f"{root}: the cameras have different frame counts ({listing}); cut the media "
-                    f"to one length, or pass truncate_to_shortest=True to use the first "
-                    f"{n_frames} frames"
+                    f"to one length, or choose frames that every camera has (--frames 0:{n_frames})"
                 )
             _warn(f"{root}: different frame counts ({listing}); using the first {n_frames} frames")
         cameras = [_adopt_decoded_size(c, s) for c, s in zip(cameras, sources, strict=True)]
+        for camera in cameras:
+            check_intrinsics(camera, calib_path)
+        check_rig(cameras, calib_path, info.up_axis, info.floor_height)
         rate = _resolve_frame_rate(root, info, sources, names, frame_rate)
         selected = _frame_range(frames, n_frames, root)
         plates = BackgroundPlates(

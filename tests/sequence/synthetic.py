@@ -42,8 +42,16 @@ def make_camera(name: str, index: int, size: tuple[int, int] = (WIDTH, HEIGHT), 
         [0.0, 60.0, (h - 1) / 2 if cy is None else cy],
         [0.0, 0.0, 1.0],
     ]
-    rvec = [0.1 * index, 1.2 + 0.3 * index, -0.2]
-    return PinholeCamera.from_rodrigues(name, size, K, [0.0] * 5, rvec, [0.1 * index, 0.2, 3.0])
+    # On a circle of 3 m at 2 m above the floor, looking at a point 1 m above its centre (a plausible rig).
+    a = 2.0 * np.pi * index / 5.0
+    centre = np.array([3.0 * np.cos(a), 3.0 * np.sin(a), 2.0])
+    forward = np.array([0.0, 0.0, 1.0]) - centre
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    R = np.stack([right, np.cross(forward, right), forward])
+    rvec = cv2.Rodrigues(R)[0].ravel()
+    return PinholeCamera.from_rodrigues(name, size, K, [0.0] * 5, rvec, -R @ centre)
 
 
 def write_video(path: Path, n_frames: int, camera: int, size=(WIDTH, HEIGHT), fps=FPS) -> Path:

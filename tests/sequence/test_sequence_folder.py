@@ -72,7 +72,7 @@ def test_image_sequence_and_sequence_toml(image_sequence_dir):
 
 def test_frame_rate_argument_is_last_resort(tmp_path, image_sequence_dir):
     root = build_sequence(tmp_path / "s", calib_names=("a",), media_names=("a",), n_frames=2, kind="images")
-    with pytest.raises(SequenceError, match=r"frame rate is unknown.*sequence\.toml"):
+    with pytest.raises(SequenceError, match=r"frame rate is unknown.*add a line frame_rate = <fps> to .*\.toml"):
         open_sequence(root)
     with open_sequence(root, frame_rate=50) as seq:
         assert seq.frame_rate == 50.0
@@ -156,8 +156,15 @@ def test_extra_media_warns(tmp_path, video_sequence_dir):
 
 def test_different_frame_counts(tmp_path):
     root = build_sequence(tmp_path / "seq", n_frames=[12, 9, 12])
-    with pytest.raises(SequenceError, match=r"cam_01: 12, cam_02: 9, cam_03: 12.*truncate_to_shortest"):
+    # The fix the message suggests is a command-line option (not an argument of this function).
+    with pytest.raises(SequenceError, match=r"cam_01: 12, cam_02: 9, cam_03: 12.*\(--frames 0:9\)"):
         open_sequence(root)
+    with pytest.raises(SequenceError, match=r"--frames 0:9"):
+        open_sequence(root, frames=(2, None))
+    with pytest.warns(SequenceWarning, match="first 9 frames"):
+        seq = open_sequence(root, frames=(2, 9))
+    with seq:
+        assert seq.n_frames == 9 and list(seq.frames) == list(range(2, 9))
     with pytest.warns(SequenceWarning, match="first 9 frames"):
         seq = open_sequence(root, truncate_to_shortest=True)
     with seq:
