@@ -71,8 +71,11 @@ def simulate_command(
     Each sequence folder holds calibration.toml, videos/<camera>.mp4 (or
     images/), background/<camera>.png plates, groundtruth.csv (π, root and the
     eight keypoints per frame and person) and sequence.toml (seed, settings,
-    motion sources). Finished sequences are skipped on a rerun, so an
-    interrupted run continues where it stopped.
+    motion sources). With `[keypoints2d] write = true` in the preset, also
+    keypoints2d/<camera>_json/: synthetic 2D detections (the ground truth
+    projected with noise, misses and left/right swaps) in OpenPose's layout.
+    Finished sequences are skipped on a rerun, so an interrupted run
+    continues where it stopped.
 
     \b
     Examples:

@@ -47,6 +47,28 @@ class EffectsConfig:
 
 
 @dataclass(frozen=True)
+class Keypoints2DConfig:
+    """Synthetic 2D detections written beside each sequence (``keypoints2d/``, OpenPose's JSON layout): the
+    ground truth projected with a detector's errors (mvpose.keypoints2d.simulated, docs/keypoints2d.md)."""
+
+    write: bool = False
+    skeleton: str = field(default="BLAZEPOSE", metadata=meta(choices=("BLAZEPOSE", "BODY_25", "COCO_17", "HALPE_26")))
+    #: Position error per joint and axis (std, px), correlated from frame to frame by ``noise_correlation``.
+    noise_px: float = field(default=3.0, metadata=meta(unit="px", min=0.0, max=100.0))
+    noise_correlation: float = field(default=0.6, metadata=meta(min=0.0, max=0.99))
+    #: Share of joints not found; share of views with nobody found; share of joints placed far off, with
+    #: a low confidence.
+    miss_rate: float = field(default=0.03, metadata=meta(min=0.0, max=1.0))
+    empty_rate: float = field(default=0.01, metadata=meta(min=0.0, max=1.0))
+    outlier_rate: float = field(default=0.01, metadata=meta(min=0.0, max=1.0))
+    #: Share of views whose left/right labels are swapped, in runs of ``swap_frames`` frames on average.
+    swap_rate: float = field(default=0.05, metadata=meta(min=0.0, max=0.95))
+    swap_frames: float = field(default=5.0, metadata=meta(min=1.0, max=1000.0))
+    #: Confidence of the joints found, drawn from [low, high].
+    confidence: tuple[float, float] = field(default=(0.7, 1.0), metadata=meta(min=0.01, max=1.0))
+
+
+@dataclass(frozen=True)
 class SequenceSpec:
     """One sequence to write."""
 
@@ -78,6 +100,7 @@ class SimulationConfig:
     actor_deviation_cm: tuple[float, float] = field(default=(2.5, 4.0), metadata=meta(unit="cm", min=0.0, max=20.0))
     cameras: CameraRigConfig = field(default_factory=CameraRigConfig)
     effects: EffectsConfig = field(default_factory=EffectsConfig)
+    keypoints2d: Keypoints2DConfig = field(default_factory=Keypoints2DConfig)
     sequences: tuple[SequenceSpec, ...] = ()
 
     def to_dict(self) -> dict:

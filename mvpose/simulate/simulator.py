@@ -166,6 +166,31 @@ def _make_persons(
     return persons
 
 
+def _detector_errors(config: SimulationConfig):
+    """The simulated detector of ``[keypoints2d]`` (checked before anything is rendered), None when off."""
+    from mvpose.keypoints2d.simulated import DetectorErrors
+
+    k = config.keypoints2d
+    if not k.write:
+        return None
+    return DetectorErrors(**{f.name: getattr(k, f.name) for f in dataclasses.fields(DetectorErrors)})
+
+
+def _write_detections(folder: Path, config, spec, seed, cameras, gt: PoseTable, n_persons: int, errors) -> None:
+    """``folder/keypoints2d/``: every person's ground truth seen by the simulated detector (blacked-out views
+    see nobody), drawn from the sequence seed."""
+    from mvpose.keypoints2d.simulated import simulate_detections, write_simulated_detections
+
+    n_frames = len(gt) // n_persons
+    kp = gt.keypoints.reshape(n_frames, n_persons, *gt.keypoints.shape[1:])
+    t = np.arange(n_frames) / config.frame_rate
+    blank = np.zeros((n_frames, len(cameras)), dtype=np.bool_)
+    blank[:, list(spec.blackout_cameras)] = ((spec.blackout_s[0] <= t) & (t < spec.blackout_s[1]))[:, None]
+    rng = np.random.default_rng([seed, 29])
+    dets = simulate_detections(cameras, kp, config.keypoints2d.skeleton, errors, rng=rng, blank=blank)
+    write_simulated_detections(folder / "keypoints2d", dets)
+
+
 def _shadow_points(kp: np.ndarray, legs: np.ndarray) -> np.ndarray:
     return np.concatenate([kp, legs.reshape(-1, 3), 0.5 * (kp[0] + legs[:, 0])])
 
@@ -188,6 +213,7 @@ def simulate_sequence(
     n_frames = max(1, round(spec.duration_s * config.frame_rate))
     duration = n_frames / config.frame_rate
     cameras: list[PinholeCamera] = build_camera_rig(config.cameras, config.seed)
+    detector = _detector_errors(config)
     persons = _make_persons(config, spec, seed, n_frames, mocap_takes)
 
     env_cfg = EnvironmentConfig(
@@ -303,6 +329,8 @@ def simulate_sequence(
 
         def extra(folder: Path) -> None:
             write_pose_table(folder / "groundtruth.csv", gt)
+            if detector is not None:
+                _write_detections(folder, config, spec, seed, cameras, gt, len(persons), detector)
             if preview and preview_frames:
                 sheet = contact_sheet(
                     preview_frames,
