@@ -29,6 +29,11 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
         "estimate_command",
         "Recover 3D upper-body poses for every frame of a sequence (single-frame cascade).",
     ),
+    "detect-keypoints": (
+        "mvpose_cli.detect_command",
+        "detect_keypoints_command",
+        "Detect 2D body landmarks in each camera's video with MediaPipe Pose (the optional extra 'keypoints').",
+    ),
     "eval": (
         "mvpose_cli.eval_command",
         "eval_command",
