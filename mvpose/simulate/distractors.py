@@ -57,6 +57,23 @@ class DistractorConfig:
     train_car_length_m: float = field(default=15.0, metadata=meta(unit="m", min=3.0, max=30.0))
     train_direction: int = field(default=1, metadata=meta(doc="+1: along +x", choices=(1, -1)))
     textures: bool = True
+    #: People walking straight lanes through the middle of the hall, each lane passing the origin (the
+    #: acting area's centre) at a distance drawn from ``bystander_distance_m``; each walks one lane after
+    #: another, and is mid-way along one at t = 0.
+    n_bystanders: int = field(default=0, metadata=meta(min=0, max=10))
+    bystander_distance_m: tuple[float, float] = field(default=(2.0, 3.0), metadata=meta(unit="m", min=0.5, max=8.0))
+    #: A large textured box (``object_size_m``: width, depth, height) crossing once: its centre moves along
+    #: ``object_heading_deg`` (from +x) through ``object_centre_xy`` at ``object_speed_m_s``, there at
+    #: ``object_time_s``, over ``object_run_m`` metres in all.
+    passing_object: bool = False
+    object_centre_xy: tuple[float, float] = field(default=(0.0, 0.0), metadata=meta(unit="m", min=-100.0, max=100.0))
+    object_heading_deg: float = field(default=0.0, metadata=meta(unit="deg", min=-360.0, max=360.0))
+    object_time_s: float = field(default=1.0, metadata=meta(unit="s", min=-600.0, max=3600.0))
+    object_speed_m_s: float = field(default=1.5, metadata=meta(unit="m/s", min=0.1, max=20.0))
+    object_size_m: tuple[float, float, float] = field(
+        default=(1.0, 1.0, 2.0), metadata=meta(unit="m", min=0.1, max=20.0, length=3)
+    )
+    object_run_m: float = field(default=5.0, metadata=meta(unit="m", min=0.5, max=200.0))
 
 
 @dataclass(frozen=True)
@@ -93,6 +110,7 @@ class Distractors:
         self.light = self.layout.light_unit
         self.ambient = float(self.layout.ambient)
         self.walks = self._draw_walks(np.random.default_rng([config.seed, 3301]))
+        self.walks += self._draw_bystanders(np.random.default_rng([config.seed, 3302]))
 
     # -- schedule -----------------------------------------------------------
 
@@ -136,6 +154,63 @@ class Distractors:
                 )
                 t += 2.0 * x_end / speed + rng.uniform(0.5, 4.0)
         return walks
+
+    def _draw_bystanders(self, rng: np.random.Generator) -> list[_Walk]:
+        """Lanes through the middle of the hall (see ``DistractorConfig.n_bystanders``)."""
+        c = self.config
+        lo, hi = sorted(c.walk_speed_m_s)
+        d_lo, d_hi = sorted(c.bystander_distance_m)
+        reach = 6.5  # half the lane's length: they enter and leave out of the cameras' common view
+        walks = []
+        for _ in range(c.n_bystanders):
+            t = None
+            while t is None or t < self.duration_s:
+                angle = rng.uniform(-np.pi, np.pi)
+                normal = np.array([np.cos(angle), np.sin(angle)])
+                r = rng.uniform(d_lo, d_hi)
+                half = math.sqrt(max(reach**2 - r**2, 1.0))
+                heading = np.array([-normal[1], normal[0]])
+                speed = rng.uniform(lo, hi)
+                if t is None:
+                    t = -rng.uniform(0.3, 0.7) * 2.0 * half / speed  # mid-way at t = 0
+                shirt = _SHIRTS[rng.integers(len(_SHIRTS))] * rng.uniform(0.8, 1.15, 3)
+                trousers = _TROUSERS[rng.integers(len(_TROUSERS))] * rng.uniform(0.8, 1.2, 3)
+                colours = np.stack([
+                    np.clip(shirt, 0, 1),
+                    np.clip(trousers, 0, 1),
+                    _SKINS[rng.integers(len(_SKINS))],
+                    _HAIRS[rng.integers(len(_HAIRS))],
+                    np.full(3, rng.uniform(0.05, 0.3)),
+                    np.clip(shirt, 0, 1),
+                ])  # fmt: skip
+                walks.append(
+                    _Walk(
+                        t_start=t,
+                        start=r * normal - half * heading,
+                        heading=heading,
+                        speed=speed,
+                        length=2.0 * half,
+                        scale=rng.uniform(0.95, 1.1),
+                        phase=rng.uniform(0.0, 2.0 * np.pi),
+                        colours=colours,
+                    )
+                )
+                t += 2.0 * half / speed + rng.uniform(0.0, 1.0)
+        return walks
+
+    def object_box(self, time_s: float) -> np.ndarray | None:
+        """The passing object at ``time_s``: box (6,) = x0, y0, z0, x1, y1, z1 (m), or None when it is not there."""
+        c = self.config
+        if not c.passing_object:
+            return None
+        along = c.object_speed_m_s * (float(time_s) - c.object_time_s)
+        if abs(along) > 0.5 * c.object_run_m:
+            return None
+        a = math.radians(c.object_heading_deg)
+        x = c.object_centre_xy[0] + along * math.cos(a)
+        y = c.object_centre_xy[1] + along * math.sin(a)
+        w, d, h = c.object_size_m
+        return np.array([x - 0.5 * w, y - 0.5 * d, 0.0, x + 0.5 * w, y + 0.5 * d, h])
 
     def train_window(self) -> tuple[float, float] | None:
         """(start, end) in seconds of the train's passage; None without a train."""
@@ -246,6 +321,15 @@ class Distractors:
                     origin, dirs, zaxis, rect, box, front, float(c.train_direction),
                     c.train_car_length_m, c.seed, c.textures, self.light, self.ambient,
                     env_depth, colour, depth, mask,
+                )  # fmt: skip
+        thing = self.object_box(time_s)
+        if thing is not None:
+            rect = image_rect(camera, thing[:3], thing[3:])
+            if rect is not None:
+                c = self.config
+                _k.render_train_kernel(
+                    origin, dirs, zaxis, rect, thing, float(thing[3]), 1.0, 1.3, c.seed + 1, c.textures,
+                    self.light, self.ambient, env_depth, colour, depth, mask,
                 )  # fmt: skip
         e_rect, e_c, e_ax, e_r, e_col = [], [], [], [], []
         c_rect, caps, c_col = [], [], []

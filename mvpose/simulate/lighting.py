@@ -31,6 +31,8 @@ class LightingConfig:
     drift_period_s: tuple[float, float] = field(default=(20.0, 60.0), metadata=meta(unit="s", min=1.0, max=3600.0))
     n_steps: int = field(default=2, metadata=meta(min=0, max=50))
     step_size: tuple[float, float] = field(default=(0.2, 0.4), metadata=meta(min=0.0, max=0.9))
+    #: Sign of the first step of each pair: "random" (70 % drops), "down" or "up".
+    step_sign: str = field(default="random", metadata=meta(choices=("random", "down", "up")))
 
 
 class LightingSchedule:
@@ -58,6 +60,8 @@ class LightingSchedule:
         a, b = sorted(config.step_size)
         sizes = rng.uniform(a, b, size=n)
         signs = np.where(rng.uniform(size=n) < 0.7, -1.0, 1.0)
+        if config.step_sign != "random":
+            signs[:] = -1.0 if config.step_sign == "down" else 1.0
         levels = np.ones(n + 1)
         for i in range(n):  # alternate: a light switches (off or on), then back
             levels[i + 1] = 1.0 + signs[i] * sizes[i] if levels[i] == 1.0 else 1.0

@@ -71,6 +71,14 @@ class SequenceWriter:
                 self._writers[i].write(img)
         self.n_written += 1
 
+    def write_truth(self, masks: list[np.ndarray]) -> None:
+        """The truth masks of the frame just written: ``truth/<camera>/<frame>.png`` (uint8 labels)."""
+        frame = self.n_written - 1
+        for cam, mask in zip(self.cameras, masks, strict=True):
+            folder = self.dir / "truth" / cam.name
+            folder.mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(folder / f"{frame:06d}.png"), mask)
+
     def finish(self, sequence_info: dict, write_extra) -> Path:
         """Close the videos, write ``sequence.toml`` and the extra files, and publish the folder."""
         for w in self._writers:

@@ -44,6 +44,31 @@ class EffectsConfig:
     lighting_steps: int = field(default=2, metadata=meta(min=0, max=10))
     shadows: bool = True
     noise_sigma: float = field(default=0.008, metadata=meta(doc="std of sensor noise, [0,1] scale", min=0.0, max=0.2))
+    #: Largest relative change of the slow lighting drift (auto exposure, clouds), and the size range of each
+    #: switched step; ``lighting_step_sign`` "down" makes every first step of a pair a drop (a light switched
+    #: off), "random" drops 70 % of them.
+    lighting_drift_amplitude: float = field(default=0.15, metadata=meta(min=0.0, max=0.5))
+    lighting_step_size: tuple[float, float] = field(default=(0.2, 0.4), metadata=meta(min=0.0, max=0.9))
+    lighting_step_sign: str = field(default="random", metadata=meta(choices=("random", "down", "up")))
+    #: Textured clutter (mvpose.simulate.clutter): contrast of a fine solid texture of ``clutter_cell_m`` cells
+    #: over every static surface, with flat-coloured patches of 15 times that size; 0 leaves the scene as is.
+    clutter: float = field(default=0.0, metadata=meta(min=0.0, max=1.0))
+    clutter_cell_m: float = field(default=0.02, metadata=meta(unit="m", min=0.002, max=0.5))
+    #: Lossy video: every frame passes through JPEG at this quality before the video encoder (8 x 8 block
+    #: quantisation, as MPEG-4 Part 2 does), while the plates stay lossless PNG; 0: frames go to the encoder
+    #: as rendered.
+    lossy_quality: int = field(default=0, metadata=meta(min=0, max=100))
+    #: People walking straight through the cameras' view, passing the acting-area centre at a distance drawn
+    #: from ``bystander_distance_m`` (beyond the subject as seen from some cameras), one after another.
+    bystanders: int = field(default=0, metadata=meta(min=0, max=10))
+    bystander_distance_m: tuple[float, float] = field(default=(2.0, 3.0), metadata=meta(unit="m", min=0.5, max=8.0))
+    #: A large object (a textured box 1 m wide, 2 m tall) crossing close in front of the first camera once.
+    passing_object: bool = False
+    #: The subject's body family: the actor's own superquadrics (the estimator's family) or capsules
+    #: (elliptical cylinders with half-ellipsoid caps, no squareness, no tapering) of the same sizes.
+    subject_body: str = field(default="superquadric", metadata=meta(choices=("superquadric", "capsule")))
+    #: Clothing colours moved this fraction of the way towards the scene's mean colour (camouflage).
+    camouflage: float = field(default=0.0, metadata=meta(min=0.0, max=1.0))
 
 
 @dataclass(frozen=True)
@@ -101,6 +126,10 @@ class SimulationConfig:
     cameras: CameraRigConfig = field(default_factory=CameraRigConfig)
     effects: EffectsConfig = field(default_factory=EffectsConfig)
     keypoints2d: Keypoints2DConfig = field(default_factory=Keypoints2DConfig)
+    #: Also write ``truth/<camera>/<frame>.png`` per frame: 255 where the subject is the nearest surface,
+    #: 128 where another moving thing is (people, train, object), 0 for the static scene (shadows included),
+    #: to measure segmentation against.
+    truth_masks: bool = False
     sequences: tuple[SequenceSpec, ...] = ()
 
     def to_dict(self) -> dict:

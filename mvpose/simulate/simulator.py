@@ -29,8 +29,10 @@ from mvpose.errors import ConfigError, MvposeError
 from mvpose.motion.clip import MotionClip, resample
 from mvpose.motion.procedural import ACTIVITIES, generate_motion
 from mvpose.sequence.pose_table import PoseTable, write_pose_table
-from mvpose.simulate.actors import OUTFITS, Actor, make_actor
+from mvpose.simulate.actors import OUTFITS, Actor, Outfit, make_actor
 from mvpose.simulate.camera_rig import ACTING_RADIUS_M, build_camera_rig
+from mvpose.simulate.clutter import apply_clutter
+from mvpose.simulate.compression import compress_frame
 from mvpose.simulate.distractors import DistractorConfig, Distractors
 from mvpose.simulate.environment import EnvironmentConfig, build_environment, render_environment
 from mvpose.simulate.lighting import LightingConfig, LightingSchedule
@@ -40,6 +42,9 @@ from mvpose.simulate.shadows import ShadowCaster
 from mvpose.simulate.sim_config import SequenceSpec, SimulationConfig
 from mvpose.simulate.subject_render import SubjectModel, render_subject
 
+#: Labels of the truth masks (``SimulationConfig.truth_masks``): the subject, and any other moving thing.
+TRUTH_SUBJECT = 255
+TRUTH_OTHER = 128
 #: Where the extra foreground persons of multi-person scenes act (x, y), metres.
 EXTRA_PERSON_CENTRES = ((0.9, 0.9), (-0.9, -0.6))
 PREVIEW_FRAMES = 4
@@ -162,7 +167,7 @@ def _make_persons(
                 area_radius=ACTING_RADIUS_M if p == 0 else 0.5,
             )
             motion = _fit_duration(motion, n_frames)
-        persons.append(_Person(actor, SubjectModel.build(actor, outfit), motion))
+        persons.append(_Person(actor, SubjectModel.build(actor, outfit, body=config.effects.subject_body), motion))
     return persons
 
 
@@ -189,6 +194,41 @@ def _write_detections(folder: Path, config, spec, seed, cameras, gt: PoseTable, 
     rng = np.random.default_rng([seed, 29])
     dets = simulate_detections(cameras, kp, config.keypoints2d.skeleton, errors, rng=rng, blank=blank)
     write_simulated_detections(folder / "keypoints2d", dets)
+
+
+def camouflaged(outfit: Outfit, scene_rgb: np.ndarray, amount: float) -> Outfit:
+    """``outfit`` with its clothing colours (shirt, pattern, trousers, shoes) moved ``amount`` of the way
+    towards ``scene_rgb`` (3,), the scene's mean linear RGB; skin and hair stay."""
+    target = np.asarray(scene_rgb, np.float64)
+
+    def towards(colour):
+        return tuple(float(v) for v in (1.0 - amount) * np.asarray(colour) + amount * target)
+
+    return dataclasses.replace(
+        outfit,
+        shirt=towards(outfit.shirt),
+        pattern=towards(outfit.pattern),
+        trousers=towards(outfit.trousers),
+        shoes=towards(outfit.shoes),
+    )
+
+
+def _passing_object(camera: PinholeCamera, duration: float, seed: int, on: bool) -> dict:
+    """DistractorConfig fields of the passing object: it crosses ``camera``'s view 1.4 m in front of it, across
+    the camera's ground direction to the origin, at a time drawn from ``seed`` within the sequence."""
+    if not on:
+        return {}
+    to_origin = -np.asarray(camera.centre[:2], np.float64)
+    to_origin /= max(np.linalg.norm(to_origin), 1e-9)
+    centre = np.asarray(camera.centre[:2]) + 1.4 * to_origin
+    heading = np.degrees(np.arctan2(to_origin[0], -to_origin[1]))
+    when = float(np.random.default_rng([seed, 6]).uniform(0.35, 0.65)) * duration
+    return {
+        "passing_object": True,
+        "object_centre_xy": (float(centre[0]), float(centre[1])),
+        "object_heading_deg": float(heading),
+        "object_time_s": when,
+    }
 
 
 def _shadow_points(kp: np.ndarray, legs: np.ndarray) -> np.ndarray:
@@ -221,7 +261,7 @@ def simulate_sequence(
     )
     env = build_environment(env_cfg)
     distractors = None
-    if fx.distractor_people > 0 or fx.train:
+    if fx.distractor_people > 0 or fx.train or fx.bystanders > 0 or fx.passing_object:
         distractors = Distractors(
             DistractorConfig(
                 seed=seed,
@@ -229,13 +269,35 @@ def simulate_sequence(
                 train=fx.train,
                 train_time_s=float(np.random.default_rng([seed, 5]).uniform(0.1, 0.6)) * duration,
                 textures=fx.textures,
+                n_bystanders=fx.bystanders,
+                bystander_distance_m=fx.bystander_distance_m,
+                **_passing_object(cameras[0], duration, seed, fx.passing_object),
             ),
             duration,
             env_cfg,
         )
-    lighting = LightingSchedule(LightingConfig(seed=seed, drift=fx.lighting_drift, n_steps=fx.lighting_steps), duration)
+    lighting = LightingSchedule(
+        LightingConfig(
+            seed=seed,
+            drift=fx.lighting_drift,
+            n_steps=fx.lighting_steps,
+            drift_amplitude=fx.lighting_drift_amplitude,
+            step_size=fx.lighting_step_size,
+            step_sign=fx.lighting_step_sign,
+        ),
+        duration,
+    )
     noise = SensorNoiseConfig(seed=seed, sigma=fx.noise_sigma, shot=3e-4 if fx.noise_sigma > 0 else 0.0)
     statics = [render_environment(env, cam) for cam in cameras]
+    if fx.clutter > 0:
+        for cam, (colour, depth, _) in zip(cameras, statics, strict=True):
+            apply_clutter(colour, depth, cam, fx.clutter, fx.clutter_cell_m, config.seed)
+    if fx.camouflage > 0:
+        scene = np.mean([colour.reshape(-1, 3).mean(axis=0) for colour, _, _ in statics], axis=0)
+        for person in persons:
+            person.subject = dataclasses.replace(
+                person.subject, outfit=camouflaged(person.subject.outfit, scene, fx.camouflage)
+            )
     shadows = [ShadowCaster(cam, ids, env.light_unit) for cam, (_, _, ids) in zip(cameras, statics, strict=True)]
 
     writer = SequenceWriter(out_dir / spec.name, cameras, config.frame_rate, images=images)
@@ -268,13 +330,17 @@ def simulate_sequence(
             if distractors is not None:
                 shadow_pts += distractors.people_points(t)
             frame_images = []
+            frame_truth = []
             for c, cam in enumerate(cameras):
                 colour = statics[c][0].copy()
                 depth = statics[c][1].copy()
+                truth = np.zeros(depth.shape, np.uint8) if config.truth_masks else None
                 if fx.shadows:
                     shadows[c].apply(colour, shadow_pts)
                 if distractors is not None:
-                    distractors.composite(cam, t, colour, depth)
+                    moved = distractors.composite(cam, t, colour, depth)
+                    if truth is not None:
+                        truth[moved] = TRUTH_OTHER
                 for p, person in enumerate(persons):
                     layer, buffers[p][c] = render_subject(
                         person.subject,
@@ -291,11 +357,17 @@ def simulate_sequence(
                         front = layer.mask & (layer.depth < d)
                         colour[y0:y1, x0:x1][front] = layer.colour[front]
                         d[front] = layer.depth[front]
-                frame_images.append(finish_frame(colour, lighting.gain(t), pools[c], f))
+                        if truth is not None:
+                            truth[y0:y1, x0:x1][front] = TRUTH_SUBJECT if p == 0 else TRUTH_OTHER
+                finished = finish_frame(colour, lighting.gain(t), pools[c], f)
+                frame_images.append(compress_frame(finished, fx.lossy_quality))
+                frame_truth.append(truth)
             if spec.blackout_cameras and spec.blackout_s[0] <= t < spec.blackout_s[1]:
                 for c in spec.blackout_cameras:
                     frame_images[c] = np.zeros_like(frame_images[c])
             writer.write_frame(frame_images)
+            if config.truth_masks:
+                writer.write_truth(frame_truth)
             if preview and f in preview_at:
                 preview_frames.append(frame_images)
             if progress is not None:

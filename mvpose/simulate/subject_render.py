@@ -1,8 +1,8 @@
 """Shaded, textured rendering of a full-body subject (upper body + legs) into a camera.
 
 The upper body is the actor's own superquadric model (§3.2) posed by forward
-kinematics; legs are extra superquadrics between the hip, knee, ankle and toe
-points of the motion.  Surfaces get procedural clothing textures (shirt
+kinematics (or capsules of the same sizes, :mod:`mvpose.simulate.capsule_body`); legs are extra parts
+between the hip, knee, ankle and toe points of the motion.  Surfaces get procedural clothing textures (shirt
 pattern, trousers, skin, hair, shoes) and Lambertian shading; the layer is
 depth-composited onto the scene by the simulator.
 """
@@ -18,6 +18,7 @@ from mvpose.body.superquadric import inside_outside_gradient
 from mvpose.render.body_mesh import BodyMesh
 from mvpose.render.rasterize import Rendering, render_silhouette
 from mvpose.simulate.actors import Actor, Outfit
+from mvpose.simulate.capsule_body import capsule_mesh, capsule_normals
 
 #: Extra parts after the nine upper-body parts.
 LEG_PARTS = ("l_thigh", "l_shin", "l_foot", "r_thigh", "r_shin", "r_foot")
@@ -61,15 +62,23 @@ class SubjectModel:
     outfit: Outfit
     sq_params: np.ndarray
     mesh: BodyMesh
+    #: "superquadric" (the actor's own parts) or "capsule" (:mod:`mvpose.simulate.capsule_body`).
+    body: str = "superquadric"
 
     @classmethod
-    def build(cls, actor: Actor, outfit: Outfit, n_u: int = 14, n_v: int = 20) -> SubjectModel:
+    def build(
+        cls, actor: Actor, outfit: Outfit, n_u: int = 14, n_v: int = 20, body: str = "superquadric"
+    ) -> SubjectModel:
         lg = actor.legs
         thigh = [lg.thigh_radius, lg.thigh_radius * 1.05, 0.5 * lg.thigh_length + 0.03, 0.8, 1.0, 0.15, 0.15]
         shin = [lg.shin_radius, lg.shin_radius, 0.5 * lg.shin_length + 0.02, 0.8, 1.0, 0.25, 0.25]
         foot = [0.04, 0.045, 0.5 * lg.foot_length, 0.5, 0.7, 0.0, 0.0]
-        params = np.vstack([actor.body.sq_params, [thigh, shin, foot, thigh, shin, foot]])
-        return cls(actor, outfit, np.ascontiguousarray(params), BodyMesh.from_params(params, n_u, n_v))
+        params = np.ascontiguousarray(np.vstack([actor.body.sq_params, [thigh, shin, foot, thigh, shin, foot]]))
+        if body == "capsule":
+            return cls(actor, outfit, params, capsule_mesh(params, n_u, n_v), body)
+        if body != "superquadric":
+            raise ValueError(f"unknown body family {body!r}: 'superquadric' or 'capsule'")
+        return cls(actor, outfit, params, BodyMesh.from_params(params, n_u, n_v), body)
 
     def part_transforms(self, pose: np.ndarray, root: np.ndarray, legs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(15,4,4) local->world transforms and (8,3) keypoints B of the actor's body.
@@ -169,7 +178,9 @@ def render_subject(
         T = transforms[part]
         local = (world[sel] - T[:3, 3]) @ T[:3, :3]
         params = subject.sq_params[part]
-        n_local = inside_outside_gradient(params, local)
+        n_local = (
+            capsule_normals(params, local) if subject.body == "capsule" else inside_outside_gradient(params, local)
+        )
         n_world = n_local @ T[:3, :3].T
         n_world /= np.maximum(np.linalg.norm(n_world, axis=1, keepdims=True), 1e-12)
         lambert = np.clip(n_world @ light, 0.0, 1.0)
