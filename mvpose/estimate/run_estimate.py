@@ -792,8 +792,9 @@ def estimate_sequence(
             ResultsFolder.open(out, identity, resume=resume) as folder,
         ):
             with folder.writing():
-                folder.h5.attrs["detection_signature"] = pipeline.detection_signature()
-                folder.h5.attrs["mode"] = config.mode
+                for key, value in (("detection_signature", pipeline.detection_signature()), ("mode", config.mode)):
+                    if folder.h5.attrs.get(key) != value:
+                        folder.h5.attrs[key] = value
             run = _CascadeRun(
                 seq, pipeline, config, transition, folder, library=library, source_h5=source_h5,
                 detections_from=detections_from, progress=progress, texture_figures=texture_figures,

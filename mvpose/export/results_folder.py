@@ -180,9 +180,11 @@ class ResultsFolder:
                     "first_frame": int(identity.first_frame),
                     "mvpose_version": __version__,
                 }
-                for k, v in attrs.items():
-                    h5.attrs[k] = v
-                h5.flush()
+                changed = [k for k, v in attrs.items() if _attr(h5, k) != v]
+                for k in changed:  # only what changed: a resumed run on a full disk need not write here
+                    h5.attrs[k] = attrs[k]
+                if changed:
+                    h5.flush()
         except BaseException:
             folder.close()
             raise
@@ -239,7 +241,8 @@ class ResultsFolder:
     # -- writing ----------------------------------------------------------
     def resume_hint(self) -> str:
         n = len(self.h5.get("frames", {})) if self.h5 is not None and not self._broken else 0
-        kept = f"the {n} finished frame{'s' if n != 1 else ''} are kept in {self.path / HYPOTHESES}; " if n else ""
+        what = "the 1 finished frame is" if n == 1 else f"the {n} finished frames are"
+        kept = f"{what} kept in {self.path / HYPOTHESES}; " if n else ""
         return f"{kept}continue with the same command and --resume"
 
     @contextmanager

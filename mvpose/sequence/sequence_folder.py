@@ -267,6 +267,33 @@ class Sequence:
         )
 
 
+def check_sequence_files(seq: Sequence) -> dict:
+    """Read every file of ``seq`` that a run reads later, so that a broken one fails now rather than mid-run.
+
+    Every background plate (readable, at its camera's frame size) and ``groundtruth.csv`` (a valid pose table;
+    rows for frames outside the sequence are warned).  Raises :class:`SequenceError` naming the file and the fix;
+    returns ``{"plates": number of plates, "groundtruth_rows": rows or None, "groundtruth_frames": frames}``.
+    """
+    from mvpose.sequence.pose_table import read_pose_table
+
+    plates = [name for name in seq.camera_names if seq.background_plates.path(name) is not None]
+    for name in plates:
+        seq.background_plates[name]  # loading it checks it
+    out = {"plates": len(plates), "groundtruth_rows": None, "groundtruth_frames": 0}
+    if seq.groundtruth_path is not None:
+        gt = read_pose_table(seq.groundtruth_path)
+        frames = np.unique(gt.frame)
+        outside = frames[(frames < 0) | (frames >= seq.n_frames)]
+        if len(outside):
+            _warn(
+                f"{seq.groundtruth_path}: {len(outside)} frame(s) ({', '.join(str(int(f)) for f in outside[:5])}"
+                f"{', ...' if len(outside) > 5 else ''}) lie outside the sequence's {seq.n_frames} frames; they are "
+                "never scored"
+            )
+        out.update(groundtruth_rows=len(gt), groundtruth_frames=len(frames))
+    return out
+
+
 #: Bytes hashed at the start of each media file by :func:`sequence_identity`.
 IDENTITY_HEAD_BYTES = 1 << 20
 
