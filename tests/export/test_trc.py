@@ -28,6 +28,8 @@ def test_header_is_the_trc_layout(tmp_path, table):
     missing_row = lines[5 + 3].split("\t")  # frame index 3 has no estimate
     # NaN cells, not empty ones: OpenSim refuses a row of empty cells ("Unexpected number of columns").
     assert missing_row[0] == "9" and missing_row[2:] == ["NaN"] * 27
+    # Every data row has all 2 + 3 x 9 cells, none empty (OpenSim counts the columns of each row).
+    assert all(len(row.split("\t")) == 29 and "" not in row.split("\t") for row in lines[5:-1])
     assert len(lines) == 5 + 12 + 1 and lines[-1] == ""
 
 
@@ -54,7 +56,7 @@ def test_round_trip_exact(tmp_path, table):
     assert (trc.data_rate, trc.camera_rate, trc.orig_data_start_frame, trc.orig_num_frames) == (60.0, 60.0, 6, 12)
 
 
-def test_gaps_in_the_table_become_empty_rows(tmp_path, body):
+def test_gaps_in_the_table_become_nan_rows(tmp_path, body):
     t = make_table(body, np.random.default_rng(1), n=6, missing=())
     keep = np.array([0, 1, 4, 5])  # frames 7 and 8 are absent from the table
     sub = PoseTable(t.frame[keep], t.time[keep], t.person[keep], t.pose[keep], t.root[keep], t.keypoints[keep])
