@@ -5,6 +5,8 @@
 * :mod:`mvpose.visualise.trajectory_plot`: the 3D plot of the keypoint trajectories (matplotlib, Agg).
 * :mod:`mvpose.visualise.render_results`: ``mvpose render``, a results folder over its sequence folder
   into ``overlay.mp4``, optional PNG frames and ``trajectories.png``.
+* :mod:`mvpose.visualise.stage_pictures`: ``mvpose render --stages``, per frame and camera what each stage
+  saw (segmentation, cleaned subject mask, carved blobs, each stage's best hypotheses) into ``stages/``.
 """
 
 from __future__ import annotations

@@ -225,11 +225,14 @@ def draw_skeleton(
     visible: np.ndarray,
     thickness: int = 2,
     radius: int = 3,
+    bone_colour: tuple[int, int, int] | None = None,
 ) -> np.ndarray:
     """Draw the 9-point skeleton (pixels (9, 2) in ``tile``) in place: bones, then joint dots over them.
 
     Each joint is a filled dot of ``radius`` px in its side's colour inside a one-pixel black ring; bones
-    between two visible points are drawn, clipped to the tile.  Returns ``tile``.
+    between two visible points are drawn, clipped to the tile, in the colour of their second point's side,
+    or all in ``bone_colour`` when given (several skeletons told apart by their bones, the sides by the
+    dots).  Returns ``tile``.
     """
     px = np.asarray(pixels, dtype=np.float64)
     vis = np.asarray(visible, dtype=bool)
@@ -243,7 +246,8 @@ def draw_skeleton(
         clipped = _clip_segment(px[a], px[b], w, h, margin)
         if clipped is not None:
             p, q = _fixed(clipped[0]), _fixed(clipped[1])
-            cv2.line(tile, p, q, SIDE_COLOURS[SKELETON_SIDES[b]], thickness, cv2.LINE_AA, _SHIFT)
+            colour = SIDE_COLOURS[SKELETON_SIDES[b]] if bone_colour is None else bone_colour
+            cv2.line(tile, p, q, colour, thickness, cv2.LINE_AA, _SHIFT)
     for i, side in enumerate(SKELETON_SIDES):
         p = px[i]
         if not vis[i] or not (-margin <= p[0] <= w - 1 + margin and -margin <= p[1] <= h - 1 + margin):
