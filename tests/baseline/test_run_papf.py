@@ -132,3 +132,37 @@ def test_needs_ground_truth_for_the_first_frame(sequence, tmp_path):
     with pytest.raises(MvposeError, match=r"no groundtruth\.csv"):
         estimate_sequence_papf(bare, tmp_path / "o", config=QUICK, frames=(0, 2))
     assert not (tmp_path / "o" / "hypotheses.h5").exists()
+
+
+@pytest.mark.filterwarnings("ignore::mvpose.estimate.run_estimate.UntrainedLibraryWarning")
+def test_an_interrupted_run_keeps_its_frames_and_resumes_exactly(sequence, tmp_path, tiny_library_path):
+    from mvpose.estimate.run_estimate import estimate_sequence
+    from mvpose.export.errors import RunInterrupted
+
+    full = tmp_path / "full"
+    estimate_sequence_papf(sequence, full, config=QUICK, frames=(0, 5))
+
+    def ctrl_c(done, total, result):
+        if done == 3:
+            raise KeyboardInterrupt
+
+    out = tmp_path / "int"
+    with pytest.raises(RunInterrupted, match=r"stopped after 3 of 5 frames; .*--resume"):
+        estimate_sequence_papf(sequence, out, config=QUICK, frames=(0, 5), progress=ctrl_c)
+    assert len(read_pose_table(out / "poses.csv")) == 3
+    assert json.loads((out / "run.json").read_text())["complete"] is False
+    # Another sequence (the same one with another calibration file) and another first frame are refused.
+    other = tmp_path / "other"
+    shutil.copytree(sequence, other)
+    (other / "calibration.toml").write_text((other / "calibration.toml").read_text() + "\n# moved\n")
+    with pytest.raises(MvposeError, match="holds the results of another sequence"):
+        estimate_sequence_papf(other, out, config=QUICK, frames=(0, 5), resume=True)
+    with pytest.raises(MvposeError, match="holds a run of --method papf"):
+        estimate_sequence(sequence, tiny_library_path, out, resume=True)
+    report = estimate_sequence_papf(sequence, out, config=QUICK, frames=(0, 5), resume=True)
+    assert report.resumed_frames == 3
+    for name in ("poses.csv", "poses.trc", "poses.json"):
+        assert (full / name).read_bytes() == (out / name).read_bytes(), name
+    with h5py.File(full / "hypotheses.h5") as fa, h5py.File(out / "hypotheses.h5") as fb:
+        for name in fa["frames"]:
+            np.testing.assert_array_equal(fa["frames"][name]["pose"][()], fb["frames"][name]["pose"][()])
