@@ -160,6 +160,9 @@ class ResultsFolder:
         try:
             h5 = h5py.File(hyp, "a")
         except OSError as exc:
+            if created:  # leave no empty folder behind
+                with suppress(OSError):
+                    path.rmdir()
             if hyp.exists() and os.access(hyp, os.W_OK) and os.access(path, os.W_OK):
                 raise MvposeError(
                     f"{hyp} cannot be read ({exc}); it is damaged. Choose another --out, or delete it to start again"

@@ -96,7 +96,8 @@ def test_resume_keeps_finished_frames(setup, tmp_path):
 def test_threads_and_frames_ahead_give_the_same_frames(setup, tmp_path, monkeypatch, threadsafe):
     # -j 2 pre-processes each frame two frames ahead and detects it one frame ahead, on two threads (one
     # frame of pre-processing alone ahead where numba's threading layer is not thread-safe); with a resume
-    # in between (replayed frames are not prepared) the hypotheses are still those of the one-thread run.
+    # in between (the replayed frames are pre-processed again, not detected) the hypotheses are still those of the
+    # one-thread run.
     import mvpose.estimate.run_estimate as run_estimate
 
     monkeypatch.setattr(run_estimate, "parallel_kernels_threadsafe", lambda: threadsafe)
