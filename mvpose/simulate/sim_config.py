@@ -11,7 +11,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from mvpose.config.schema import from_table, meta, read_toml, to_table
-from mvpose.errors import ConfigError
+from mvpose.errors import ConfigError, MvposeError
 
 
 @dataclass(frozen=True)
@@ -30,6 +30,10 @@ class CameraRigConfig:
     height_m: tuple[float, float] = field(default=(2.2, 2.9), metadata=meta(unit="m", min=0.2, max=10.0))
     look_at_height_m: float = field(default=1.0, metadata=meta(unit="m", min=0.0, max=3.0))
     radial_distortion: tuple[float, float] = field(default=(-0.06, 0.01), metadata=meta(min=-1.0, max=1.0))
+    #: A calibration file (Pose2Sim TOML or any format ``mvpose.cameras.read_any_calibration`` reads), relative
+    #: to the preset: the cameras are those of the file (names, sizes, intrinsics, distortion, poses; world
+    #: +Z up, floor z = 0) instead of a random rig, and no other key of [cameras] may be given.
+    calibration: str = ""
 
 
 @dataclass(frozen=True)
@@ -113,6 +117,10 @@ class SequenceSpec:
     #: Write the empty-scene plates (``background/``).  False mimics real footage in which the subject is
     #: in view in every frame, so ``estimate`` must learn the background from the clip.
     plates: bool = True
+    #: Where the subject starts on the floor (x, y) m, and which way it then faces: degrees about +Z, 0
+    #: faces +X, or "random" (drawn from the sequence seed).
+    start_xy: tuple[float, float] = field(default=(0.0, 0.0), metadata=meta(unit="m", min=-50.0, max=50.0))
+    heading_deg: str | float = field(default="random", metadata=meta(unit="deg", min=-360.0, max=360.0))
 
 
 @dataclass(frozen=True)
@@ -160,8 +168,14 @@ def simulation_config_from_dict(table: dict, source: str) -> SimulationConfig:
     if seqs is None:
         raise ConfigError(f"{source}: no [[sequences]] given; add at least one [[sequences]] table with a name")
     config = from_table(SimulationConfig, table, source)
+    if config.cameras.calibration:
+        config = replace(config, cameras=_calibration_rig(config.cameras, table.get("cameras", {}), source))
     specs = _sequences(seqs, f"{source} sequences")
     for s in specs:
+        if isinstance(s.heading_deg, str) and s.heading_deg != "random":
+            raise ConfigError(
+                f'{source}: sequence {s.name!r}: heading_deg = {s.heading_deg!r}: give degrees or "random"'
+            )
         bad = [c for c in s.blackout_cameras if c >= config.cameras.count]
         if bad:
             raise ConfigError(
@@ -171,6 +185,30 @@ def simulation_config_from_dict(table: dict, source: str) -> SimulationConfig:
         if s.blackout_s[1] < s.blackout_s[0]:
             raise ConfigError(f"{source}: sequence {s.name!r}: blackout_s must be [start, end] with start <= end")
     return replace(config, sequences=specs)
+
+
+def _calibration_rig(rig: CameraRigConfig, given: dict, source: str) -> CameraRigConfig:
+    """``rig`` with its calibration file resolved against the preset's folder and ``count`` its cameras'."""
+    from mvpose.cameras.calibration_formats import read_any_calibration
+
+    others = sorted(k for k in given if k != "calibration")
+    if others:
+        raise ConfigError(
+            f"{source}: cameras.calibration takes the cameras from {rig.calibration}; leave out "
+            f"{', '.join(f'cameras.{k}' for k in others)}"
+        )
+    path = Path(rig.calibration)
+    if not path.is_absolute():
+        path = Path(source).parent / path
+    if not path.exists():
+        raise ConfigError(f"{source}: cameras.calibration = {rig.calibration!r}: {path} does not exist")
+    try:
+        cameras = read_any_calibration(path.resolve())
+    except MvposeError as exc:
+        raise ConfigError(f"{source}: cameras.calibration = {rig.calibration!r}: {exc}") from None
+    if not cameras:
+        raise ConfigError(f"{source}: cameras.calibration = {rig.calibration!r}: the file holds no camera")
+    return replace(rig, calibration=str(path.resolve()), count=len(cameras))
 
 
 def load_simulation_config(path: str | Path) -> SimulationConfig:

@@ -30,7 +30,12 @@ from mvpose.motion.clip import MotionClip, resample
 from mvpose.motion.procedural import ACTIVITIES, generate_motion
 from mvpose.sequence.pose_table import PoseTable, write_pose_table
 from mvpose.simulate.actors import OUTFITS, Actor, Outfit, make_actor
-from mvpose.simulate.camera_rig import ACTING_RADIUS_M, build_camera_rig
+from mvpose.simulate.camera_rig import (
+    ACTING_RADIUS_M,
+    CALIBRATION_ACTING_RADIUS_M,
+    build_camera_rig,
+    check_subject_in_view,
+)
 from mvpose.simulate.clutter import apply_clutter
 from mvpose.simulate.compression import compress_frame
 from mvpose.simulate.distractors import DistractorConfig, Distractors
@@ -45,7 +50,7 @@ from mvpose.simulate.subject_render import SubjectModel, render_subject
 #: Labels of the truth masks (``SimulationConfig.truth_masks``): the subject, and any other moving thing.
 TRUTH_SUBJECT = 255
 TRUTH_OTHER = 128
-#: Where the extra foreground persons of multi-person scenes act (x, y), metres.
+#: Where the extra foreground persons of multi-person scenes act (x, y), metres, from the subject's start.
 EXTRA_PERSON_CENTRES = ((0.9, 0.9), (-0.9, -0.6))
 PREVIEW_FRAMES = 4
 
@@ -147,11 +152,15 @@ def _make_persons(
 ) -> list[_Person]:
     rng = np.random.default_rng([seed, 11])
     persons = []
+    walk_radius = CALIBRATION_ACTING_RADIUS_M if config.cameras.calibration else ACTING_RADIUS_M
     for p in range(1 + spec.extra_persons):
         actor = make_actor(spec.actor + 17 * p, config.seed, config.actor_deviation_cm)
         outfit = OUTFITS[(spec.outfit + 2 * p) % len(OUTFITS)]
-        centre = (0.0, 0.0) if p == 0 else EXTRA_PERSON_CENTRES[p - 1]
+        offset = (0.0, 0.0) if p == 0 else EXTRA_PERSON_CENTRES[p - 1]
+        centre = (spec.start_xy[0] + offset[0], spec.start_xy[1] + offset[1])
         heading = float(rng.uniform(-np.pi, np.pi))
+        if p == 0 and not isinstance(spec.heading_deg, str):
+            heading = float(np.radians(spec.heading_deg))
         if mocap_takes:
             motion = _mocap_motion(mocap_takes, actor, centre, heading, n_frames, config.frame_rate, rng)
         else:
@@ -164,7 +173,7 @@ def _make_persons(
                 start_position=centre,
                 start_heading=heading,
                 model=actor.body,
-                area_radius=ACTING_RADIUS_M if p == 0 else 0.5,
+                area_radius=walk_radius if p == 0 else 0.5,
             )
             motion = _fit_duration(motion, n_frames)
         persons.append(_Person(actor, SubjectModel.build(actor, outfit, body=config.effects.subject_body), motion))
@@ -289,6 +298,8 @@ def simulate_sequence(
     )
     noise = SensorNoiseConfig(seed=seed, sigma=fx.noise_sigma, shot=3e-4 if fx.noise_sigma > 0 else 0.0)
     statics = [render_environment(env, cam) for cam in cameras]
+    if config.cameras.calibration:  # the cameras of a file: they must see the subject where it starts
+        check_subject_in_view(cameras, spec.start_xy, [depth for _, depth, _ in statics])
     if fx.clutter > 0:
         for cam, (colour, depth, _) in zip(cameras, statics, strict=True):
             apply_clutter(colour, depth, cam, fx.clutter, fx.clutter_cell_m, config.seed)
