@@ -29,6 +29,49 @@ class PreprocessConfig:
     #: assumes upright cameras).  On a rolled rig it makes the detections better (exemplar verification) but
     #: not the final poses, and on upright rigs it costs accuracy (docs/upright_views.md): off by default.
     upright_views: bool = False
+    #: Complex environments (mvpose.preprocess.robust_background, docs/complex_environments.md).  noise_model:
+    #: per-pixel noise learned from the clip, each frame's deviation from the background scaled by
+    #: min(1, noise_reference / noise) before the mixture, frames and plates blurred by smooth_px first;
+    #: clip_plates: with plates, the background is what the clip shows wherever it shows the scene;
+    #: trusted_gain: each frame's per-channel gain from pixels labelled background in the frame before;
+    #: shadow_texture: what the mixture takes for shadow is foreground where the frame does not keep the
+    #: background's texture (clothes the colour of the floor).
+    noise_model: bool = False
+    noise_reference: float = field(default=3.0, metadata=meta(unit="grey levels", min=0.5, max=50.0))
+    smooth_px: float = field(default=1.5, metadata=meta(unit="px", min=0.0, max=10.0))
+    clip_plates: bool = False
+    trusted_gain: bool = False
+    shadow_texture: bool = False
+    #: Subject selection by mvpose.preprocess.blobs.SubjectTrack: the first pick near where the cameras look,
+    #: then consistent in size, height and position; a frame without such a blob has no subject.
+    consistent_subject: bool = False
+    #: A frame whose pre-processing is implausible is flagged in its health record (FrameFeatures.health):
+    #: more than this share of the image foreground in the median camera, or more than this carved volume.
+    health_max_foreground_fraction: float = field(default=0.25, metadata=meta(min=0.0, max=1.0))
+    health_max_volume_m3: float = field(default=4.0, metadata=meta(unit="m^3", min=0.0, max=1000.0))
+
+    def segmentation(self):
+        """The :class:`~mvpose.preprocess.background_model.SegmentationConfig` these settings give."""
+        from mvpose.preprocess.background_model import SegmentationConfig
+
+        return SegmentationConfig(
+            max_side=self.processing_long_side_px,
+            refine_unseen=self.refine_unseen,
+            noise_model=self.noise_model,
+            noise_reference=self.noise_reference,
+            smooth_px=self.smooth_px,
+            clip_plates=self.clip_plates,
+            trusted_gain=self.trusted_gain,
+            shadow_texture=self.shadow_texture,
+        )
+
+    def health_limits(self):
+        """The :class:`~mvpose.preprocess.frame_health.HealthLimits` these settings give."""
+        from mvpose.preprocess.frame_health import HealthLimits
+
+        return HealthLimits(
+            max_foreground_fraction=self.health_max_foreground_fraction, max_volume_m3=self.health_max_volume_m3
+        )
 
 
 @dataclass(frozen=True)
@@ -153,6 +196,9 @@ class KeypointsConfig:
     weight: float = field(default=1.0, metadata=meta(min=0.0, max=1e4))
     #: Cost of reading one camera's detections with left and right exchanged (a detector's swap).
     swap_penalty: float = field(default=2.0, metadata=meta(min=0.0, max=1e4))
+    #: A camera's frame whose detections fit its previous frame's with left and right exchanged at most this
+    #: fraction as far as labelled is relabelled (a detector's swap, followed through its run); 0: never.
+    swap_margin: float = field(default=0.5, metadata=meta(min=0.0, max=1.0))
     #: Detected joints below this confidence are not used.
     min_confidence: float = field(default=0.3, metadata=meta(min=0.0, max=1.0))
     #: Reprojection error (full-resolution px) beyond which a view is dropped when triangulating the detections.

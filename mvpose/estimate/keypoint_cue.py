@@ -98,6 +98,11 @@ class KeypointCue:
                 obs[c, :, 1 + k] = joints[:, _J[name]]
         low = ~(obs[..., 2] >= settings.min_confidence)
         obs[low] = np.array([np.nan, np.nan, 0.0])
+        frames = np.asarray(detections.frames, dtype=np.int64)
+        #: (C, F) bool: the frames whose left/right labels were exchanged to follow the camera's earlier frames.
+        self.relabelled = np.zeros(obs.shape[:2], dtype=bool)
+        for c in range(len(self.cameras)):
+            self.relabelled[c] = relabel_swaps(obs[c], frames, settings.swap_margin)
         self.observations = obs
         self.n_cameras_with_detections = int(sum(cam.name in matched for cam in self.cameras))
 
@@ -237,6 +242,42 @@ class KeypointCue:
         pose = np.asarray(res.pose, np.float64).reshape(-1, 13).copy()
         pose[:, 2] = (pose[:, 2] + np.pi) % (2.0 * np.pi) - np.pi
         return pose, np.asarray(res.root, np.float64).reshape(-1, 3)
+
+
+def relabel_swaps(obs: np.ndarray, frames: np.ndarray, margin: float, max_gap: int = 3) -> np.ndarray:
+    """Undo a detector's left/right swaps in one camera by following its own earlier frames, in place.
+
+    ``obs`` (F, 7, 3): the camera's cue keypoints per frame (head, left arm, right arm; x, y, confidence 0 where
+    missing); ``frames`` (F,) their frame numbers.  Between consecutive frames (at most ``max_gap`` apart) the
+    arm joints barely move, while the left and right arms lie a shoulder width apart: when a frame's
+    detections fit the last kept frame's exchanged much better (mean distance of the joints found in both
+    below ``margin`` times that as labelled), the detector has swapped, and the frame is relabelled.  A run of
+    swapped frames is so relabelled as a whole, since each of its frames is compared with the one before it.
+    Returns (F,) bool, the frames relabelled.  A camera that starts swapped stays so; the per-frame reading of
+    :meth:`KeypointCue.camera_costs` handles that.
+    """
+    out = np.zeros(obs.shape[0], dtype=bool)
+    prev = None
+    prev_frame = None
+    arms = np.arange(1, 7)
+    for i in range(obs.shape[0]):
+        cur = obs[i]
+        found = cur[arms, 2] > 0
+        if found.sum() < 2:
+            continue
+        if prev is not None and int(frames[i]) - int(prev_frame) <= max_gap:
+            both = found & (prev[arms, 2] > 0)
+            both_swapped = found[_SWAP[arms] - 1] & (prev[arms, 2] > 0)
+            if both.sum() >= 2 and both_swapped.sum() >= 2:
+                same = np.linalg.norm(cur[arms, :2] - prev[arms, :2], axis=1)[both].mean()
+                swapped = cur[_SWAP[arms]]
+                cross = np.linalg.norm(swapped[:, :2] - prev[arms, :2], axis=1)[both_swapped].mean()
+                if cross < margin * same:
+                    obs[i] = cur[_SWAP]
+                    out[i] = True
+        prev = obs[i].copy()
+        prev_frame = frames[i]
+    return out
 
 
 def _robust_cost(uv: np.ndarray, det: np.ndarray, conf: np.ndarray, scale: np.ndarray) -> np.ndarray:

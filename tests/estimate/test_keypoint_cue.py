@@ -163,3 +163,31 @@ def test_keypoint_term_gradient_against_finite_differences(model):
 
 def test_cue_keypoints_are_the_seven_detected_ones():
     assert CUE_KEYPOINTS == (1, 2, 3, 4, 5, 6, 7)
+
+
+def test_a_run_of_swapped_frames_is_relabelled_from_the_camera_s_own_history():
+    from mvpose.estimate.keypoint_cue import relabel_swaps
+
+    rng = np.random.default_rng(5)
+    n = 30
+    # Head, left arm, right arm of a person drifting slowly in the image; the right arm 60 px to the right.
+    base = np.array([[300, 100], [270, 150], [265, 200], [262, 250], [330, 150], [335, 200], [338, 250]], float)
+    truth = np.empty((n, 7, 3))
+    for i in range(n):
+        truth[i, :, :2] = base + np.array([1.5 * i, 0.5 * i]) + rng.normal(0.0, 1.0, (7, 2))
+        truth[i, :, 2] = 0.9
+    obs = truth.copy()
+    swapped = np.zeros(n, bool)
+    swapped[10:16] = True  # the detector swaps for six frames
+    obs[swapped] = obs[swapped][:, [0, 4, 5, 6, 1, 2, 3]]
+    obs[12, 2, 2] = 0.0  # a missed elbow inside the run
+    obs[12, 2, :2] = np.nan
+    out = relabel_swaps(obs, np.arange(n), 0.5)
+    np.testing.assert_array_equal(out, swapped)
+    found = obs[..., 2] > 0
+    np.testing.assert_allclose(obs[found][:, :2], truth[found][:, :2])
+    # A gap of more than a few frames breaks the chain: nothing is compared across it.
+    obs2 = truth.copy()
+    obs2[20:] = obs2[20:][:, [0, 4, 5, 6, 1, 2, 3]]
+    frames = np.concatenate([np.arange(20), np.arange(20, 30) + 50])
+    assert not relabel_swaps(obs2, frames, 0.5).any()
