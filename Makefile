@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 SHARED ?= ../shared
 OUT ?= out
 
-.PHONY: help install test test-fast coverage lint format bench bench-paper bench-paper-fast bench-trees demo real platform12 clean
+.PHONY: help install test test-fast coverage lint format bench bench-paper bench-paper-fast bench-trees demo real real-detect platform12 clean
 
 help:  ## list targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -61,6 +61,9 @@ demo:  ## the README's main job on the embedded default data
 
 real:  ## real footage end to end: the Pose2Sim trial -> $(OUT)/real (estimate, exports, overlay video)
 	bash scripts/real_trial.sh "$(SEQ)" $(OUT)/real
+
+real-detect:  ## the same, detecting 2D keypoints first where the trial has none (MediaPipe, in .venv-keypoints)
+	DETECT=1 bash scripts/real_trial.sh "$(SEQ)" $(OUT)/real
 
 clean:
 	rm -rf $(OUT) .pytest_cache .ruff_cache .coverage htmlcov

@@ -9,7 +9,10 @@
 #   LIBRARY=FILE picks another library (e.g. a tiny one: seconds to build, no lean, worse poses);
 #   CONFIG=FILE the estimate preset (default configs/estimate/lean_fast.toml).
 #   KEYPOINTS2D=DIR per-camera 2D detections (OpenPose JSON layout) used as an extra cue and checked against
-#   (default: SEQDIR/keypoints2d-blazepose when it exists).
+#   (default: SEQDIR/keypoints2d-blazepose or SEQDIR/keypoints2d when one exists).
+#   DETECT=1 (make real-detect): without detections, detect them first with `mvpose detect-keypoints` (MediaPipe
+#   Pose, the optional extra `keypoints`) in an environment of its own, .venv-keypoints (VENV_KEYPOINTS=DIR),
+#   made on first use: the extra replaces OpenCV's headless build, so it is kept out of .venv.
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
 bin="$here/.venv/bin"
@@ -39,7 +42,21 @@ fi
 rm -rf "$out/estimate"
 # 2D detections of the trial, when there are some (KEYPOINTS2D=DIR, or SEQDIR/keypoints2d-blazepose): an extra cue.
 keypoints="${KEYPOINTS2D:-}"
-[ -z "$keypoints" ] && [ -d "$seq/keypoints2d-blazepose" ] && keypoints="$seq/keypoints2d-blazepose"
+for found in "$seq/keypoints2d-blazepose" "$seq/keypoints2d" "$out/keypoints2d"; do
+    [ -z "$keypoints" ] && [ -d "$found" ] && keypoints="$found"
+done
+if [ -z "$keypoints" ] && [ "${DETECT:-0}" = 1 ]; then
+    kvenv="${VENV_KEYPOINTS:-$here/.venv-keypoints}"
+    if [ ! -x "$kvenv/bin/mvpose" ]; then
+        echo "making $kvenv for the 2D detector (mvpose with the extra 'keypoints': MediaPipe Pose)"
+        python3 -m venv "$kvenv"
+        "$kvenv/bin/pip" install -q --upgrade pip
+        "$kvenv/bin/pip" install -q -e "$here[keypoints]"
+    fi
+    "$kvenv/bin/mvpose" detect-keypoints --seq "$seq" --out "$out/keypoints2d.partial"
+    mv "$out/keypoints2d.partial" "$out/keypoints2d"
+    keypoints="$out/keypoints2d"
+fi
 cue=()
 [ -n "$keypoints" ] && cue=(--keypoints2d "$keypoints")
 "$bin/mvpose" estimate --seq "$seq" --library "$library" --out "$out/estimate" \
