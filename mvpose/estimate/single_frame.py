@@ -161,7 +161,6 @@ class SingleFramePipeline:
         self.sampler = ContourSampler.from_model(self.model, config.cascade.opt_contour_spacing_px / self.library_scale)
         # Eq. 9's rendering mesh, tessellated once (not per call).
         self.render_mesh = BodyMesh.from_model(self.model, *config.cascade.rdr_mesh_resolution)
-        from mvpose.preprocess.background_model import SegmentationConfig
         from mvpose.preprocess.blobs import BlobCriteria
 
         criteria = BlobCriteria.for_upper_body(config.preprocess.h_torso_cm / 100.0)
@@ -169,14 +168,14 @@ class SingleFramePipeline:
             sequence,
             self.library_scale,
             use_plates=use_plates,
-            segmentation=SegmentationConfig(
-                max_side=config.preprocess.processing_long_side_px, refine_unseen=config.preprocess.refine_unseen
-            ),
+            segmentation=config.preprocess.segmentation(),
             frame_rate=sequence.frame_rate,
             criteria=criteria,
             voxel_size=config.preprocess.voxel_size_m,
             n_threads=self.n_jobs,
             upright=config.preprocess.upright_views,
+            consistent_subject=config.preprocess.consistent_subject,
+            health_limits=config.preprocess.health_limits(),
         )
         m = self.model
         # Root below the blob's top: head top above the torso centre in the generic body.

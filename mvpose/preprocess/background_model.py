@@ -32,6 +32,16 @@ from mvpose.cameras.pinhole import PinholeCamera
 from mvpose.errors import SequenceError
 from mvpose.preprocess.gaussian_mixture import GaussianMixtureBackground, MixtureParameters
 from mvpose.preprocess.processing_resolution import processing_camera, processing_factor, reduce_image
+from mvpose.preprocess.robust_background import (
+    channel_gains,
+    deviation_scale,
+    false_shadows,
+    learn_with_plates,
+    noise_levels,
+    normalise,
+    smooth,
+    trusted_sample,
+)
 from mvpose.preprocess.unseen_background import refine_unseen
 from mvpose.thread_jobs import map_cameras
 
@@ -64,6 +74,26 @@ class SegmentationConfig:
     #: instead of background.  Off: on the real trial a ghost beside the subject, rejected by the cut in
     #: only some cameras, then survived carving and the model went back to it (frame 0).
     unseen_disputed: bool = False
+    #: Complex environments (mvpose.preprocess.robust_background, docs/complex_environments.md).  With plates,
+    #: learn the background from the clip too (the two-pass model) and keep the plate only where the clip never
+    #: shows the scene.
+    clip_plates: bool = False
+    #: Per-pixel noise learned from the clip; each frame's deviation from the background is scaled by
+    #: min(1, noise_reference / noise) before the mixture (grey levels per channel; ``noise_quantile`` the
+    #: residual quantile the noise is read from).
+    noise_model: bool = False
+    noise_reference: float = 2.5
+    noise_quantile: float = 0.9
+    #: Each frame's per-channel gain from pixels the mixture labelled background in the previous frame (mid grey,
+    #: low noise), instead of the grey median over a fixed sample of plate pixels (``gain_compensation``).
+    trusted_gain: bool = False
+    #: Frames and plates blurred by a Gaussian of this many pixels (of the processing image: noise is per pixel)
+    #: before the mixture, with ``noise_model``: fine texture and compression noise average out, a subject's
+    #: difference stays.
+    smooth_px: float = 0.0
+    #: A pixel the mixture takes for shadow whose texture the frame does not keep (normalised cross-correlation
+    #: with the background below 0.5 over 7 x 7 px) is foreground: clothes the colour of the floor are no shadow.
+    shadow_texture: bool = False
 
 
 def _disc(radius_px: float) -> np.ndarray | None:
@@ -89,6 +119,9 @@ class BackgroundModel:
     ``plate`` : BGR uint8 empty-scene image at the processing size (``camera.size``).
     ``unseen`` : optional bool mask (processing size) of plate pixels that are a guess (a plate learned
     from the clip where the subject always stood); they are labelled by colour in each frame.
+    ``noise`` : optional (H, W) per-pixel noise (grey levels per channel) learned from the clip
+    (:func:`~mvpose.preprocess.robust_background.noise_levels`); with ``noise_model`` each frame's deviation from
+    the plate is scaled by min(1, noise_reference / noise) before the mixture.
     :meth:`foreground` takes a full-resolution (or already reduced) BGR frame
     and returns the uint8 mask (255 = foreground) at the processing size.
     """
@@ -101,6 +134,7 @@ class BackgroundModel:
         unseen: np.ndarray | None = None,
         *,
         feed: bool = True,
+        noise: np.ndarray | None = None,
     ):
         cfg = config or SegmentationConfig()
         self.config = cfg
@@ -129,11 +163,26 @@ class BackgroundModel:
         self._dilate = _disc(cfg.dilate_px * k)
         self._sample = np.zeros(0, np.intp)  # the gain compensation's pixels, drawn when the plate is fed
         self._plate_grey = np.zeros(0, np.float32)
+        if noise is not None and noise.shape != (h, w):
+            raise SequenceError(f"camera {camera.name}: the noise map must be {w}x{h}, got {noise.shape}")
+        self.noise = None if noise is None else np.ascontiguousarray(noise, np.float32)
+        #: Per-pixel factor on the deviation from the plate (noise model), None without one.
+        self.deviation_scale = (
+            deviation_scale(self.noise, cfg.noise_reference) if cfg.noise_model and self.noise is not None else None
+        )
+        #: Gain-sample pixels the mixture labelled background in the last frame (None: before the first frame).
+        self._trusted: np.ndarray | None = None
+        self._in_spans: np.ndarray | None = None
+        #: The per-channel gain the last frame was divided by.
+        self.last_gain = np.ones(3)
         if feed:
             feed_plates([self])
 
     def _draw_gain_sample(self, rng: np.random.Generator) -> None:
         """The fixed pixel sample of the gain compensation (up to 4 000 plate pixels of mid grey levels)."""
+        if self.config.trusted_gain:
+            self._sample = trusted_sample(self.plate, self.noise, rng)
+            return
         grey = cv2.cvtColor(self.plate, cv2.COLOR_BGR2GRAY).ravel()
         idx = rng.choice(grey.size, size=min(grey.size, 4000), replace=False)
         self._sample = idx[(grey[idx] > 20) & (grey[idx] < 235)]
@@ -156,6 +205,7 @@ class BackgroundModel:
         """
         if read is None or self.unseen is not None:
             self.mixture.restrict(None)
+            self._in_spans = None
             return
         w, h = self.camera.size
         if read.shape != (h, w):
@@ -167,9 +217,27 @@ class BackgroundModel:
         spans[rows, 0] = grown[rows].argmax(axis=1)
         spans[rows, 1] = w - grown[rows, ::-1].argmax(axis=1)
         self.mixture.restrict(spans)
+        # Only pixels the mixture models can be trusted by their label (the others are labelled 0 unseen).
+        y, x = np.divmod(self._sample, w)
+        inside = (x >= spans[y, 0]) & (x < spans[y, 1])
+        self._in_spans = inside if inside.sum() >= 200 else None
 
     def _compensate(self, frame: np.ndarray) -> np.ndarray:
-        if not self.config.gain_compensation or len(self._sample) < 50:
+        cfg = self.config
+        if cfg.trusted_gain or self.deviation_scale is not None:
+            gain = np.ones(3)
+            if cfg.trusted_gain and len(self._sample):
+                use = self._sample
+                if self._trusted is not None and self._trusted.sum() >= 200:
+                    use = self._sample[self._trusted]
+                gain = channel_gains(frame, self.plate, use)
+            elif cfg.gain_compensation and len(self._sample) >= 50:
+                grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY).ravel()[self._sample].astype(np.float32)
+                g = float(np.median(grey / self._plate_grey))
+                gain[:] = g if 0.2 < g < 5.0 else 1.0
+            self.last_gain = gain
+            return normalise(frame, gain, self.plate, self.deviation_scale)
+        if not cfg.gain_compensation or len(self._sample) < 50:
             return frame
         grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY).ravel()[self._sample].astype(np.float32)
         gain = float(np.median(grey / self._plate_grey))
@@ -188,7 +256,13 @@ class BackgroundModel:
         (:meth:`GaussianMixtureBackground.apply`).
         """
         rate = self.config.learning_rate if learn else 0.0
-        return self.mixture.apply(small, learning_rate=rate, protect=protect if learn else None)
+        labels = self.mixture.apply(small, learning_rate=rate, protect=protect if learn else None)
+        if self.config.shadow_texture:
+            shadow = labels == self.mixture.params.shadow_value
+            labels[
+                false_shadows(small, self.plate, shadow, window_px=max(3, round(7 * max(self.camera.size) / 640)) | 1)
+            ] = 255
+        return labels
 
     def foreground(self, frame: np.ndarray, learn: bool = True, protect: np.ndarray | None = None) -> np.ndarray:
         """uint8 mask (255 = foreground, shadows excluded) after opening, closing and dilation.
@@ -200,8 +274,14 @@ class BackgroundModel:
         calls background although they differ from the plate get the value ``DISPUTED`` (128, see
         :func:`mvpose.preprocess._carving_kernels.carve`).
         """
-        small = self._compensate(reduce_image(frame, self.camera))
+        small = reduce_image(frame, self.camera)
+        if self.config.noise_model and self.config.smooth_px > 0:
+            small = smooth(small, self.config.smooth_px)
+        small = self._compensate(small)
         fg = self._mixture(small, learn, protect)
+        if self.config.trusted_gain and len(self._sample):
+            trusted = fg.reshape(-1)[self._sample] == 0
+            self._trusted = trusted if self._in_spans is None else trusted & self._in_spans
         mask = np.where(fg == 255, np.uint8(255), np.uint8(0))
         if self._open is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._open)
@@ -254,10 +334,14 @@ def feed_plates(models: list[BackgroundModel], n_threads: int = 1) -> None:
             m._draw_gain_sample(own)
 
 
-def _build_models(jobs, config: SegmentationConfig, n_threads: int) -> list[BackgroundModel]:
-    """One :class:`BackgroundModel` per (camera, plate, unseen) job, fed together (:func:`feed_plates`) on up to
-    ``n_threads`` threads: the same models as built one by one."""
-    models = [BackgroundModel(cam, plate, config, unseen, feed=False) for cam, plate, unseen in jobs]
+def _build_models(jobs, config: SegmentationConfig, n_threads: int, noise=None) -> list[BackgroundModel]:
+    """One :class:`BackgroundModel` per (camera, plate, unseen) job (and noise map, when given), fed together
+    (:func:`feed_plates`) on up to ``n_threads`` threads: the same models as built one by one."""
+    noise = noise or [None] * len(jobs)
+    models = [
+        BackgroundModel(cam, plate, config, unseen, feed=False, noise=n)
+        for (cam, plate, unseen), n in zip(jobs, noise, strict=True)
+    ]
     feed_plates(models, n_threads)
     return models
 
@@ -266,7 +350,8 @@ class SequenceBackground:
     """One :class:`BackgroundModel` per camera of a sequence; use :meth:`from_sequence`.
 
     ``cameras`` are the processing-resolution cameras, ``factors`` the scale
-    factors from full resolution, ``mode`` ``"plates"`` or ``"two-pass"``,
+    factors from full resolution, ``mode`` ``"plates"``, ``"plates+clip"`` (plates combined with the clip) or
+    ``"two-pass"`` (learned from the clip),
     ``build_seconds`` the time spent building the model; ``n_threads`` (settable) the threads over
     cameras of :meth:`foreground` (results do not depend on it).
     """
@@ -338,16 +423,37 @@ class SequenceBackground:
                 f"{seq.path}: no background plate for camera(s) {', '.join(missing)}; add "
                 f"background/<camera>.png or let the plates be learned from the clip (use_plates=None)"
             )
-        if have and use_plates is not False:
+        with_plates = have and use_plates is not False
+        if with_plates and not (cfg.clip_plates or cfg.noise_model):
             return cls.from_plates(seq.cameras, plates, cfg, n_threads=n_threads)
-        from mvpose.preprocess.clip_background import learn_plates
-
         start = time.perf_counter()
         factors = [processing_factor(c.size, cfg.max_side) for c in seq.cameras]
         small = [processing_camera(c, f) for c, f in zip(seq.cameras, factors, strict=True)]
-        plates, unseen = learn_plates(seq, small, cfg, n_samples=n_samples, grid=grid, n_threads=n_threads)
-        models = _build_models(list(zip(small, plates, unseen, strict=True)), cfg, n_threads)
-        return cls(models, factors, "two-pass", time.perf_counter() - start, n_threads)
+        if with_plates:
+            # The clip against the plates: where each sample shows the scene, and (clip_plates) the clip's own view
+            # of it where it shows it.
+            given = [reduce_image(p, c) for p, c in zip(plates, small, strict=True)]
+            with_clip = learn_with_plates(seq, small, given, cfg, n_samples=n_samples, n_threads=n_threads)
+            mode = "plates+clip" if cfg.clip_plates else "plates"
+            backgrounds, unseen = with_clip.backgrounds, [None] * len(small)
+            samples, valid = with_clip.samples, with_clip.valid
+        else:
+            from mvpose.preprocess.clip_background import learn_clip
+
+            learned = learn_clip(seq, small, cfg, n_samples=n_samples, grid=grid, n_threads=n_threads)
+            mode = "two-pass"
+            backgrounds, unseen = learned.plates, learned.unseen
+            samples, valid = learned.samples, learned.valid
+            if cfg.noise_model and cfg.smooth_px > 0:
+                backgrounds = [smooth(b, cfg.smooth_px) for b in backgrounds]
+                samples = [np.stack([smooth(x, cfg.smooth_px) for x in stack]) for stack in samples]
+        noise = None
+        if cfg.noise_model:
+            noise = map_cameras(
+                lambda c: noise_levels(samples[c], valid[c], backgrounds[c], cfg.noise_quantile), len(small), n_threads
+            )
+        models = _build_models(list(zip(small, backgrounds, unseen, strict=True)), cfg, n_threads, noise)
+        return cls(models, factors, mode, time.perf_counter() - start, n_threads)
 
     def restrict_to(self, reads: list[np.ndarray | None] | None) -> None:
         """Per camera the pixels its mask is read at (see :meth:`BackgroundModel.restrict_to`); None: all."""

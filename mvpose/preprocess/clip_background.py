@@ -45,6 +45,8 @@ other sequence, "gestures", with plates too: 28 cm with, 49 cm without).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from mvpose.cameras.pinhole import PinholeCamera
@@ -133,7 +135,31 @@ def cylinder_mask(camera: PinholeCamera, ground_xy, radius_m: float, z0: float, 
     return mask
 
 
-def learn_plates(
+@dataclass(frozen=True, eq=False)
+class ClipLearning:
+    """What the two-pass model learned from a clip, per processing camera (see :func:`learn_clip`).
+
+    ``plates`` BGR uint8 plates; ``unseen`` bool masks of the pixels left to the per-frame colour cut (empty
+    unless the subject moved); ``hidden`` bool masks of the pixels fewer than ``min_clear`` samples showed
+    clear of people (their plate value is a guess); ``samples`` the (S, H, W, 3) brightness-normalised
+    samples and ``valid`` (S, H, W) where each showed the scene: stable and clear of every person cylinder.
+    """
+
+    plates: list[np.ndarray]
+    unseen: list[np.ndarray]
+    hidden: list[np.ndarray]
+    samples: list[np.ndarray]
+    valid: list[np.ndarray]
+
+
+def learn_plates(seq, cameras: list[PinholeCamera], config, **kwargs) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Background plates learned from ``seq``'s frames, and the pixels no sample revealed: the ``plates`` and
+    ``unseen`` of :func:`learn_clip` (same arguments)."""
+    learned = learn_clip(seq, cameras, config, **kwargs)
+    return learned.plates, learned.unseen
+
+
+def learn_clip(
     seq,
     cameras: list[PinholeCamera],
     config,
@@ -147,10 +173,11 @@ def learn_plates(
     max_person_mass_m3: float = 4.0,
     min_drift_m: float = 0.2,
     n_threads: int = 1,
-) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Background plates learned from ``seq``'s frames, and the pixels no sample revealed.
+) -> ClipLearning:
+    """Background plates learned from ``seq``'s frames, the pixels no sample revealed, and the samples: a
+    :class:`ClipLearning`.
 
-    Returns (plates, unseen): per processing camera a BGR uint8 plate at its size and a bool mask of the
+    Plates and unseen masks: per processing camera a BGR uint8 plate at its size and a bool mask of the
     pixels that fewer than ``min_clear`` samples showed clear of the subject (their plate value is a fill),
     empty unless the subject moved at least ``min_drift_m`` over the clip (:func:`subject_drift_m` of
     pass 2's first round): a subject in place hides the same pixels all the time, and there the fill is
@@ -227,9 +254,10 @@ def learn_plates(
     # colour cut there takes the parts that look like the background nearby (a head against a grey wall) for
     # background.  One who moved on (the shared real trial: 0.4 m) was elsewhere at times, and the fill where
     # he stood most of the clip is a ghost beside him then: those pixels are left to the colour cut.
-    if drift < min_drift_m:
-        return plates, [np.zeros(p[3].shape, bool) for p in parts]
-    return plates, [p[3] for p in parts]
+    hidden = [p[3] for p in parts]
+    valid = [clear[c] & stable[c] for c in range(len(cameras))]
+    unseen = [np.zeros(h.shape, bool) for h in hidden] if drift < min_drift_m else hidden
+    return ClipLearning(plates, unseen, hidden, samples, valid)
 
 
 def _clear_of_people(foreground, cameras, carver, grid, criteria, close, radius_m, top_m, max_mass_m3):

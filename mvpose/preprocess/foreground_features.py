@@ -28,8 +28,9 @@ from mvpose.cameras.pinhole import PinholeCamera
 from mvpose.cameras.upright_view import transfer_pixels, upright_view
 from mvpose.preprocess import _carving_kernels as _k
 from mvpose.preprocess.background_model import SequenceBackground
-from mvpose.preprocess.blobs import Blob, BlobCriteria, find_blobs, select_subject
-from mvpose.preprocess.volume_carving import VOXEL_DISC, VolumeCarver, VoxelGrid, reproject_voxels
+from mvpose.preprocess.blobs import Blob, BlobCriteria, SubjectTrack, find_blobs, select_subject
+from mvpose.preprocess.frame_health import FrameHealth, HealthLimits, frame_health
+from mvpose.preprocess.volume_carving import VOXEL_DISC, VolumeCarver, VoxelGrid, reproject_voxels, view_centre
 from mvpose.render.edges import distance_transform, silhouette_edges
 
 
@@ -117,7 +118,8 @@ class FrameFeatures:
     subject (``None`` for the others, and all ``None`` when no subject blob
     was found); ``segmentation`` the processing-size masks of every camera;
     ``blobs`` all accepted blobs; ``subject`` the selected one or ``None``;
-    ``timings`` seconds per stage.
+    ``timings`` seconds per stage; ``health`` the plausibility of the frame's pre-processing
+    (:mod:`mvpose.preprocess.frame_health`; ``health.ok`` False: the footage may have defeated it).
     """
 
     frame: int
@@ -127,6 +129,7 @@ class FrameFeatures:
     blobs: list[Blob]
     subject: Blob | None
     timings: dict[str, float] = field(default_factory=dict)
+    health: FrameHealth | None = None
 
     @property
     def found(self) -> bool:
@@ -244,7 +247,9 @@ class Preprocessor:
 
     Keeps the subject's previous ground position as the tracking prior of
     :func:`mvpose.preprocess.blobs.select_subject`; ``gate_m`` defaults to
-    ``max_speed`` (m/s) over one frame plus 0.3 m.
+    ``max_speed`` (m/s) over one frame plus 0.3 m.  ``consistent_subject``: select by
+    :class:`~mvpose.preprocess.blobs.SubjectTrack` instead (size, height and position consistent over time,
+    the first pick near where the cameras look).  ``health_limits``: those of each frame's health record.
     """
 
     def __init__(
@@ -260,6 +265,8 @@ class Preprocessor:
         frame_rate: float = 25.0,
         max_speed: float = 3.0,
         upright: bool = False,
+        consistent_subject: bool = False,
+        health_limits: HealthLimits | None = None,
     ):
         if not library_scale > 0:
             raise ValueError(f"library_scale must be > 0 px/m, got {library_scale}")
@@ -274,6 +281,12 @@ class Preprocessor:
         self.upright = bool(upright)
         self.gate_m = max_speed / frame_rate + 0.3
         self.prior_xy: np.ndarray | None = None
+        self.track = None
+        if consistent_subject:
+            self.track = SubjectTrack(
+                centre_xy=view_centre(background.cameras)[:2], gate_m=self.gate_m, criteria=self.criteria
+            )
+        self.health_limits = health_limits or HealthLimits()
         #: Per camera the subject's reprojected voxels of the last frame (dilated): not learned as background.
         self.protect: list[np.ndarray] | None = None
 
@@ -311,6 +324,8 @@ class Preprocessor:
             self.gate_m,
             self.protect,
             upright=self.upright,
+            track=self.track,
+            health_limits=self.health_limits,
         )
         if result.subject is not None:
             self.prior_xy = result.subject.ground_xy.copy()
@@ -337,11 +352,14 @@ def preprocess_frame(
     gate_m: float = 0.5,
     protect: list[np.ndarray] | None = None,
     upright: bool = False,
+    track: SubjectTrack | None = None,
+    health_limits: HealthLimits | None = None,
 ) -> FrameFeatures:
     """§3.3 for one frame set: foreground, carving, blobs, subject selection, per-camera features.
 
     ``images`` full-resolution BGR frames, one per camera in ``cameras``
-    order; ``library_scale`` px/m of the exemplar library.
+    order; ``library_scale`` px/m of the exemplar library.  ``track``: select the subject by it (and update it)
+    instead of by ``prior_xy``; ``health_limits``: those of the frame's health record.
     """
     crit = criteria or BlobCriteria()
     t0 = time.perf_counter()
@@ -350,7 +368,8 @@ def preprocess_frame(
     occ = carver.carve(seg)
     t2 = time.perf_counter()
     blobs = find_blobs(occ, carver.grid, crit)
-    subject = select_subject(blobs, prior_xy, gate_m)
+    subject = track.select(blobs, carver.grid) if track is not None else select_subject(blobs, prior_xy, gate_m)
+    health = frame_health(seg, occ, carver.grid.voxel_size, blobs, subject, health_limits, [c.name for c in cameras])
     t3 = time.perf_counter()
     feats: list[CameraFeatures | None] = [None] * len(cameras)
     if subject is not None and len(subject.upper):
@@ -371,7 +390,7 @@ def preprocess_frame(
             )
     t4 = time.perf_counter()
     timings = {"segmentation": t1 - t0, "carving": t2 - t1, "blobs": t3 - t2, "features": t4 - t3, "total": t4 - t0}
-    return FrameFeatures(frame, feats, seg, occ, blobs, subject, timings)
+    return FrameFeatures(frame, feats, seg, occ, blobs, subject, timings, health)
 
 
 __all__ = [

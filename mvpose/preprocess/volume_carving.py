@@ -108,6 +108,11 @@ def default_max_misses(n_cameras: int) -> int:
     return 1 if n_cameras >= 4 else 0
 
 
+def view_centre(cameras: list[PinholeCamera]) -> np.ndarray:
+    """(3,) the floor point below the point nearest to every camera's optical axis: where the cameras look."""
+    return _axes_meeting_point(cameras)
+
+
 def _axes_meeting_point(cameras: list[PinholeCamera]) -> np.ndarray:
     """Least-squares point nearest to every camera's optical axis, dropped to the floor."""
     A = np.zeros((3, 3))

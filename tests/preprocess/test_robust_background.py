@@ -1,0 +1,152 @@
+"""Segmentation for complex environments (mvpose.preprocess.robust_background): gains from trusted pixels,
+noise learned from the clip, shadows that keep the texture, plates combined with the clip."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from mvpose.cameras.pinhole import PinholeCamera
+from mvpose.preprocess.background_model import BackgroundModel, SegmentationConfig
+from mvpose.preprocess.robust_background import (
+    channel_gains,
+    chi3_quantile,
+    deviation_scale,
+    false_shadows,
+    fuse_plate,
+    noise_levels,
+    normalise,
+)
+
+W, H = 160, 120
+
+
+def _camera() -> PinholeCamera:
+    K = np.array([[150.0, 0.0, (W - 1) / 2], [0.0, 150.0, (H - 1) / 2], [0.0, 0.0, 1.0]])
+    return PinholeCamera("cam", (W, H), K, np.zeros(5), np.eye(3), np.array([0.0, 0.0, 4.0]))
+
+
+def _textured_plate(seed: int = 0) -> np.ndarray:
+    """A plate of fine high-contrast texture (2 x 2 px cells) over mid grey levels."""
+    rng = np.random.default_rng(seed)
+    cells = rng.integers(50, 200, size=(H // 2, W // 2, 3))
+    return np.repeat(np.repeat(cells, 2, axis=0), 2, axis=1).astype(np.uint8)
+
+
+def _gained(image: np.ndarray, gain) -> np.ndarray:
+    """The closed-form gain change of a camera: every channel scaled, rounded, saturated."""
+    return np.clip(np.rint(image.astype(np.float64) * np.asarray(gain)), 0, 255).astype(np.uint8)
+
+
+def test_channel_gains_recover_a_closed_form_gain_change():
+    plate = _textured_plate()
+    gain = np.array([0.88, 0.9, 0.93])  # BGR: a light switched off (-10 %) with a slight colour shift
+    np.testing.assert_allclose(channel_gains(_gained(plate, gain), plate), gain, atol=0.003)
+    np.testing.assert_allclose(channel_gains(_gained(plate, 1.12), plate), 1.12, atol=0.003)
+    # Dividing it out restores the plate within the rounding of the two steps.
+    back = normalise(_gained(plate, gain), gain)
+    assert np.abs(back.astype(int) - plate).max() <= 1
+
+
+def test_gain_from_trusted_pixels_ignores_what_the_model_labelled_foreground():
+    plate = _textured_plate()
+    model = BackgroundModel(_camera(), plate, SegmentationConfig(trusted_gain=True, plate_feeds=6, dilate_px=0))
+    first = model.foreground(_gained(plate, 1.0), learn=False)
+    assert np.count_nonzero(first) == 0
+    # A dark object over 45 % of the image and a -10 % gain: the gain is read from the rest.
+    frame = _gained(plate, 0.9)
+    frame[:, : int(0.45 * W)] = 20
+    model._trusted = np.ones(len(model._sample), bool)
+    model._trusted[np.divmod(model._sample, W)[1] < int(0.45 * W) + 2] = False
+    mask = model.foreground(frame, learn=False)
+    np.testing.assert_allclose(model.last_gain, 0.9, atol=0.005)
+    assert np.count_nonzero(mask[:, int(0.45 * W) + 2 :]) == 0  # the rest is background again
+    assert np.count_nonzero(mask[:, : int(0.45 * W) - 2]) > 0.95 * H * (int(0.45 * W) - 2)
+
+
+def test_without_trust_the_median_gain_is_pulled_by_a_large_object():
+    plate = _textured_plate()
+    frame = _gained(plate, 0.9)
+    frame[:, : int(0.6 * W)] = 20
+    assert abs(channel_gains(frame, plate)[0] - 0.9) > 0.05  # what the trusted pixels avoid
+
+
+def _noisy_frames(plate, sigma_map, n, seed):
+    rng = np.random.default_rng(seed)
+    noise = rng.normal(size=(n, H, W, 3)) * sigma_map[None, :, :, None]
+    return np.clip(np.rint(plate[None].astype(np.float64) + noise), 0, 255).astype(np.uint8)
+
+
+def test_the_noise_model_recovers_a_known_per_pixel_noise():
+    plate = np.full((H, W, 3), 120, np.uint8)
+    sigma = np.where(np.arange(W)[None, :] < W // 2, 2.0, 8.0) * np.ones((H, 1))
+    samples = _noisy_frames(plate, sigma, 40, 1)
+    valid = np.ones(samples.shape[:3], bool)
+    valid[:, :20, :20] = False  # a corner never seen: filled from its neighbours
+    est = noise_levels(samples, valid, plate, quantile=0.9)
+    inner = np.s_[30:-30]
+    left, right = est[inner, 10 : W // 2 - 3], est[inner, W // 2 + 3 : -10]
+    # The 3 x 3 maximum makes it a slight over-estimate, never an under-estimate.
+    assert np.median(left) == pytest.approx(2.0, rel=0.2) and np.median(right) == pytest.approx(8.0, rel=0.2)
+    assert np.isfinite(est).all() and np.median(est[:20, :20]) == pytest.approx(2.0, rel=0.3)
+    assert chi3_quantile(0.5) == pytest.approx(1.5382, abs=1e-4)
+
+
+def test_noise_learned_from_the_clip_makes_noisy_pixels_quiet_and_keeps_a_subject():
+    """A plate and frames with known noise: sigma 1.5 on the left half, 9 (texture under compression) on the right."""
+    plate = _textured_plate(3)
+    sigma = np.where(np.arange(W)[None, :] < W // 2, 1.5, 9.0) * np.ones((H, 1))
+    samples = _noisy_frames(plate, sigma, 30, 2)
+    noise = noise_levels(samples, np.ones(samples.shape[:3], bool), plate)
+    cfg = SegmentationConfig(plate_feeds=6, dilate_px=0, open_px=0, close_px=0)
+    plain = BackgroundModel(_camera(), plate, cfg)
+    robust = BackgroundModel(_camera(), plate, dataclasses.replace(cfg, noise_model=True), noise=noise)
+    np.testing.assert_allclose(robust.deviation_scale[:, : W // 2 - 2], 1.0)
+    assert robust.deviation_scale[:, W // 2 + 2 :].max() < 0.5
+    frame = _noisy_frames(plate, sigma, 1, 9)[0]
+    frame[40:80, 100:130] = np.clip(plate[40:80, 100:130].astype(int) + 70, 0, 255)  # a subject, 70 levels off
+    subject = np.zeros((H, W), bool)
+    subject[40:80, 100:130] = True
+    fg_plain = plain.foreground(frame, learn=False) > 0
+    fg_robust = robust.foreground(frame, learn=False) > 0
+    assert fg_plain[~subject].mean() > 0.1  # the noisy half is speckle for the plate-trusting model
+    assert fg_robust[~subject].mean() < 0.01
+    assert fg_robust[subject].mean() > 0.9
+
+
+def test_deviation_scale_is_one_where_the_noise_is_below_the_reference():
+    scale = deviation_scale(np.array([[1.0, 3.0, 6.0, np.nan]]), 3.0)
+    np.testing.assert_allclose(scale, [[1.0, 1.0, 0.5, 1.0]])
+    plate = np.full((4, 4, 3), 100, np.uint8)
+    frame = np.full((4, 4, 3), 140, np.uint8)
+    out = normalise(frame, np.ones(3), plate, np.full((4, 4), 0.5, np.float32))
+    assert (out == 120).all()
+
+
+def test_a_shadow_keeps_the_texture_and_clothes_do_not():
+    plate = _textured_plate(5)
+    frame = plate.copy()
+    frame[:, :60] = (plate[:, :60] * 0.7).astype(np.uint8)  # a cast shadow: a darker copy, texture kept
+    frame[:, 100:] = 90  # flat grey clothes over the texture, darker than most of it
+    shadow = np.zeros((H, W), bool)
+    shadow[:, :60] = True
+    shadow[:, 100:] = True
+    wrong = false_shadows(frame, plate, shadow)
+    assert wrong[:, 4:56].mean() < 0.02  # the real shadow stays a shadow
+    assert wrong[:, 104:-4].mean() > 0.95
+    flat = np.full((H, W, 3), 120, np.uint8)  # on a flat background the test cannot tell: the shadow stays
+    assert not false_shadows(np.full((H, W, 3), 80, np.uint8), flat, np.ones((H, W), bool)).any()
+
+
+def test_plates_are_kept_only_where_the_clip_never_shows_the_scene():
+    plate = _textured_plate(6)
+    clip = _gained(plate, 1.1)
+    clip[:10] = 0  # something moved since the plate was taken: the clip is right
+    seen = np.ones((H, W), bool)
+    seen[50:70, 50:70] = False  # where the subject stood all the time
+    fused = fuse_plate(plate, clip, seen)
+    np.testing.assert_array_equal(fused[seen], clip[seen])
+    # The plate fills the rest, brought to the clip's gain.
+    assert np.abs(fused[~seen].astype(int) - _gained(plate, 1.1)[~seen]).max() <= 2
