@@ -42,7 +42,6 @@ import numpy as np
 from mvpose.body.kinematics import keypoints as body_keypoints
 from mvpose.cameras.pinhole import PinholeCamera
 from mvpose.cameras.triangulation import triangulate_points
-from mvpose.errors import MvposeError
 from mvpose.estimate.estimate_config import KeypointsConfig
 from mvpose.keypoints2d.openpose_json import Keypoints2D, map_joints, pick_subject
 from mvpose.keypoints2d.skeletons import JOINTS
@@ -207,9 +206,10 @@ class KeypointCue:
             valid[good] = False  # done
         return points, views
 
-    def hypotheses(self, model, obs: np.ndarray, approx_root: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Poses (M, 13) rad and roots (M, 3) m fitted to the triangulated detections of one frame (M = 0 or 2:
-        the heading of the labels and its reverse), by inverse kinematics (§3.7)."""
+    def hypotheses(self, model, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Poses (M, 13) rad and roots (M, 3) m fitted to the triangulated detections ``obs`` (C, 7, 3) of one
+        frame (M = 0, or 2: from the heading the labelled shoulders give and from its reverse), by the inverse
+        kinematics of §3.7 started upright with the arms down, the root below the shoulders' midpoint."""
         from mvpose.temporal.inverse_kinematics import inverse_kinematics
 
         points, _ = self.triangulate(obs)
@@ -287,14 +287,10 @@ def _robust_cost(uv: np.ndarray, det: np.ndarray, conf: np.ndarray, scale: np.nd
 
 
 def _neutral_pose(model) -> np.ndarray:
-    from mvpose.motion.retarget import ANGLE_BOUNDS
-
-    lo, hi = ANGLE_BOUNDS[:, 0], ANGLE_BOUNDS[:, 1]
-    p = np.clip(np.zeros(13), lo, hi)
-    # Upright torso (φt = θt = 90°), arms hanging a little away from the body, elbows slightly bent.
+    """The start of the inverse kinematics: upright torso (φt = θt = 90°), facing +x, head straight, arms down."""
+    p = np.zeros(13)
     p[0] = p[1] = np.pi / 2
-    p[2] = 0.0
-    return np.clip(p, lo, hi)
+    return p
 
 
 def _heading_offset(model) -> float:
@@ -315,11 +311,7 @@ def load_keypoint_cue(folder, cameras: Sequence[PinholeCamera], settings: Keypoi
     """The cue of the detections folder ``folder`` (OpenPose JSON layout) for ``cameras``; errors name the folder."""
     from mvpose.keypoints2d.openpose_json import read_keypoints2d
 
-    try:
-        detections = read_keypoints2d(folder)
-    except MvposeError:
-        raise
-    return KeypointCue(detections, cameras, settings)
+    return KeypointCue(read_keypoints2d(folder), cameras, settings)
 
 
 __all__ = ["CUE_KEYPOINTS", "KeypointCue", "KeypointCueSettings", "load_keypoint_cue"]

@@ -259,7 +259,7 @@ class SingleFramePipeline:
         self.last_cameras_in_view = list(usable)
         if cue is not None:
             t = time.perf_counter()
-            kp_pose, kp_root = cue.hypotheses(self.model, keypoints, prepared.approx_root)
+            kp_pose, kp_root = cue.hypotheses(self.model, keypoints)
             ver_pose, ver_root = np.concatenate([kp_pose, ver_pose]), np.concatenate([kp_root, ver_root])
             counts["keypoint_hypotheses"] = len(kp_pose)
             timings["keypoint_hypotheses"] = time.perf_counter() - t

@@ -99,7 +99,7 @@ def test_one_swapped_view_neither_drags_nor_outvotes(tmp_path, model):
     assert ll[0] == pytest.approx(-cue.settings.swap_penalty, abs=1e-6)
     assert ll[1] < ll[0] - cue.settings.swap_penalty
     # The hypotheses from triangulation still give the true arms (the swapped view is outvoted).
-    hyp_pose, hyp_root = cue.hypotheses(model, obs, root)
+    hyp_pose, hyp_root = cue.hypotheses(model, obs)
     kp_true = body_keypoints(model, pose[None], root[None])[0]
     kp = body_keypoints(model, hyp_pose, hyp_root)
     errors = np.linalg.norm(kp[:, 2:] - kp_true[2:], axis=2).mean(axis=1)
