@@ -71,7 +71,7 @@ def measure(folder: Path, config, frames: range | None, overrides: dict, toleran
                     continue
                 if truth.shape != seg.shape:
                     truth = cv2.resize(truth, seg.shape[::-1], interpolation=cv2.INTER_NEAREST)
-                fg = seg != 0
+                fg = seg == 255  # definite foreground (DISPUTED pixels, 128, are counted apart)
                 subject = truth == 255
                 near = cv2.dilate(subject.astype(np.uint8), grow) > 0
                 moving = cv2.dilate((truth != 0).astype(np.uint8), grow) > 0
@@ -81,6 +81,7 @@ def measure(folder: Path, config, frames: range | None, overrides: dict, toleran
                         (fg & ~moving).mean(),
                         (fg & ~near).mean(),
                         (fg & subject).sum() / max(subject.sum(), 1),
+                        (seg == 128).mean(),
                     )
                 )
             pc = np.array(per_cam)
@@ -94,6 +95,7 @@ def measure(folder: Path, config, frames: range | None, overrides: dict, toleran
                     "false_static": pc[:, 1].mean(),
                     "false_all": pc[:, 2].mean(),
                     "recall": pc[:, 3].mean(),
+                    "disputed": pc[:, 4].mean(),
                     "subject_m": err,
                     "n_blobs": len(ff.blobs),
                     "flagged": bool(health is not None and not health.ok),
@@ -115,6 +117,7 @@ def measure(folder: Path, config, frames: range | None, overrides: dict, toleran
         "false_static": mean("false_static"),
         "false_all": mean("false_all"),
         "subject_recall": mean("recall"),
+        "disputed": mean("disputed"),
         "subject_selected": float(np.mean([r["subject_m"] < 0.4 for r in rows])),
         "blobs": mean("n_blobs"),
         "volume_m3": mean("volume_m3"),
@@ -143,13 +146,14 @@ def main() -> None:
         frames = range(a, b)
     results = []
     print("sequence | frames | fg % | false fg (static) % | false fg (all but subject) % | subject recall % | "
-          "subject selected % | blobs | volume m3 | flagged | s/frame")  # fmt: skip
+          "subject selected % | disputed % | blobs | volume m3 | flagged | s/frame")  # fmt: skip
     for folder in args.sequences:
         r = measure(folder, config, frames, overrides)
         results.append(r)
         print(
             f"{r['sequence']} | {r['frames']} | {100 * r['foreground']:.2f} | {100 * r['false_static']:.2f} | "
             f"{100 * r['false_all']:.2f} | {100 * r['subject_recall']:.1f} | {100 * r['subject_selected']:.0f} | "
+            f"{100 * r['disputed']:.2f} | "
             f"{r['blobs']:.1f} | {r['volume_m3']:.2f} | {r['flagged']} | {r['s_per_frame']:.3f} "
             f"({r['mode']}, built in {r['build_s']:.1f} s)",
             flush=True,

@@ -42,6 +42,10 @@ class PreprocessConfig:
     clip_plates: bool = False
     trusted_gain: bool = False
     shadow_texture: bool = False
+    #: Foreground regions smaller than min_region_px pixels (at a 640-px side) are dropped (the speckle texture
+    #: and compression leave); the mask is dilated by dilate_px at the end (px at a 640-px side).
+    min_region_px: int = field(default=0, metadata=meta(unit="px", min=0, max=100_000))
+    dilate_px: int = field(default=1, metadata=meta(unit="px", min=0, max=50))
     #: Subject selection by mvpose.preprocess.blobs.SubjectTrack: the first pick near where the cameras look,
     #: then consistent in size, height and position; a frame without such a blob has no subject.
     consistent_subject: bool = False
@@ -63,6 +67,8 @@ class PreprocessConfig:
             clip_plates=self.clip_plates,
             trusted_gain=self.trusted_gain,
             shadow_texture=self.shadow_texture,
+            min_region_px=self.min_region_px,
+            dilate_px=self.dilate_px,
         )
 
     def health_limits(self):

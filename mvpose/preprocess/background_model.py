@@ -30,11 +30,13 @@ import numpy as np
 
 from mvpose.cameras.pinhole import PinholeCamera
 from mvpose.errors import SequenceError
+from mvpose.preprocess._carving_kernels import DISPUTED
 from mvpose.preprocess.gaussian_mixture import GaussianMixtureBackground, MixtureParameters
 from mvpose.preprocess.processing_resolution import processing_camera, processing_factor, reduce_image
 from mvpose.preprocess.robust_background import (
     channel_gains,
     deviation_scale,
+    drop_small_regions,
     false_shadows,
     learn_with_plates,
     noise_levels,
@@ -94,6 +96,13 @@ class SegmentationConfig:
     #: A pixel the mixture takes for shadow whose texture the frame does not keep (normalised cross-correlation
     #: with the background below 0.5 over 7 x 7 px) is foreground: clothes the colour of the floor are no shadow.
     shadow_texture: bool = False
+    #: Foreground regions (8-connected) smaller than this many pixels (at a 640-px longest side) are dropped after
+    #: the opening: the speckle that texture and compression leave; 0 keeps them all.
+    min_region_px: int = 0
+    #: What the mixture still calls shadow is marked DISPUTED (128) instead of background: carving keeps a voxel
+    #: that fewer than half of its cameras doubt, so a person the mixture takes for a shadow in one view survives,
+    #: a floor shadow (doubted by every camera) does not.
+    shadow_disputed: bool = False
 
 
 def _disc(radius_px: float) -> np.ndarray | None:
@@ -135,6 +144,7 @@ class BackgroundModel:
         *,
         feed: bool = True,
         noise: np.ndarray | None = None,
+        texture_plate: np.ndarray | None = None,
     ):
         cfg = config or SegmentationConfig()
         self.config = cfg
@@ -161,6 +171,12 @@ class BackgroundModel:
         self._open = _disc(cfg.open_px * k)
         self._close = _disc(cfg.close_px * k)
         self._dilate = _disc(cfg.dilate_px * k)
+        self._min_region = round(cfg.min_region_px * k * k)
+        self._texture_window = max(3, round(7 * k)) | 1
+        if texture_plate is not None and texture_plate.shape != (h, w, 3):
+            raise SequenceError(f"camera {camera.name}: the texture plate must be {w}x{h}, got {texture_plate.shape}")
+        #: The sharp plate the shadow texture test compares with (the plate itself when none is given).
+        self.texture_plate = self.plate if texture_plate is None else np.ascontiguousarray(texture_plate, np.uint8)
         self._sample = np.zeros(0, np.intp)  # the gain compensation's pixels, drawn when the plate is fed
         self._plate_grey = np.zeros(0, np.float32)
         if noise is not None and noise.shape != (h, w):
@@ -256,13 +272,7 @@ class BackgroundModel:
         (:meth:`GaussianMixtureBackground.apply`).
         """
         rate = self.config.learning_rate if learn else 0.0
-        labels = self.mixture.apply(small, learning_rate=rate, protect=protect if learn else None)
-        if self.config.shadow_texture:
-            shadow = labels == self.mixture.params.shadow_value
-            labels[
-                false_shadows(small, self.plate, shadow, window_px=max(3, round(7 * max(self.camera.size) / 640)) | 1)
-            ] = 255
-        return labels
+        return self.mixture.apply(small, learning_rate=rate, protect=protect if learn else None)
 
     def foreground(self, frame: np.ndarray, learn: bool = True, protect: np.ndarray | None = None) -> np.ndarray:
         """uint8 mask (255 = foreground, shadows excluded) after opening, closing and dilation.
@@ -274,17 +284,27 @@ class BackgroundModel:
         calls background although they differ from the plate get the value ``DISPUTED`` (128, see
         :func:`mvpose.preprocess._carving_kernels.carve`).
         """
-        small = reduce_image(frame, self.camera)
-        if self.config.noise_model and self.config.smooth_px > 0:
-            small = smooth(small, self.config.smooth_px)
+        cfg = self.config
+        raw = reduce_image(frame, self.camera)
+        small = smooth(raw, cfg.smooth_px) if cfg.noise_model and cfg.smooth_px > 0 else raw
         small = self._compensate(small)
         fg = self._mixture(small, learn, protect)
-        if self.config.trusted_gain and len(self._sample):
+        if cfg.trusted_gain and len(self._sample):
             trusted = fg.reshape(-1)[self._sample] == 0
             self._trusted = trusted if self._in_spans is None else trusted & self._in_spans
+        shadow = None
+        if cfg.shadow_texture or cfg.shadow_disputed:
+            shadow = fg == self.mixture.params.shadow_value
+        if cfg.shadow_texture:
+            # Texture is compared unsmoothed, against the sharp plate (the correlation ignores the gain).
+            wrong = false_shadows(raw, self.texture_plate, shadow, window_px=self._texture_window)
+            fg[wrong] = 255
+            shadow &= ~wrong
         mask = np.where(fg == 255, np.uint8(255), np.uint8(0))
         if self._open is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._open)
+        if self._min_region > 0:
+            mask = drop_small_regions(mask, self._min_region)
         if self._close is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._close)
         if self.unseen is not None and self.config.refine_unseen:
@@ -299,6 +319,8 @@ class BackgroundModel:
             )
         if self._dilate is not None:
             mask = cv2.dilate(mask, self._dilate)
+        if cfg.shadow_disputed and shadow is not None:
+            mask[shadow & (mask == 0)] = DISPUTED
         return mask
 
 
@@ -334,13 +356,14 @@ def feed_plates(models: list[BackgroundModel], n_threads: int = 1) -> None:
             m._draw_gain_sample(own)
 
 
-def _build_models(jobs, config: SegmentationConfig, n_threads: int, noise=None) -> list[BackgroundModel]:
-    """One :class:`BackgroundModel` per (camera, plate, unseen) job (and noise map, when given), fed together
-    (:func:`feed_plates`) on up to ``n_threads`` threads: the same models as built one by one."""
+def _build_models(jobs, config: SegmentationConfig, n_threads: int, noise=None, sharp=None) -> list[BackgroundModel]:
+    """One :class:`BackgroundModel` per (camera, plate, unseen) job (and noise map and sharp plate, when given),
+    fed together (:func:`feed_plates`) on up to ``n_threads`` threads: the same models as built one by one."""
     noise = noise or [None] * len(jobs)
+    sharp = sharp or [None] * len(jobs)
     models = [
-        BackgroundModel(cam, plate, config, unseen, feed=False, noise=n)
-        for (cam, plate, unseen), n in zip(jobs, noise, strict=True)
+        BackgroundModel(cam, plate, config, unseen, feed=False, noise=n, texture_plate=t)
+        for (cam, plate, unseen), n, t in zip(jobs, noise, sharp, strict=True)
     ]
     feed_plates(models, n_threads)
     return models
@@ -437,6 +460,7 @@ class SequenceBackground:
             mode = "plates+clip" if cfg.clip_plates else "plates"
             backgrounds, unseen = with_clip.backgrounds, [None] * len(small)
             samples, valid = with_clip.samples, with_clip.valid
+            sharp = given
         else:
             from mvpose.preprocess.clip_background import learn_clip
 
@@ -444,6 +468,7 @@ class SequenceBackground:
             mode = "two-pass"
             backgrounds, unseen = learned.plates, learned.unseen
             samples, valid = learned.samples, learned.valid
+            sharp = learned.plates
             if cfg.noise_model and cfg.smooth_px > 0:
                 backgrounds = [smooth(b, cfg.smooth_px) for b in backgrounds]
                 samples = [np.stack([smooth(x, cfg.smooth_px) for x in stack]) for stack in samples]
@@ -452,7 +477,7 @@ class SequenceBackground:
             noise = map_cameras(
                 lambda c: noise_levels(samples[c], valid[c], backgrounds[c], cfg.noise_quantile), len(small), n_threads
             )
-        models = _build_models(list(zip(small, backgrounds, unseen, strict=True)), cfg, n_threads, noise)
+        models = _build_models(list(zip(small, backgrounds, unseen, strict=True)), cfg, n_threads, noise, sharp)
         return cls(models, factors, mode, time.perf_counter() - start, n_threads)
 
     def restrict_to(self, reads: list[np.ndarray | None] | None) -> None:

@@ -294,3 +294,18 @@ def false_shadows(
         ncc = cov / np.sqrt(np.maximum(vf, 1e-6) * np.maximum(vb, 1e-6))
     out[y0:y1, x0:x1] = shadow[y0:y1, x0:x1] & textured & (ncc < min_correlation)
     return out
+
+
+def drop_small_regions(mask: np.ndarray, min_px: int) -> np.ndarray:
+    """``mask`` (H, W) uint8 without its 8-connected non-zero regions of fewer than ``min_px`` pixels."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats((mask != 0).astype(np.uint8), connectivity=8)
+    small = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] < min_px)
+    small = small[small > 0]
+    if len(small) == 0:
+        return mask
+    keep = np.ones(n, bool)
+    keep[small] = False
+    keep[0] = True
+    out = mask.copy()
+    out[~keep[labels]] = 0
+    return out

@@ -150,3 +150,39 @@ def test_plates_are_kept_only_where_the_clip_never_shows_the_scene():
     np.testing.assert_array_equal(fused[seen], clip[seen])
     # The plate fills the rest, brought to the clip's gain.
     assert np.abs(fused[~seen].astype(int) - _gained(plate, 1.1)[~seen]).max() <= 2
+
+
+def test_clothes_the_mixture_takes_for_shadow_are_foreground_or_disputed():
+    rng = np.random.default_rng(7)  # a grey floor of fine texture, and grey clothes darker than all of it
+    cells = rng.integers(130, 200, size=(H // 2, W // 2, 1)).repeat(3, axis=2)
+    plate = np.repeat(np.repeat(cells, 2, axis=0), 2, axis=1).astype(np.uint8)
+    cfg = SegmentationConfig(plate_feeds=6, dilate_px=0, open_px=0, close_px=0)
+    frame = plate.copy()
+    frame[30:90, 20:60] = (plate[30:90, 20:60] * 0.7).astype(np.uint8)  # a cast shadow
+    frame[30:90, 100:140] = 115  # flat clothes, darker than the floor: "shadow" to MOG2
+    plain = BackgroundModel(_camera(), plate, cfg).foreground(frame, learn=False)
+    textured = BackgroundModel(_camera(), plate, dataclasses.replace(cfg, shadow_texture=True))
+    fg = textured.foreground(frame, learn=False)
+    assert (plain[30:90, 100:140] == 255).mean() < 0.5  # most of the clothes are shadow to the plain model
+    assert (fg[32:88, 102:138] == 255).mean() > 0.95
+    assert (fg[34:86, 24:56] == 255).mean() < 0.05  # the real shadow is still no foreground
+    disputed = BackgroundModel(_camera(), plate, dataclasses.replace(cfg, shadow_disputed=True))
+    marked = disputed.foreground(frame, learn=False)
+    assert (marked[34:86, 24:56] == 128).mean() > 0.9  # shadows are doubtful hits for carving
+    assert set(np.unique(marked).tolist()) <= {0, 128, 255}
+
+
+def test_small_regions_are_dropped_and_large_ones_kept():
+    from mvpose.preprocess.robust_background import drop_small_regions
+
+    mask = np.zeros((H, W), np.uint8)
+    mask[10:40, 10:30] = 255  # 600 px: a person
+    mask[60:63, 80:83] = 255  # 9 px of speckle
+    mask[100, 150] = 255
+    out = drop_small_regions(mask, 50)
+    assert (out[10:40, 10:30] == 255).all() and np.count_nonzero(out) == 600
+    assert drop_small_regions(out, 50) is out  # nothing small left: unchanged
+    model = BackgroundModel(
+        _camera(), _textured_plate(), SegmentationConfig(plate_feeds=6, dilate_px=0, min_region_px=400)
+    )
+    assert model._min_region == round(400 * (W / 640) ** 2)
