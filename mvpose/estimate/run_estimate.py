@@ -278,20 +278,22 @@ def _pose_table(results: list[FrameResult], choice: dict[int, int], frame_rate: 
     )
 
 
-def transition_model_for(library_path, library, frame_rate: float):
-    """The transition model of eq. 17 at ``frame_rate``: the library's trained one, else (with a warning) one fitted
-    to the package's procedural motion (mvpose.motion.procedural), which is generic but better than nothing."""
+def transition_model_for(library, frame_rate: float):
+    """The transition model of eq. 17 at ``frame_rate``: the trained one of the opened ``library``
+    (:class:`~mvpose.library.library_file.LibraryFile`, read without opening the file again), else (with a
+    warning) one fitted to the package's procedural motion (mvpose.motion.procedural), which is generic but
+    better than nothing."""
     from mvpose.models.transition_model import TransitionModel
 
     if library.has("models"):
         from mvpose.models.trained_models import load_models
 
-        model = load_models(library_path).transition
+        model = load_models(library).transition
     else:
         from mvpose.motion.procedural import generate_motion
 
         warnings.warn(
-            f"{library_path} has no trained models; temporal integration uses a transition model fitted to "
+            f"{library.path} has no trained models; temporal integration uses a transition model fitted to "
             "procedural motion. Run `mvpose train` on the library for the learned one.",
             UntrainedLibraryWarning,
             stacklevel=2,
@@ -782,7 +784,7 @@ def estimate_sequence(
                 raise MvposeError(f"start_xy must be two finite numbers (x, y) in metres, got {start_xy!r}")
             pipeline.preprocessor.prior_xy = xy
             settings["start_xy"] = [float(v) for v in xy]
-        transition = transition_model_for(library, pipeline.library, seq.frame_rate)
+        transition = transition_model_for(pipeline.library, seq.frame_rate)
         identity = RunIdentity(
             "cascade", settings, sequence_identity(seq), seq.frames.start, str(Path(seq_dir).resolve())
         )

@@ -144,7 +144,7 @@ class SingleFramePipeline:
         if lib.has("models"):
             from mvpose.models.trained_models import load_models
 
-            self.selection_pdfs = load_models(library_path).selection
+            self.selection_pdfs = load_models(lib).selection  # the opened library: not opened again
         leaf_renderer = ExemplarRenderer(self.model, self.exemplar_config)
         stored_dts = stored_leaf_distance_transforms(lib, self.tree, leaf_renderer)
         if stored_dts is None:

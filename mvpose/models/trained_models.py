@@ -87,11 +87,14 @@ def write_models(library_path: str | Path, models: TrainedModels, out: str | Pat
     )  # fmt: skip
 
 
-def load_models(library_path: str | Path, model_path: str | Path | None = None) -> TrainedModels:
+def load_models(library, model_path: str | Path | None = None) -> TrainedModels:
     """The models trained for a library: from its ``models`` section, or from the model file ``model_path``.
 
-    A model file written for another library (other identity fingerprint, body
-    model or tree) is refused with a :class:`LibraryError`.
+    ``library``: the library file's path, or the library already opened
+    (:class:`~mvpose.library.library_file.LibraryFile`, as ``mvpose estimate``
+    holds it), which is read without opening the file again.  A model file
+    written for another library (other identity fingerprint, body model or
+    tree) is refused with a :class:`LibraryError`.
     """
     from mvpose.library.build import open_library
     from mvpose.library.library_file import LibraryFile
@@ -99,7 +102,10 @@ def load_models(library_path: str | Path, model_path: str | Path | None = None) 
     from mvpose.models.selection_pdfs import SelectionPdfs
     from mvpose.models.transition_model import TransitionModel
 
-    lib = open_library(library_path)
+    if isinstance(library, LibraryFile):
+        lib, library_path = library, library.path
+    else:
+        lib, library_path = open_library(library), library
     if model_path is None:
         src = lib
         if not lib.has(MODELS_SECTION):

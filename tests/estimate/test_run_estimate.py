@@ -301,3 +301,53 @@ def test_pipeline_passes_the_exemplar_verification_settings(setup, monkeypatch):
         r = p.process(0, s.read_frame(0))
     assert seen == [{"depth_samples": 5, "depth_range_m": 0.25, "search_px": 1}]
     assert r.found
+
+
+def _write_stand_in_models(lib: Path) -> None:
+    """A ``models`` section in ``lib``: flat matching likelihoods, fitted selection PDFs, a procedural transition."""
+    from mvpose.library.build import open_library
+    from mvpose.models.matching_likelihoods import MatchingLikelihoods
+    from mvpose.models.selection_pdfs import SelectionPdfs
+    from mvpose.models.trained_models import TrainedModels, write_models
+    from mvpose.models.transition_model import TransitionModel
+    from mvpose.motion.procedural import generate_motion
+
+    n_levels, n_bins = len(open_library(lib).exemplar_tree().level_sizes), 4
+    flat = np.full((n_levels - 1, n_bins, n_bins), 1.0 / n_bins)
+    matching = MatchingLikelihoods(
+        1.0, np.full(n_bins, 1.0 / n_bins), np.full(n_bins, 1.0 / n_bins), flat, flat, flat, 0.5,
+        np.full(n_levels, 0.5), np.zeros(n_levels), np.ones((n_levels, 3)), path_posterior=np.zeros((5, n_levels)),
+    )  # fmt: skip
+    rng = np.random.default_rng(0)
+    selection = SelectionPdfs.fit(rng.lognormal(0.5, 0.3, 500), rng.normal(8, 1, 500), np.zeros(500, int), 1, 10)
+    transition = TransitionModel.fit([generate_motion(seed, 60.0, 20.0) for seed in range(2)], 20.0)
+    write_models(lib, TrainedModels(matching, selection, transition, {"by": "test"}))
+
+
+def test_a_run_opens_the_library_once(setup, tmp_path, monkeypatch):
+    # The pipeline, its selection PDFs and the transition model all read the one opened library file.
+    from mvpose.library.library_file import LibraryFile
+
+    _, lib, seq, config, _ = setup
+    trained = Path(shutil.copy(lib, tmp_path / "trained.h5"))
+    _write_stand_in_models(trained)
+    opens, h5_opens = [], []
+    real_open = LibraryFile.open
+
+    def counting_open(cls, path, **kwargs):
+        opens.append(Path(path).resolve())
+        return real_open(path, **kwargs)
+
+    class CountingFile(h5py.File):
+        def __init__(self, name, *args, **kwargs):
+            if isinstance(name, (str, Path)) and Path(name).resolve() == trained.resolve():
+                h5_opens.append(name)
+            super().__init__(name, *args, **kwargs)
+
+    monkeypatch.setattr(LibraryFile, "open", classmethod(counting_open))
+    monkeypatch.setattr(h5py, "File", CountingFile)
+    quick = dataclasses.replace(config, cascade=dataclasses.replace(config.cascade, k_pos_ver_rdr_opt=0))
+    report = estimate_sequence(seq, trained, tmp_path / "o", config=quick, frames=(0, 2))
+    assert report.n_frames == 2
+    assert opens == [trained.resolve()]
+    assert len(h5_opens) == 1
