@@ -1,8 +1,10 @@
 """Work mapped onto threads: per-camera jobs, and cameras × chunks of candidates balanced over the cores.
 
-The one module that maps work onto a thread pool for the pre-processing (:func:`map_cameras`) and the
-cascade (:func:`run_jobs`, :class:`ChunkPool`).  Threads pay off because the work releases the GIL (numba
-kernels, OpenCV, numpy's sorts and medians); every function returns what the serial loop would.
+The one module that maps work onto a thread pool: any independent items (:func:`map_in_threads`, and
+:func:`imap_in_threads` for results as they come, in order), the pre-processing's cameras
+(:func:`map_cameras`) and the cascade's jobs and chunks (:func:`run_jobs`, :class:`ChunkPool`).  Threads
+pay off because the work releases the GIL (numba kernels, OpenCV, numpy's sorts and medians); every
+function returns what the serial loop would.
 
 Running one job per camera leaves cores idle whenever the number of cameras is not a multiple of the
 number of threads (3 cameras on 2 threads: one thread does two cameras while the other waits).  Each
@@ -14,7 +16,7 @@ depend on the number of threads.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from itertools import pairwise
 
@@ -45,24 +47,40 @@ def camera_chunks(sizes: Sequence[int], n_threads: int, min_chunk: int = 64) -> 
     return jobs
 
 
+def imap_in_threads(fn: Callable, items: Iterable, n_threads: int) -> Iterator:
+    """``fn(x)`` for each of ``items``, yielded in the items' order as each is ready, on up to ``n_threads`` threads.
+
+    Every item is handed to the pool at the first ``next``; with one thread (or one item) each runs on the
+    calling thread when it is asked for.  For independent work (the same results on any number of
+    threads) that spends its time where the GIL is released; the caller may act on each result in order
+    (report progress) without a lock.
+    """
+    items = list(items)
+    if int(n_threads) <= 1 or len(items) <= 1:
+        for x in items:
+            yield fn(x)
+        return
+    with ThreadPoolExecutor(max_workers=min(int(n_threads), len(items))) as pool:
+        yield from pool.map(fn, items)
+
+
+def map_in_threads(fn: Callable, items: Iterable, n_threads: int) -> list:
+    """``[fn(x) for x in items]``, on up to ``n_threads`` threads (serially for one thread or one item)."""
+    return list(imap_in_threads(fn, items, n_threads))
+
+
 def map_cameras(fn, n_cameras: int, n_threads: int) -> list:
     """``[fn(c) for c in range(n_cameras)]``, on up to ``n_threads`` threads.
 
     For per-camera work that is independent (the same results on any number of threads) and spends its
     time where the GIL is released (OpenCV, numpy's medians, numba kernels).
     """
-    if int(n_threads) <= 1 or n_cameras <= 1:
-        return [fn(c) for c in range(n_cameras)]
-    with ThreadPoolExecutor(max_workers=min(int(n_threads), n_cameras)) as pool:
-        return list(pool.map(fn, range(n_cameras)))
+    return map_in_threads(fn, range(n_cameras), n_threads)
 
 
 def run_jobs(fn: Callable, jobs: Sequence, n_threads: int) -> list:
     """``[fn(*job) for job in jobs]``, on up to ``n_threads`` threads when there is more than one job."""
-    if int(n_threads) <= 1 or len(jobs) <= 1:
-        return [fn(*job) for job in jobs]
-    with ThreadPoolExecutor(max_workers=min(int(n_threads), len(jobs))) as pool:
-        return list(pool.map(lambda job: fn(*job), jobs))
+    return map_in_threads(lambda job: fn(*job), jobs, n_threads)
 
 
 class ChunkPool:

@@ -5,7 +5,7 @@ import threading
 import numpy as np
 import pytest
 
-from mvpose.thread_jobs import ChunkPool, camera_chunks, chunk_bounds, run_jobs
+from mvpose.thread_jobs import ChunkPool, camera_chunks, chunk_bounds, imap_in_threads, map_in_threads, run_jobs
 
 
 @pytest.mark.parametrize(("n", "k"), [(0, 3), (1, 4), (10, 3), (1000, 7), (5, 5), (7, 1)])
@@ -49,3 +49,27 @@ def test_run_jobs_and_chunk_pool_equal_the_serial_result():
     assert sorted(seen) == chunk_bounds(x.size, 3)
     assert run_jobs(lambda a, b: a * b, [(1, 2), (3, 4), (5, 6)], 2) == [2, 12, 30]
     assert run_jobs(lambda a: -a, [(1,)], 4) == [-1]
+
+
+@pytest.mark.parametrize("n_threads", [1, 3])
+def test_map_in_threads_keeps_the_order_and_runs_serially_on_one_thread(n_threads):
+    where = []
+
+    def slow_square(x):
+        where.append(threading.get_ident())
+        return x * x
+
+    items = range(20)
+    assert map_in_threads(slow_square, items, n_threads) == [x * x for x in items]
+    assert (set(where) == {threading.get_ident()}) == (n_threads == 1)
+    assert map_in_threads(slow_square, [], n_threads) == []
+    assert map_in_threads(slow_square, [4], n_threads) == [16]
+
+
+def test_imap_in_threads_yields_in_order_as_results_come():
+    seen = []
+    for n_threads in (1, 4):
+        got = imap_in_threads(lambda x: -x, range(7), n_threads)
+        seen.append(next(got))  # the first result before the rest are asked for
+        seen.extend(got)
+    assert seen == [-x for x in range(7)] * 2

@@ -53,7 +53,7 @@ import numpy as np
 
 from mvpose.estimate import _matching_kernels as _k
 from mvpose.estimate.padded_contours import PaddedContours
-from mvpose.thread_jobs import ChunkPool
+from mvpose.thread_jobs import ChunkPool, map_in_threads
 
 if TYPE_CHECKING:
     from mvpose.library.exemplar_tree import ExemplarTree
@@ -379,13 +379,8 @@ class HierarchicalMatcher:
         pairs = list(zip(dts, rois, strict=True))
         if n_jobs <= 1:
             return [self.match(d, r) for d, r in pairs]
-        from concurrent.futures import ThreadPoolExecutor
-
         with ChunkPool(n_jobs) as kernels:
-            if len(pairs) <= 1:
-                return [self.match(d, r, kernels) for d, r in pairs]
-            with ThreadPoolExecutor(max_workers=int(n_jobs)) as cameras:
-                return list(cameras.map(lambda p: self.match(*p, kernels), pairs))
+            return map_in_threads(lambda p: self.match(*p, kernels), pairs, n_jobs)
 
 
 def _check_dt(dt) -> np.ndarray:

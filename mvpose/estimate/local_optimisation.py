@@ -68,6 +68,7 @@ from mvpose.estimate.estimate_config import CascadeConfig
 from mvpose.motion.retarget import ANGLE_BOUNDS
 from mvpose.render.chamfer import camera_kernel_args
 from mvpose.render.rim_vertices import LINE_REFINE, LINE_SAMPLES
+from mvpose.thread_jobs import map_in_threads
 
 N_Q = 16
 #: Initial step sizes a_{−1} (13 angles: rad²/px, 3 root: m²/px), so that a ⊗ g is in rad / m.
@@ -310,9 +311,4 @@ def optimise_candidates(
             kp = tuple(np.ascontiguousarray(arr[j], dtype=np.float64) for arr in keypoints)
         return _descend(model, qs[j], a, views, sampler_arrays, config, rim_every, kp)
 
-    if int(n_threads) > 1 and k > 1:
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(max_workers=min(int(n_threads), k)) as pool:
-            return list(pool.map(one, range(k)))
-    return [one(j) for j in range(k)]
+    return map_in_threads(one, range(k), n_threads)

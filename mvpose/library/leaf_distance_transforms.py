@@ -26,6 +26,7 @@ from collections.abc import Callable
 import numpy as np
 
 from mvpose.errors import LibraryError
+from mvpose.thread_jobs import imap_in_threads
 
 SECTION = "leaf_dts"
 
@@ -48,8 +49,6 @@ def render_leaf_distance_transforms(
     :class:`~mvpose.library.exemplar_tree.ExemplarTree`.  ``n_jobs`` threads render chunks side by side
     (the kernel releases the GIL; the same DTs for any value).  ``progress(done, total)`` counts leaves.
     """
-    from concurrent.futures import ThreadPoolExecutor
-
     leaf0 = int(tree.level_offsets[-2])
     prototypes = np.asarray(tree.prototype[leaf0:], dtype=np.int64)
     n = int(prototypes.size)
@@ -64,10 +63,9 @@ def render_leaf_distance_transforms(
 
     if progress is not None:
         progress(0, n)
-    with ThreadPoolExecutor(max_workers=max(1, int(n_jobs))) as pool:
-        for b in pool.map(render, bounds):  # in order, on this thread: the progress callback needs no lock
-            if progress is not None:
-                progress(b, n)
+    for b in imap_in_threads(render, bounds, n_jobs):  # in order, on this thread: the progress callback needs no lock
+        if progress is not None:
+            progress(b, n)
     return {"dts": dts, "dt_scale": np.array([float(renderer.dt_scale)], dtype=np.float64)}
 
 
