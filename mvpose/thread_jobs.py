@@ -2,9 +2,9 @@
 
 The one module that maps work onto a thread pool: any independent items (:func:`map_in_threads`, and
 :func:`imap_in_threads` for results as they come, in order), the pre-processing's cameras
-(:func:`map_cameras`) and the cascade's jobs and chunks (:func:`run_jobs`, :class:`ChunkPool`).  Threads
-pay off because the work releases the GIL (numba kernels, OpenCV, numpy's sorts and medians); every
-function returns what the serial loop would.
+(:func:`map_cameras`, :class:`ThreadMap` for a pool kept across frames) and the cascade's jobs and chunks
+(:func:`run_jobs`, :class:`ChunkPool`).  Threads pay off because the work releases the GIL (numba kernels,
+OpenCV, numpy's sorts and medians); every function returns what the serial loop would.
 
 Running one job per camera leaves cores idle whenever the number of cameras is not a multiple of the
 number of threads (3 cameras on 2 threads: one thread does two cameras while the other waits).  Each
@@ -67,6 +67,31 @@ def imap_in_threads(fn: Callable, items: Iterable, n_threads: int) -> Iterator:
 def map_in_threads(fn: Callable, items: Iterable, n_threads: int) -> list:
     """``[fn(x) for x in items]``, on up to ``n_threads`` threads (serially for one thread or one item)."""
     return list(imap_in_threads(fn, items, n_threads))
+
+
+class ThreadMap:
+    """:func:`map_in_threads` on a pool kept from one call to the next (one per frame: no pool made per frame).
+
+    The pool is made at the first call that runs on threads, with ``min(n_threads, len(items))`` workers;
+    a call with one thread or one item runs on the calling thread.  :meth:`close` ends its threads.
+    """
+
+    def __init__(self) -> None:
+        self._pool: ThreadPoolExecutor | None = None
+
+    def map(self, fn: Callable, items: Iterable, n_threads: int) -> list:
+        """``[fn(x) for x in items]``, in order, on up to ``n_threads`` threads of the kept pool."""
+        items = list(items)
+        if int(n_threads) <= 1 or len(items) <= 1:
+            return [fn(x) for x in items]
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=min(int(n_threads), len(items)))
+        return list(self._pool.map(fn, items))
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
 
 
 def map_cameras(fn, n_cameras: int, n_threads: int) -> list:

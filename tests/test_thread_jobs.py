@@ -5,7 +5,15 @@ import threading
 import numpy as np
 import pytest
 
-from mvpose.thread_jobs import ChunkPool, camera_chunks, chunk_bounds, imap_in_threads, map_in_threads, run_jobs
+from mvpose.thread_jobs import (
+    ChunkPool,
+    ThreadMap,
+    camera_chunks,
+    chunk_bounds,
+    imap_in_threads,
+    map_in_threads,
+    run_jobs,
+)
 
 
 @pytest.mark.parametrize(("n", "k"), [(0, 3), (1, 4), (10, 3), (1000, 7), (5, 5), (7, 1)])
@@ -73,3 +81,15 @@ def test_imap_in_threads_yields_in_order_as_results_come():
         seen.append(next(got))  # the first result before the rest are asked for
         seen.extend(got)
     assert seen == [-x for x in range(7)] * 2
+
+
+def test_thread_map_keeps_one_pool_across_calls():
+    pool = ThreadMap()
+    assert pool.map(lambda x: x + 1, [1], 4) == [2] and pool._pool is None  # one item: on this thread
+    first = pool.map(lambda x: (x, threading.get_ident()), range(6), 2)
+    kept = pool._pool
+    second = pool.map(lambda x: (x, threading.get_ident()), range(6), 2)
+    assert pool._pool is kept and [x for x, _ in first] == [x for x, _ in second] == list(range(6))
+    assert threading.get_ident() not in {t for _, t in first + second}
+    pool.close()
+    assert pool._pool is None

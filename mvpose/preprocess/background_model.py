@@ -45,7 +45,7 @@ from mvpose.preprocess.robust_background import (
     trusted_sample,
 )
 from mvpose.preprocess.unseen_background import refine_unseen
-from mvpose.thread_jobs import map_cameras
+from mvpose.thread_jobs import ThreadMap, map_cameras
 
 
 @dataclass(frozen=True)
@@ -394,7 +394,7 @@ class SequenceBackground:
         self.build_seconds = build_seconds
         #: Threads over cameras in :meth:`foreground` (each camera's model is used by one thread at a time).
         self.n_threads = int(n_threads)
-        self._pool = None
+        self._pool = ThreadMap()  # one pool for every frame, made at the first frame run on threads
 
     @classmethod
     def from_plates(
@@ -507,11 +507,5 @@ class SequenceBackground:
             return None if is_blank(im) else m.foreground(im, learn, pr)
 
         jobs = list(zip(self.models, images, protect, strict=True))
-        if self.n_threads <= 1 or len(jobs) <= 1:
-            return [one(j) for j in jobs]
-        if self._pool is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            # The mixture, morphology and graph cut are OpenCV calls that release the GIL.
-            self._pool = ThreadPoolExecutor(max_workers=min(self.n_threads, len(jobs)))
-        return list(self._pool.map(one, jobs))
+        # The mixture, morphology and graph cut are OpenCV calls that release the GIL.
+        return self._pool.map(one, jobs, self.n_threads)
