@@ -7,7 +7,9 @@ mixture (:mod:`mvpose.preprocess.gaussian_mixture`, the model of OpenCV's
 plate and adapting online.  The plate is either the sequence's
 ``background/<camera>.png`` or, when there is none (the subject is
 in view in every frame), a plate learned from the clip by the two-pass model
-of :mod:`mvpose.preprocess.clip_background`.
+of :mod:`mvpose.preprocess.clip_background`.  For complex environments (texture, lossy video, gain changes,
+camouflage) the steps of :mod:`mvpose.preprocess.robust_background` work around the mixture, each switched
+by a :class:`SegmentationConfig` field and off by default.
 
 Work happens at a processing resolution (longest side about ``max_side``
 pixels): frames are reduced with ``cv2.resize`` (``INTER_AREA``) and the

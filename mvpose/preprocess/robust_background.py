@@ -1,29 +1,33 @@
 """Segmentation that holds up in complex environments: gains from trusted pixels, noise learned from the clip,
-plates combined with what the clip shows (docs/complex_environments.md).
+plates combined with what the clip shows, shadows that must keep the texture (docs/complex_environments.md).
 
-Three steps around Zivkovic's mixture (:mod:`mvpose.preprocess.gaussian_mixture`, unchanged, still OpenCV's
-MOG2 bit for bit), each switched by a :class:`~mvpose.preprocess.background_model.SegmentationConfig` field:
+Steps around Zivkovic's mixture (:mod:`mvpose.preprocess.gaussian_mixture`, unchanged, still OpenCV's MOG2 bit
+for bit), each switched by a :class:`~mvpose.preprocess.background_model.SegmentationConfig` field:
 
-- **Gain from trusted pixels** (``trusted_gain``): auto exposure, clouds and lights switched on or off scale
-  the whole image.  Each frame's per-channel gain against the model's background is the median ratio over a
-  fixed sample of pixels the model trusts: mid grey levels, low noise (below, where known), and labelled
-  background by the mixture in the previous frame, so the subject, bystanders and a passing object do not
-  pull it (:func:`channel_gains`).  The frame is divided by it before the mixture sees it.
-- **Noise learned from the clip** (``noise_model``): a plate is one exposure; it says nothing about how much
-  a pixel varies.  On fine high-contrast texture in lossy video every frame differs from the plate at nearly
-  every pixel, by more than sensor noise, and differently each frame.  From the clip's samples where the
-  two-pass model (:mod:`mvpose.preprocess.clip_background`) saw the scene clear, each pixel's residual
-  against the background gives its noise: the ``noise_quantile`` quantile of the residual norm over the
-  three channels, over the chi distribution's quantile with three degrees of freedom, so a Gaussian pixel of
-  standard deviation s per channel gets s (:func:`noise_levels`).  Before the mixture, each frame's deviation
-  from the background is scaled by min(1, ``noise_reference`` / s) (:func:`deviation_scale`): every pixel then
-  shows the mixture the noise of a clean pixel, and the mixture's single threshold T_b means the same
-  false-alarm rate everywhere.  The map is fixed per pixel and affine, so the mixture still adapts (the
+- **Noise learned from the clip** (``noise_model``): a plate is one exposure; it says nothing about how much a
+  pixel varies.  On fine high-contrast texture in lossy video every frame differs from the plate at nearly
+  every pixel, by more than sensor noise, and differently each frame.  The clip's samples, where they show
+  the scene (:func:`learn_with_plates` with plates; the two-pass model of
+  :mod:`mvpose.preprocess.clip_background` without), give each pixel's noise: the ``noise_quantile`` quantile
+  of the residual norm over the three channels, over the chi distribution's quantile with three degrees of
+  freedom, so a Gaussian pixel of standard deviation s per channel gets s (:func:`noise_levels`).  Before the
+  mixture, frames and plates are blurred by ``smooth_px`` (:func:`smooth`) and each frame's deviation from the
+  background is scaled by min(1, ``noise_reference`` / s) (:func:`deviation_scale`, :func:`normalise`): every
+  pixel then shows the mixture the noise of a clean pixel, and the mixture's single threshold T_b means the
+  same false-alarm rate everywhere.  The map is fixed per pixel and affine, so the mixture still adapts (the
   paper's updating stays) in the scaled frame; a shadow (a darker copy) stays a darker copy.
 - **Plates combined with the clip** (``clip_plates``): the plate is trusted only where the clip never shows
   the scene (where the subject stood all the time); elsewhere the background is what the clip shows, which
   has the video's compression, white balance and any object moved since the plate was taken
   (:func:`fuse_plate`).
+- **Gain from trusted pixels** (``trusted_gain``): auto exposure, clouds and lights switched on or off scale
+  the whole image.  Each frame's per-channel gain against the model's background is the median ratio over a
+  fixed sample of pixels the model trusts: mid grey levels, low noise, and labelled background by the mixture
+  in the previous frame, so the subject, bystanders and a passing object do not pull it
+  (:func:`channel_gains`, :func:`trusted_sample`).
+- **Shadows keep the texture** (``shadow_texture``): what the mixture calls a shadow but does not keep the
+  background's texture is foreground (:func:`false_shadows`): clothes the colour of the floor.
+- **Speckle** (``min_region_px``): small foreground regions are dropped (:func:`drop_small_regions`).
 """
 
 from __future__ import annotations
