@@ -202,12 +202,18 @@ def optimise_pose_kernel(
             converged = True
             break
         # Eqs. 14–15, then eq. 13 with the trust limit and the bounds.
+        finite = True
         for j in range(16):
             a[j] = a[j] * np.exp(mu * g[j] * v[j])
             v_next = lam * v[j] + a[j] * (g[j] - lam * v[j])
             step = min(max(a[j] * g[j], -max_step[j]), max_step[j])
             q[j] = min(max(q[j] - step, lo[j]), hi[j])
             v[j] = v_next
+            if not (np.isfinite(q[j]) and np.isfinite(a[j]) and np.isfinite(v[j])):
+                finite = False
+        if not finite:
+            # The step sizes of eq. 14 overflowed (a steep, noisy D_C): keep the best pose so far.
+            break
     d_start = history[0]
     if rim_every > 1 and np.isfinite(best_d):
         # The kept best may have been scored with the rims of an earlier pose: score it with its own (eq. 10).

@@ -246,3 +246,13 @@ def test_input_errors(scene):
         optimise_pose(model, TRUTH, ROOT, cams, dts[:2], sampler, config)
     with pytest.raises(ValueError, match="\\(N, 13\\)"):
         optimise_candidates(model, np.zeros((2, 13)), np.zeros((3, 3)), cams, dts, sampler, config)
+
+
+def test_overflowing_step_sizes_end_the_descent_at_the_best_finite_pose(scene):
+    """Step sizes so large that eq. 14 overflows (as on noisy features): the descent stops, nothing is NaN."""
+    model, cams, dts, sampler = scene
+    pose, root = _perturbed(np.random.default_rng(2))
+    res = optimise_pose(model, pose, root, cams, dts, sampler, CascadeConfig(), initial_step=np.full(16, 1e300))
+    assert np.isfinite(res.pose).all() and np.isfinite(res.root).all()
+    assert np.isfinite(res.d_c_end) and res.d_c_end <= res.d_c_start
+    assert res.iterations < 80
