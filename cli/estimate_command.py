@@ -246,6 +246,15 @@ def estimate_command(
         f"{elapsed:.1f} s, {getattr(report, 'wall_seconds_per_frame', 0.0) or report.seconds_per_frame:.2f} s per "
         f"frame -> {report.out_dir}"
     )
+    flagged = getattr(report, "flagged_frames", ())
+    if flagged:
+        shown = ", ".join(str(f) for f in flagged[:10]) + (" ..." if len(flagged) > 10 else "")
+        click.echo(
+            f"warning: {len(flagged)} of {report.n_frames} frames looked implausible to the pre-processing "
+            f"(frames {shown}): the footage may have defeated the segmentation there; the reasons are in "
+            f"{report.out_dir}/run.json (preprocess_health)",
+            err=True,
+        )
     ahead = method != "papf" and jobs > 1
     overlap = " (the next frame is prepared while this one finishes, so they overlap)" if ahead else ""
     click.echo(f"  per stage (s/frame){overlap}: " + ", ".join(f"{k} {v:.3f}" for k, v in report.stage_seconds.items()))

@@ -107,6 +107,24 @@ class EstimateReport:
     #: Mean wall time per computed frame (decoding and writing included; the first left out when there are
     #: more).  With -j > 1 the next frame is prepared ahead (frames_ahead), so the stage times overlap.
     wall_seconds_per_frame: float = 0.0
+    #: Frames whose pre-processing found the footage implausible (run.json's ``preprocess_health``).
+    flagged_frames: tuple[int, ...] = ()
+
+
+def _flagged_frames(h5, frames: list[int]) -> dict:
+    """The frames whose pre-processing health record (``preprocess_health``) says the footage looked implausible,
+    with the reasons: ``{"n_flagged", "flagged_frames", "reasons": {frame: [...]}}`` for run.json."""
+    reasons: dict[str, list] = {}
+    group = h5.get("frames") if h5 is not None and h5.id.valid else None
+    for f in frames:
+        g = group.get(f"{int(f):06d}") if group is not None else None
+        text = g.attrs.get("preprocess_health") if g is not None else None
+        if not text:
+            continue
+        record = json.loads(text)
+        if not record.get("ok", True):
+            reasons[str(int(f))] = list(record.get("reasons", []))
+    return {"n_flagged": len(reasons), "flagged_frames": [int(f) for f in reasons], "reasons": reasons}
 
 
 def _fill_frame(g, r: FrameResult, online: int | None, trajectories, detections, attrs: dict) -> None:
@@ -594,6 +612,10 @@ class _CascadeRun:
             r.timings["texture"] = time.perf_counter() - t
         wall = time.perf_counter() - self._t_last
         attrs = {"wall_seconds": wall}
+        health = getattr(getattr(pre, "features", None), "health", None)
+        if health is not None:
+            # Whether the footage looked plausible to the pre-processing (mvpose.preprocess.frame_health).
+            attrs["preprocess_health"] = json.dumps(health.to_record(), sort_keys=True)
         if not self.single_frame:
             attrs.update(texture_frame=int(self.texture_frame), texture_acquisitions=int(temporal.acquisitions))
         detections = pipeline.last_detections
@@ -671,10 +693,11 @@ class _CascadeRun:
                 for s in (*STAGES, "predictions")
             },
         }
+        run["preprocess_health"] = _flagged_frames(folder.h5, [r.frame for r in ordered])
         folder.write_run_json(run)
         return EstimateReport(
             folder.path, len(ordered), n_found, run["seconds_per_frame"], stage_seconds, len(self.done),
-            config.mode, run["wall_seconds_per_frame"],
+            config.mode, run["wall_seconds_per_frame"], tuple(run["preprocess_health"]["flagged_frames"]),
         )  # fmt: skip
 
     # -- the loop -----------------------------------------------------------

@@ -67,6 +67,23 @@ def test_results_folder_and_accuracy(setup):
     run = json.loads((out / "run.json").read_text())
     assert run["frames"]["count"] == 6 and set(run["seconds_per_frame_mean_by_stage"]) >= {"matching", "optimisation"}
     assert run["library_leaf_dts"] == "stored"  # the tiny preset stores them: nothing rendered per frame
+    # Every frame records the pre-processing's health; this clean simulation flags none.
+    assert run["preprocess_health"] == {"n_flagged": 0, "flagged_frames": [], "reasons": {}}
+    assert report.flagged_frames == ()
+    with h5py.File(out / "hypotheses.h5") as h5:
+        records = [json.loads(h5["frames"][name].attrs["preprocess_health"]) for name in sorted(h5["frames"])]
+    assert len(records) == 6 and all(r["ok"] and r["reasons"] == [] for r in records)
+
+
+def test_flagged_frames_reach_run_json(tmp_path):
+    from mvpose.estimate.run_estimate import _flagged_frames
+
+    with h5py.File(tmp_path / "h.h5", "w") as h5:
+        for f, rec in [(3, {"ok": True, "reasons": []}), (4, {"ok": False, "reasons": ["40 % foreground"]})]:
+            h5.require_group("frames").create_group(f"{f:06d}").attrs["preprocess_health"] = json.dumps(rec)
+        h5.require_group("frames").create_group("000005")  # a frame written before health records existed
+        got = _flagged_frames(h5, [3, 4, 5])
+    assert got == {"n_flagged": 1, "flagged_frames": [4], "reasons": {"4": ["40 % foreground"]}}
 
 
 def test_resume_keeps_finished_frames(setup, tmp_path):
