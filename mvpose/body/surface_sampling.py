@@ -198,7 +198,12 @@ def tessellate(params, n_u: int, n_v: int, sampling: str = "equal_distance") -> 
     poles = surface_points(p, np.array([-math.pi / 2, math.pi / 2]), np.zeros(2))
     vertices = np.concatenate([poles[:1], ring_pts, poles[1:]], axis=0)
 
-    n_rings = n_u - 1
+    return vertices, ring_triangles(n_u - 1, n_v)
+
+
+def ring_triangles(n_rings: int, n_v: int) -> np.ndarray:
+    """(T, 3) int32 triangles of a closed mesh laid out as vertex 0 the south pole, ``n_rings`` rings of ``n_v``
+    vertices from south to north, the north pole last; counter-clockwise seen from outside, T = 2 n_v n_rings."""
     north = 1 + n_rings * n_v
     j = np.arange(n_v)
     jn = (j + 1) % n_v
@@ -210,4 +215,4 @@ def tessellate(params, n_u: int, n_v: int, sampling: str = "equal_distance") -> 
         tris.append(np.stack([a, c, d], axis=1))
     top = 1 + (n_rings - 1) * n_v
     tris.append(np.stack([np.full(n_v, north), top + j, top + jn], axis=1))
-    return vertices, np.concatenate(tris, axis=0).astype(np.int32)
+    return np.concatenate(tris, axis=0).astype(np.int32)

@@ -109,20 +109,25 @@ def acting_area_points() -> np.ndarray:
     return np.concatenate([np.c_[ring, np.full(16, z)] for z in (0.0, ACTING_HEIGHT_M)])
 
 
+def _in_image(cam: PinholeCamera, pts: np.ndarray, margin_px: float) -> np.ndarray:
+    """(N,) bool: each point is in front of ``cam`` and projects at least ``margin_px`` inside its image."""
+    depth = cam.depth(pts)
+    px = cam.project(pts)
+    return (
+        (depth > 0.1)
+        & (px[:, 0] >= margin_px)
+        & (px[:, 0] <= cam.width - 1 - margin_px)
+        & (px[:, 1] >= margin_px)
+        & (px[:, 1] <= cam.height - 1 - margin_px)
+    )
+
+
 def check_acting_area_visible(cameras: list[PinholeCamera], margin_px: float = 2.0) -> None:
     """Raise ConfigError naming each camera that does not see the whole acting area."""
     pts = acting_area_points()
     bad = []
     for cam in cameras:
-        depth = cam.depth(pts)
-        px = cam.project(pts)
-        inside = (
-            (depth > 0.1)
-            & (px[:, 0] >= margin_px)
-            & (px[:, 0] <= cam.width - 1 - margin_px)
-            & (px[:, 1] >= margin_px)
-            & (px[:, 1] <= cam.height - 1 - margin_px)
-        )
+        inside = _in_image(cam, pts, margin_px)
         if not inside.all():
             bad.append(f"{cam.name} sees {int(inside.sum())}/{len(pts)} boundary points")
     if bad:
@@ -156,15 +161,7 @@ def check_subject_in_view(
     centre = np.array([[xy[0], xy[1], 0.5 * ACTING_HEIGHT_M]])
     bad = []
     for c, cam in enumerate(cameras):
-        depth = cam.depth(pts)
-        px = cam.project(pts)
-        inside = (
-            (depth > 0.1)
-            & (px[:, 0] >= margin_px)
-            & (px[:, 0] <= cam.width - 1 - margin_px)
-            & (px[:, 1] >= margin_px)
-            & (px[:, 1] <= cam.height - 1 - margin_px)
-        )
+        inside = _in_image(cam, pts, margin_px)
         if not inside.all():
             bad.append(f"{cam.name} sees {int(inside.sum())}/{len(pts)} points of a person there")
             continue

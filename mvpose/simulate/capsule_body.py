@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mvpose.body.surface_sampling import ring_triangles
 from mvpose.render.body_mesh import BodyMesh
 
 
@@ -46,19 +47,7 @@ def capsule_tessellation(params: np.ndarray, n_u: int, n_v: int) -> tuple[np.nda
     ).reshape(-1, 3)
     poles = np.array([[0.0, 0.0, -h - c], [0.0, 0.0, h + c]])
     vertices = np.concatenate([poles[:1], ring, poles[1:]])
-    n_rings = len(lats)
-    north = 1 + n_rings * n_v
-    j = np.arange(n_v)
-    jn = (j + 1) % n_v
-    tris = [np.stack([np.zeros(n_v, dtype=np.int64), 1 + jn, 1 + j], axis=1)]
-    for i in range(n_rings - 1):
-        lo, up = 1 + i * n_v, 1 + (i + 1) * n_v
-        a, b, cc, d = lo + j, lo + jn, up + jn, up + j
-        tris.append(np.stack([a, b, cc], axis=1))
-        tris.append(np.stack([a, cc, d], axis=1))
-    top = 1 + (n_rings - 1) * n_v
-    tris.append(np.stack([np.full(n_v, north), top + j, top + jn], axis=1))
-    return vertices, np.concatenate(tris).astype(np.int32)
+    return vertices, ring_triangles(len(lats), n_v)
 
 
 def capsule_mesh(sq_params: np.ndarray, n_u: int = 14, n_v: int = 20) -> BodyMesh:
