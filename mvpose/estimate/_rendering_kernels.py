@@ -94,14 +94,16 @@ def row_starts(points, n_points, by0, bh, out):
 
 
 @njit(cache=True, nogil=True)
-def nearest_point_distance(points, starts, by0, bh, qx, qy):
-    """Exact Euclidean distance (px) from (qx, qy) to the nearest of ``points`` grouped by :func:`row_starts`.
+def nearest_point_distance(points, starts, by0, bh, qx, qy, cap=np.inf):
+    """Exact Euclidean distance (px) from (qx, qy) to the nearest of ``points`` grouped by :func:`row_starts`,
+    or ``cap`` when none lies nearer than ``cap``.
 
     Rows are visited outwards from the query's row and the search stops once
-    the row offset alone exceeds the best distance; within a row the nearest
-    column is found by bisection.  Returns inf when there is no point.
+    the row offset alone exceeds the best distance (or ``cap``); within a row
+    the nearest column is found by bisection.  Returns ``cap`` (inf by
+    default) when there is no point.
     """
-    best = np.inf
+    best = cap * cap
     r0 = qy - by0
     dy = 0
     while True:
@@ -159,6 +161,7 @@ def rendered_chamfer(
     image_edges,
     margin,
     edge_buf,
+    cap=np.inf,
 ):
     """Both directed chamfer means of one rendered silhouette against one camera's image edges.
 
@@ -168,7 +171,9 @@ def rendered_chamfer(
     dt: image distance transform (px) covering the camera box at (rx0, ry0);
     image_edges (E, 2) int32: image edge pixels (x, y) in camera pixels;
     margin: px added around the box to collect image edge points;
-    edge_buf (M, 2) int32 scratch of at least the box area.
+    edge_buf (M, 2) int32 scratch of at least the box area; cap: px at
+    which each pixel's distance is truncated, in both directions (inf: the
+    plain chamfer).
 
     Returns (d_rendered_to_image, n_rendered, d_image_to_rendered, n_image):
     the mean image-DT value over the rendered edge pixels, and the mean
@@ -183,7 +188,7 @@ def rendered_chamfer(
         return 0.0, 0, 0.0, 0
     s_ri = 0.0
     for k in range(n_r):
-        s_ri += image_dt_lookup(dt, rx0, ry0, edge_buf[k, 0] + ox, edge_buf[k, 1] + oy)
+        s_ri += min(image_dt_lookup(dt, rx0, ry0, edge_buf[k, 0] + ox, edge_buf[k, 1] + oy), cap)
     # Image -> rendered: image edge pixels inside the box ± margin (region pixels), nearest rendered edge pixel.
     bh = by1 - by0
     starts = np.empty(bh + 1, np.int64)
@@ -198,7 +203,7 @@ def rendered_chamfer(
         u = image_edges[e, 0] - ox
         v = image_edges[e, 1] - oy
         if wx0 <= u < wx1 and wy0 <= v < wy1:
-            s_ir += nearest_point_distance(edge_buf, starts, by0, bh, u, v)
+            s_ir += nearest_point_distance(edge_buf, starts, by0, bh, u, v, cap)
             n_i += 1
     d_ir = s_ir / n_i if n_i > 0 else 0.0
     return s_ri / n_r, n_r, d_ir, n_i
@@ -208,14 +213,15 @@ def rendered_chamfer(
 def render_and_match_poses(
     vertices, vertex_part, triangles, triangle_part, edge_table, use_polygons, transforms,
     R, t, fx, fy, cx, cy, dist, near, mask,
-    ox, oy, cut_left, cut_top, cut_right, cut_bottom, dt, rx0, ry0, image_edges, margin, empty_penalty,
+    ox, oy, cut_left, cut_top, cut_right, cut_bottom, dt, rx0, ry0, image_edges, margin, empty_penalty, cap,
     chamfer_out, n_edges_out,
 ):  # fmt: skip
     """Render every pose into one camera's render region and score each (eq. 9's O_c).
 
     transforms (N, P, 4, 4) local -> world of every pose; R, t, fx … dist the region camera (pinhole, the
     principal point shifted to the region); mask (H, W) uint8 the region's scratch silhouette (any content:
-    it is cleared first).  The other arguments are those of :func:`rendered_chamfer`.  Writes
+    it is cleared first); cap (px, inf: none) truncates each pixel's distance.  The other arguments are those
+    of :func:`rendered_chamfer`.  Writes
     ``chamfer_out[i]`` = ½ (d_rendered_to_image + d_image_to_rendered) (d_rendered_to_image alone without
     image edge pixels near the rendering, ``empty_penalty`` without any rendered edge pixel) and
     ``n_edges_out[i]`` = the rendered edge pixels of pose i.  One call per (camera, chunk of
@@ -244,7 +250,7 @@ def render_and_match_poses(
             old[j] = bbox[j]
         d_ri, n_r, d_ir, n_i = rendered_chamfer(
             mask, bbox[0], bbox[1], bbox[2], bbox[3], ox, oy, cut_left, cut_top, cut_right, cut_bottom, dt, rx0,
-            ry0, image_edges, margin, edge_buf,
+            ry0, image_edges, margin, edge_buf, cap,
         )  # fmt: skip
         n_edges_out[i] = n_r
         if n_r == 0:

@@ -130,6 +130,11 @@ class CascadeConfig:
     #: Image → rendered half of eq. 9's chamfer: -1 counts every foreground edge pixel of the subject;
     #: a margin ≥ 0 (px, library scale) only those that close to each rendering's bounding box.
     rdr_edge_margin_px: int = field(default=-1, metadata=meta(unit="px", min=-1, max=10_000))
+    #: Robust chamfer: each pixel's distance in eq. 9's chamfer (both directions) is capped at this many px
+    #: (library scale), so foreground the upper-body model cannot explain (a raised leg, a bystander's
+    #: fragment, segmentation noise) costs a bounded amount instead of pulling an arm onto it.  0: the plain
+    #: chamfer of the paper.  docs/facing.md gives the measurements.
+    rdr_chamfer_truncation_px: float = field(default=0.0, metadata=meta(unit="px", min=0.0, max=1000.0))
     #: Tessellation of each body part for eq. 9's renderings: (latitude bands, longitudes) per superquadric.
     #: The paper does not say.  At the library scale (a few px per part) 8 x 12 is within 0.04 px mean chamfer
     #: of a 32 x 48 mesh (12 x 16: 0.02 px) and renders 1.5x faster (docs/estimate_speed.md).

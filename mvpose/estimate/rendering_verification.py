@@ -190,7 +190,7 @@ def _camera_setup(c: int, camera, feature, render_pad_px: int) -> _CameraSetup:
 
 
 def _verify_camera(
-    c: int, s: _CameraSetup, mesh, transforms, margin: int, chamfer, n_edges, start: int, stop: int
+    c: int, s: _CameraSetup, mesh, transforms, margin: int, cap: float, chamfer, n_edges, start: int, stop: int
 ) -> None:
     """Render poses ``start`` … ``stop`` - 1 into camera ``c``'s region; fill those rows of column ``c`` of
     ``chamfer`` / ``n_edges``.  One kernel call: the render (as :func:`render_silhouette` with
@@ -206,7 +206,7 @@ def _verify_camera(
         np.ascontiguousarray(cam.R, dtype=np.float64), np.ascontiguousarray(cam.t, dtype=np.float64),
         float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]),
         np.ascontiguousarray(cam.dist, dtype=np.float64), DEFAULT_NEAR, np.empty((h, w), dtype=np.uint8),
-        *s.origin, *s.cuts, s.dt, *s.roi_origin, s.image_edges, int(margin), EMPTY_RENDER_PENALTY_PX,
+        *s.origin, *s.cuts, s.dt, *s.roi_origin, s.image_edges, int(margin), EMPTY_RENDER_PENALTY_PX, float(cap),
         col_chamfer, col_edges,
     )  # fmt: skip
     chamfer[start:stop, c] = col_chamfer
@@ -239,6 +239,7 @@ def verify_by_rendering(
     mesh: BodyMesh | None = None,
     mesh_resolution: tuple[int, int] = DEFAULT_MESH_RESOLUTION,
     margin_px: int | None = None,
+    truncate_px: float | None = None,
     render_pad_px: int = 12,
     n_threads: int = 1,
 ) -> RenderVerification:
@@ -254,6 +255,8 @@ def verify_by_rendering(
     −O_c / ``sigma_px``.  ``mesh`` : a prebuilt BodyMesh (else one of ``mesh_resolution`` (n_u, n_v)).
     ``margin_px`` : None (default): every image edge pixel of the features counts for image → rendered;
     an int: only those within this many px of the rendering's bounding box.
+    ``truncate_px`` : None (default, the paper): the plain chamfer; a distance (px): each pixel's distance is
+    capped there in both directions (a robust chamfer, module docstring).
     ``render_pad_px`` : px by which each camera's render region exceeds the features' roi.
     ``n_threads`` : threads over cameras (the render and chamfer kernels release the GIL); results are
     identical for any value.
@@ -272,6 +275,9 @@ def verify_by_rendering(
     if (margin_px is not None and int(margin_px) < 0) or int(render_pad_px) < 0:
         raise ValueError(f"margin_px and render_pad_px must be >= 0, got {margin_px}, {render_pad_px}")
     margin = ALL_EDGES_MARGIN if margin_px is None else int(margin_px)
+    if truncate_px is not None and not truncate_px > 0:
+        raise ValueError(f"truncate_px must be None (no truncation) or > 0 px, got {truncate_px}")
+    cap = np.inf if truncate_px is None else float(truncate_px)
     if mesh is None:
         mesh = BodyMesh.from_model(model, *mesh_resolution)
     elif not isinstance(mesh, BodyMesh):
@@ -292,7 +298,7 @@ def verify_by_rendering(
             )
 
         def job(c: int, start: int, stop: int) -> None:
-            _verify_camera(c, setups[c], mesh, transforms, margin, chamfer, n_edges, start, stop)
+            _verify_camera(c, setups[c], mesh, transforms, margin, cap, chamfer, n_edges, start, stop)
 
         # (camera, chunk of poses) jobs: 3 cameras keep 2 threads busy to the end.
         run_jobs(job, camera_chunks([n if s is not None else 0 for s in setups], n_threads), n_threads)

@@ -293,6 +293,7 @@ class SingleFramePipeline:
             mesh=self.render_mesh,
             texture=tex,
             margin_px=None if cas.rdr_edge_margin_px < 0 else cas.rdr_edge_margin_px,
+            truncate_px=cas.rdr_chamfer_truncation_px if cas.rdr_chamfer_truncation_px > 0 else None,
             n_threads=self.n_jobs,
         )
         rdr = verify(cand_pose, cand_root, None, sub, k_keep=cas.k_pos_ver_rdr)

@@ -73,7 +73,7 @@ def _blob_mask(rng, h, w):
     return m.astype(np.uint8) * 255
 
 
-def _naive_chamfer(mask, ox, oy, cuts, dt, roi0, image_edges, margin):
+def _naive_chamfer(mask, ox, oy, cuts, dt, roi0, image_edges, margin, cap=np.inf):
     """Brute force: edges by erosion, DT look-up with clamp + distance, nearest rendered edge by cdist."""
     pad = np.pad(mask != 0, 1, constant_values=False)
     # borders that are no cut count as inside
@@ -93,14 +93,14 @@ def _naive_chamfer(mask, ox, oy, cuts, dt, roi0, image_edges, margin):
     cam_x, cam_y = ec + ox, er + oy
     u, v = cam_x - roi0[0], cam_y - roi0[1]
     cu, cv = np.clip(u, 0, dt.shape[1] - 1), np.clip(v, 0, dt.shape[0] - 1)
-    d_ri = (dt[cv, cu] + np.hypot(u - cu, v - cv)).mean()
+    d_ri = np.minimum(dt[cv, cu] + np.hypot(u - cu, v - cv), cap).mean()
     rows, cols = np.nonzero(mask)
     bx0, by0, bx1, by1 = cols.min(), rows.min(), cols.max() + 1, rows.max() + 1
     q = image_edges - [ox, oy]
     sel = (q[:, 0] >= bx0 - margin) & (q[:, 0] < bx1 + margin) & (q[:, 1] >= by0 - margin) & (q[:, 1] < by1 + margin)
     if not sel.any():
         return d_ri, len(er), 0.0, 0
-    d_ir = cdist(q[sel], np.stack([ec, er], axis=1)).min(axis=1).mean()
+    d_ir = np.minimum(cdist(q[sel], np.stack([ec, er], axis=1)).min(axis=1), cap).mean()
     return d_ri, len(er), d_ir, int(sel.sum())
 
 
@@ -126,6 +126,13 @@ def test_chamfer_kernel_matches_brute_force(seed):
             np.testing.assert_allclose([got[0], got[2]], [want[0], want[2]], rtol=1e-9, atol=1e-9)
         if margin != 5:
             assert got[3] == len(image_edges)  # every image edge pixel counts
+    # The robust chamfer: every pixel's distance capped, in both directions.
+    for cap in (0.5, 3.0, 8.0):
+        got = rk.rendered_chamfer(mask, *bbox, ox, oy, *(False,) * 4, dt, *roi0, image_edges, 5, buf, cap)
+        want = _naive_chamfer(mask, ox, oy, (False,) * 4, dt, roi0, image_edges, 5, cap)
+        assert got[1] == want[1] and got[3] == want[3]
+        np.testing.assert_allclose([got[0], got[2]], [want[0], want[2]], rtol=1e-9, atol=1e-9)
+        assert got[0] <= cap and got[2] <= cap
 
 
 def test_rendered_edges_equal_silhouette_edges():
@@ -148,6 +155,8 @@ def test_nearest_point_distance_is_exact():
     for q in rng.integers(-10, 60, size=(100, 2)):
         got = rk.nearest_point_distance(pts, starts, 10, 30, int(q[0]), int(q[1]))
         assert got == pytest.approx(np.hypot(*(pts - q).T).min(), abs=1e-12)
+        capped = rk.nearest_point_distance(pts, starts, 10, 30, int(q[0]), int(q[1]), 4.0)
+        assert capped == pytest.approx(min(np.hypot(*(pts - q).T).min(), 4.0), abs=1e-12)
 
 
 def _candidates(rng, n_angle: int = 24):
