@@ -101,6 +101,9 @@ class SegmentationConfig:
     #: Foreground regions (8-connected) smaller than this many pixels (at a 640-px longest side) are dropped after
     #: the opening: the speckle that texture and compression leave; 0 keeps them all.
     min_region_px: int = 0
+    #: A region smaller than ``min_region_px`` within this many pixels (at a 640-px longest side) of a larger one
+    #: is kept: a part of the subject cut off by a gap (a head over a neck taken for shadow), not speckle.
+    min_region_keep_near_px: int = 24
     #: What the mixture still calls shadow is marked DISPUTED (128) instead of background: carving keeps a voxel
     #: that fewer than half of its cameras doubt, so a person the mixture takes for a shadow in one view survives,
     #: a floor shadow (doubted by every camera) does not.
@@ -174,6 +177,7 @@ class BackgroundModel:
         self._close = _disc(cfg.close_px * k)
         self._dilate = _disc(cfg.dilate_px * k)
         self._min_region = round(cfg.min_region_px * k * k)
+        self._min_region_near = round(cfg.min_region_keep_near_px * k)
         self._texture_window = max(3, round(7 * k)) | 1
         if texture_plate is not None and texture_plate.shape != (h, w, 3):
             raise SequenceError(f"camera {camera.name}: the texture plate must be {w}x{h}, got {texture_plate.shape}")
@@ -306,7 +310,7 @@ class BackgroundModel:
         if self._open is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._open)
         if self._min_region > 0:
-            mask = drop_small_regions(mask, self._min_region)
+            mask = drop_small_regions(mask, self._min_region, self._min_region_near)
         if self._close is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._close)
         if self.unseen is not None and self.config.refine_unseen:

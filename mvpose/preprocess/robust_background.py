@@ -270,14 +270,21 @@ def false_shadows(
     window_px: int = 7,
     min_contrast: float = 4.0,
     min_correlation: float = 0.5,
+    min_support: float = 0.5,
 ) -> np.ndarray:
     """(H, W) bool: the ``shadow`` pixels whose texture the frame does not keep, so not a shadow but something new.
 
     A cast shadow darkens a surface and keeps its texture; a person in clothes the colour of the floor, which
     the mixture's shadow test takes for a darker copy of it, brings texture of its own.  Per pixel, the normalised
-    cross-correlation of the frame's and the background's grey levels over a ``window_px`` square decides:
-    below ``min_correlation`` it is no shadow.  Where the background is flat (standard deviation below
-    ``min_contrast`` grey levels over the window) the test cannot tell, and the shadow stays.
+    cross-correlation of the frame's and the background's grey levels over the ``shadow`` pixels of a
+    ``window_px`` square decides: below ``min_correlation`` it is no shadow.  Only the window's shadow pixels
+    count, because a window that also holds lit floor or the subject sees the shadow's own edge, or the
+    subject's, as texture the background lacks: with all of the window's pixels, the subject's cast shadow at
+    its feet and a rim around its outline (pixels the blur of ``smooth_px`` or the lens mixes of subject and
+    floor, darker copies to the mixture) were relabelled foreground, a silhouette fattened all round.  The test
+    cannot tell, and the shadow stays, where fewer than ``min_support`` of the window's pixels are shadow (a
+    rim one or two pixels wide) or where the background is flat (standard deviation over the window's shadow
+    pixels below ``min_contrast`` grey levels).
     """
     out = np.zeros(shadow.shape, bool)
     ys, xs = np.nonzero(shadow)
@@ -288,28 +295,50 @@ def false_shadows(
     x0, x1 = max(0, xs.min() - pad), min(shadow.shape[1], xs.max() + pad + 1)
     f = cv2.cvtColor(np.ascontiguousarray(frame[y0:y1, x0:x1]), cv2.COLOR_BGR2GRAY).astype(np.float32)
     b = cv2.cvtColor(np.ascontiguousarray(background[y0:y1, x0:x1]), cv2.COLOR_BGR2GRAY).astype(np.float32)
+    w = shadow[y0:y1, x0:x1].astype(np.float32)
     k = (window_px, window_px)
-    mf, mb = cv2.blur(f, k), cv2.blur(b, k)
-    vf = cv2.blur(f * f, k) - mf * mf
-    vb = cv2.blur(b * b, k) - mb * mb
-    cov = cv2.blur(f * b, k) - mf * mb
+
+    def mean(x):  # the window's mean over its shadow pixels, times their share of the window
+        return cv2.blur(x, k, borderType=cv2.BORDER_CONSTANT)
+
+    n = mean(w)
+    support = n >= min_support
+    n = np.maximum(n, 1e-6)
+    mf, mb = mean(w * f) / n, mean(w * b) / n
+    vf = mean(w * f * f) / n - mf * mf
+    vb = mean(w * b * b) / n - mb * mb
+    cov = mean(w * f * b) / n - mf * mb
     textured = vb >= min_contrast**2
     with np.errstate(invalid="ignore", divide="ignore"):
         ncc = cov / np.sqrt(np.maximum(vf, 1e-6) * np.maximum(vb, 1e-6))
-    out[y0:y1, x0:x1] = shadow[y0:y1, x0:x1] & textured & (ncc < min_correlation)
+    out[y0:y1, x0:x1] = shadow[y0:y1, x0:x1] & support & textured & (ncc < min_correlation)
     return out
 
 
-def drop_small_regions(mask: np.ndarray, min_px: int) -> np.ndarray:
-    """``mask`` (H, W) uint8 without its 8-connected non-zero regions of fewer than ``min_px`` pixels."""
+def drop_small_regions(mask: np.ndarray, min_px: int, keep_near_px: int = 0) -> np.ndarray:
+    """``mask`` (H, W) uint8 without its 8-connected non-zero regions of fewer than ``min_px`` pixels.
+
+    ``keep_near_px`` > 0: a small region within that many pixels of a region of at least ``min_px`` pixels is
+    kept.  Speckle lies anywhere; a small region beside the subject is most often a part of it cut off by a
+    gap in the mask (a head over a neck the mixture took for shadow, a hand beyond a thin wrist): dropping it
+    took the head off the subject in whole runs of frames on platform-12 footage.
+    """
     n, labels, stats, _ = cv2.connectedComponentsWithStats((mask != 0).astype(np.uint8), connectivity=8)
-    small = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] < min_px)
+    area = stats[:, cv2.CC_STAT_AREA]
+    small = np.flatnonzero(area < min_px)
     small = small[small > 0]
     if len(small) == 0:
         return mask
     keep = np.ones(n, bool)
     keep[small] = False
     keep[0] = True
+    if keep_near_px > 0 and n > len(small) + 1:
+        large = (keep[labels] & (labels > 0)).astype(np.uint8)
+        r = int(keep_near_px)
+        near = cv2.dilate(large, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))) > 0
+        keep[np.unique(labels[near])] = True
+    if keep[small].all():
+        return mask
     out = mask.copy()
     out[~keep[labels]] = 0
     return out

@@ -140,6 +140,30 @@ def test_a_shadow_keeps_the_texture_and_clothes_do_not():
     assert not false_shadows(np.full((H, W, 3), 80, np.uint8), flat, np.ones((H, W), bool)).any()
 
 
+def test_a_shadow_stays_a_shadow_up_to_its_own_edge_and_a_thin_rim_is_left_alone():
+    plate = _textured_plate(8)
+    frame = plate.copy()
+    frame[20:60, 20:50] = (plate[20:60, 20:50] * 0.6).astype(np.uint8)  # a cast shadow beside the subject's feet
+    frame[20:60, 50:70] = 30  # the subject, dark and flat, labelled foreground
+    shadow = np.zeros((H, W), bool)
+    shadow[20:60, 20:50] = True
+    # Every pixel of the shadow, its edges against the lit floor and the subject included, keeps the texture
+    # (the window's lit floor and subject pixels are not compared: their step is not the surface's texture).
+    assert not false_shadows(frame, plate, shadow).any()
+    # A rim one pixel wide around a flat subject, darker than the floor: too few shadow pixels to tell.
+    frame = plate.copy()
+    frame[30:90, 60:100] = 60
+    rim = np.zeros((H, W), bool)
+    rim[29:91, 59:101] = True
+    rim[30:90, 60:100] = False
+    frame[rim] = (plate[rim] * 0.5).astype(np.uint8) + 20  # a blend of subject and floor: no texture of its own
+    assert not false_shadows(frame, plate, rim).any()
+    # The same flat colour over a whole region the mixture calls shadow is clothes, not a shadow.
+    clothes = np.zeros((H, W), bool)
+    clothes[30:90, 60:100] = True
+    assert false_shadows(frame, plate, clothes)[33:87, 63:97].mean() > 0.95
+
+
 def test_plates_are_kept_only_where_the_clip_never_shows_the_scene():
     plate = _textured_plate(6)
     clip = _gained(plate, 1.1)
@@ -186,3 +210,21 @@ def test_small_regions_are_dropped_and_large_ones_kept():
         _camera(), _textured_plate(), SegmentationConfig(plate_feeds=6, dilate_px=0, min_region_px=400)
     )
     assert model._min_region == round(400 * (W / 640) ** 2)
+
+
+def test_a_part_of_the_subject_cut_off_by_a_gap_is_kept_and_speckle_far_away_is_not():
+    from mvpose.preprocess.robust_background import drop_small_regions
+
+    mask = np.zeros((H, W), np.uint8)
+    mask[40:100, 60:80] = 255  # the subject's body
+    mask[26:34, 66:74] = 255  # 64 px: its head over a neck labelled shadow, 6 px above the body
+    mask[10:18, 140:148] = 255  # 64 px of speckle far from anything
+    out = drop_small_regions(mask, 100, keep_near_px=8)
+    assert (out[26:34, 66:74] == 255).all()
+    assert not out[10:18, 140:148].any()
+    assert (out[40:100, 60:80] == 255).all()
+    # Without the margin both small regions go.
+    assert not drop_small_regions(mask, 100)[26:34, 66:74].any()
+    assert drop_small_regions(mask, 100, keep_near_px=100) is mask  # everything near a large region: unchanged
+    model = BackgroundModel(_camera(), _textured_plate(), SegmentationConfig(plate_feeds=6, min_region_keep_near_px=24))
+    assert model._min_region_near == round(24 * W / 640)
