@@ -315,3 +315,43 @@ def test_timing_2000_candidates_3_cameras_640x480(model, mesh):
     res = verify_by_rendering(model, poses, roots, cams, feats, k_keep=800, mesh=mesh)
     print(f"\nverify_by_rendering N=2000 x 3 cameras 640x480: {time.perf_counter() - t:.3f} s ({res.timings})")
     assert len(res) == 800
+
+
+def test_robust_chamfer_keeps_an_arm_off_foreground_the_model_cannot_explain(model, mesh):
+    """A raised leg in the features (foreground no upper-body part explains) pulls an arm onto it under the
+    plain chamfer; with each pixel's distance capped (``truncate_px``), the truth ranks first again."""
+    import cv2
+
+    cams = _cameras(0.3)
+    fine = BodyMesh.from_model(model, 24, 32)
+    T = forward_kinematics(model, TRUTH[None], ROOT[None]).part_transforms[0]
+    hip = ROOT + np.array([0.0, -0.05, -0.3])  # a leg raised sideways to hip height
+    foot = ROOT + np.array([0.15, -0.9, -0.25])
+    feats = []
+    for c in cams:
+        mask = render_silhouette(fine, T, c).mask.copy()
+        (u0, v0), (u1, v1) = c.project(np.stack([hip, foot]))
+        cv2.line(mask, (round(u0), round(v0)), (round(u1), round(v1)), 255, 7)
+        feats.append(_roi_features(c, mask, 8))
+    poses = [TRUTH]
+    for phi in (-30.0, 0.0, 30.0, 60.0, 90.0):  # the right arm swept over the leg's side
+        for theta in (15.0, 45.0, 75.0, 105.0):
+            p = TRUTH.copy()
+            p[9], p[10], p[12] = np.radians(phi), np.radians(theta), 0.0
+            poses.append(p)
+    poses = np.array(poses)
+    roots = np.repeat(ROOT[None], len(poses), axis=0)
+    plain = verify_by_rendering(model, poses, roots, cams, feats, k_keep=len(poses), mesh=mesh)
+    robust = verify_by_rendering(model, poses, roots, cams, feats, k_keep=len(poses), mesh=mesh, truncate_px=5.0)
+    assert plain.order[0] != 0  # the leg wins an arm
+    assert robust.order[0] == 0
+    with pytest.raises(ValueError, match="truncate_px"):
+        verify_by_rendering(model, poses, roots, cams, feats, k_keep=1, mesh=mesh, truncate_px=0.0)
+
+
+def test_robust_chamfer_still_ranks_the_truth_first(model, mesh, scene):
+    cams, feats = scene
+    poses, roots = _candidates(np.random.default_rng(7))
+    res = verify_by_rendering(model, poses, roots, cams, feats, k_keep=10, mesh=mesh, truncate_px=5.0)
+    assert res.order[0] == 0
+    assert np.nanmax(res.chamfer) <= 5.0
