@@ -114,6 +114,15 @@ class FrameRange(click.ParamType):
     "--config). Without it the system is the paper's.",
 )
 @click.option(
+    "--body",
+    "body_path",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    metavar="FILE",
+    help="Body TOML to estimate with instead of the generic body (e.g. OUT/body.toml of a run with "
+    "[body_adaptation] enabled = true; docs/body_adaptation.md). The library keeps its own body for matching.",
+)
+@click.option(
     "--start-xy",
     type=(float, float),
     default=None,
@@ -150,6 +159,7 @@ def estimate_command(
     detections_from: Path | None,
     start_xy: tuple[float, float] | None,
     keypoints2d: Path | None,
+    body_path: Path | None,
     texture_figures: bool,
     resume: bool,
     jobs: int,
@@ -195,6 +205,8 @@ def estimate_command(
                     raise click.UsageError("--mode selects a configuration of the cascade; it does not apply to papf")
                 if keypoints2d is not None:
                     raise click.UsageError("--keypoints2d is a cue of the cascade; it does not apply to papf")
+                if body_path is not None:
+                    raise click.UsageError("--body is for --method cascade; papf tracks with the generic body")
                 report = estimate_sequence_papf(
                     seq_dir,
                     out_dir,
@@ -236,6 +248,8 @@ def estimate_command(
                     detections_from=detections_from,
                     start_xy=start_xy,
                     keypoints2d=keypoints2d,
+                    body=body_path,
+                    body_progress=lambda i, n: bar("body adaptation: calibration frames", i, n),
                 )
     finally:
         bar.close()
@@ -246,6 +260,14 @@ def estimate_command(
         f"{elapsed:.1f} s, {getattr(report, 'wall_seconds_per_frame', 0.0) or report.seconds_per_frame:.2f} s per "
         f"frame -> {report.out_dir}"
     )
+    body = getattr(report, "body", None)
+    if body and body.get("source") == "adapted":
+        scales = ", ".join(f"{k} {v:.3f}" for k, v in body["scales"].items())
+        click.echo(
+            f"  body adapted to the subject ({scales}): eq. 9 chamfer of {len(body['calibration_frames'])} "
+            f"calibration frames {body['chamfer_start_px']:.3f} -> {body['chamfer_end_px']:.3f} px, "
+            f"{body['seconds']:.1f} s; {report.out_dir}/body.toml"
+        )
     flagged = getattr(report, "flagged_frames", ())
     if flagged:
         shown = ", ".join(str(f) for f in flagged[:10]) + (" ..." if len(flagged) > 10 else "")

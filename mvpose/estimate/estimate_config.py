@@ -216,6 +216,40 @@ class KeypointsConfig:
     triangulation_px: float = field(default=25.0, metadata=meta(unit="px", min=0.1, max=1e4))
 
 
+_SCALE_BOUNDS = meta(doc="(lowest, highest) factor on the generic body; equal values fix it", min=0.3, max=2.0)
+
+
+@dataclass(frozen=True)
+class BodyAdaptationConfig:
+    """Subject body-shape adaptation from silhouettes (:mod:`mvpose.estimate.body_adaptation`, docs/body_adaptation.md).
+
+    With ``enabled`` the run makes a first pass over ``frames`` calibration frames, ``stride`` frames apart from
+    the first frame of the run, with the generic body, fits the scale factors of the body to their eq. 9 chamfer
+    (the ``hypotheses`` best poses of each frame re-optimised with each candidate body), and estimates every frame
+    with the adapted body (the library keeps the generic one).  The search: ``sweeps`` over the factors, each a
+    grid of ``grid_points`` over its bracket and a golden-section refinement to ``tolerance``; the bounds of each
+    factor (1 is the generic body) are (lowest, highest).
+    """
+
+    enabled: bool = False
+    frames: int = field(default=8, metadata=meta(min=1, max=10_000))
+    stride: int = field(default=5, metadata=meta(unit="frames", min=1, max=100_000))
+    hypotheses: int = field(default=3, metadata=meta(min=1, max=1000))
+    sweeps: int = field(default=2, metadata=meta(min=1, max=20))
+    grid_points: int = field(default=5, metadata=meta(min=3, max=101))
+    tolerance: float = field(default=0.02, metadata=meta(min=0.001, max=0.5))
+    torso_size: tuple[float, float] = field(default=(0.8, 1.25), metadata=_SCALE_BOUNDS)
+    torso_length: tuple[float, float] = field(default=(0.8, 1.6), metadata=_SCALE_BOUNDS)
+    shoulder_width: tuple[float, float] = field(default=(0.5, 1.3), metadata=_SCALE_BOUNDS)
+    arm_length: tuple[float, float] = field(default=(0.7, 1.3), metadata=_SCALE_BOUNDS)
+    girth: tuple[float, float] = field(default=(0.6, 1.5), metadata=_SCALE_BOUNDS)
+
+    def bounds(self) -> dict[str, tuple[float, float]]:
+        """The bounds of each factor of :class:`~mvpose.estimate.body_adaptation.BodyScales`."""
+        names = ("torso_size", "torso_length", "shoulder_width", "arm_length", "girth")
+        return {p: tuple(float(v) for v in getattr(self, p)) for p in names}
+
+
 @dataclass(frozen=True)
 class EstimateConfig:
     """Everything ``mvpose estimate`` reads from its configuration file."""
@@ -232,6 +266,7 @@ class EstimateConfig:
     temporal: TemporalConfig = field(default_factory=TemporalConfig)
     texture: TextureConfig = field(default_factory=TextureConfig)
     keypoints: KeypointsConfig = field(default_factory=KeypointsConfig)
+    body_adaptation: BodyAdaptationConfig = field(default_factory=BodyAdaptationConfig)
 
     def to_dict(self) -> dict:
         return to_table(self)
@@ -251,6 +286,13 @@ def estimate_config_from_dict(table: dict, source: str) -> EstimateConfig:
             f"{source}: matching.max_survivors_per_level gives {len(beam)} values for the {len(m.grid_px)} tree levels "
             f"of matching.grid_px: give one number for every level, or one per level"
         )
+    ba = config.body_adaptation
+    for name, (lo, hi) in ba.bounds().items():
+        if lo > hi:
+            raise ConfigError(
+                f"{source}: body_adaptation.{name} = [{lo}, {hi}] must be [lowest, highest] with lowest <= highest "
+                "(equal values fix that factor)"
+            )
     return config
 
 

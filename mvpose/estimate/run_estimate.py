@@ -109,6 +109,9 @@ class EstimateReport:
     wall_seconds_per_frame: float = 0.0
     #: Frames whose pre-processing found the footage implausible (run.json's ``preprocess_health``).
     flagged_frames: tuple[int, ...] = ()
+    #: The body the run estimated with when not the generic one (run.json's ``body``): a given body file or
+    #: the adapted body (mvpose.estimate.body_adaptation) with its fit's figures; None: the generic body.
+    body: dict | None = None
 
 
 def _flagged_frames(h5, frames: list[int]) -> dict:
@@ -506,8 +509,10 @@ class _CascadeRun:
         checkpoint_seconds: float | None = CHECKPOINT_SECONDS,
         n_jobs: int = 1,
         start: float | None = None,
+        body: dict | None = None,
     ):
         self.seq = seq
+        self.body = body
         self.pipeline = pipeline
         self.config = config
         self.transition = transition
@@ -694,10 +699,13 @@ class _CascadeRun:
             },
         }
         run["preprocess_health"] = _flagged_frames(folder.h5, [r.frame for r in ordered])
+        if self.body is not None:
+            run["body"] = self.body
         folder.write_run_json(run)
         return EstimateReport(
             folder.path, len(ordered), n_found, run["seconds_per_frame"], stage_seconds, len(self.done),
             config.mode, run["wall_seconds_per_frame"], tuple(run["preprocess_health"]["flagged_frames"]),
+            self.body,
         )  # fmt: skip
 
     # -- the loop -----------------------------------------------------------
@@ -752,6 +760,99 @@ class _CascadeRun:
         return self.finish(complete=True)
 
 
+#: The body a run estimated with, in its results folder (a given or adapted body; none for the generic body).
+BODY_TOML = "body.toml"
+#: hypotheses.h5 attribute with the JSON figures of the body adaptation (run.json's ``body``), kept for a resume.
+BODY_ATTR = "body_adaptation"
+
+
+def _given_body(path, config: EstimateConfig, settings: dict):
+    """The body of ``--body path`` (None for None), its fingerprint put into the run's ``settings``; with adaptation
+    off, the ``body_adaptation`` section is left out of ``settings`` so that folders of runs made before it
+    existed stay resumable."""
+    from mvpose.body.body_model import load_body_model
+
+    if not config.body_adaptation.enabled:
+        settings["config"].pop("body_adaptation", None)
+    if path is None:
+        return None
+    if config.body_adaptation.enabled:
+        raise MvposeError(
+            f"--body {path} gives the body to estimate with, and [body_adaptation] enabled = true would fit one: "
+            "give one of them"
+        )
+    model = load_body_model(path)
+    settings["body"] = model.fingerprint()
+    return model
+
+
+def _use_given_body(pipeline: SingleFramePipeline, folder: ResultsFolder, model, path) -> dict:
+    """Estimate with the given body; a copy of it goes into the results folder."""
+    from mvpose.estimate.body_adaptation import body_dimensions, write_body_toml
+
+    write_body_toml(folder.path / BODY_TOML, model, f"The body this run estimated with, from {Path(path).name}.")
+    pipeline.use_body(model)
+    return {"source": "given", "file": str(Path(path).resolve()), "name": model.name,
+            "fingerprint": model.fingerprint(), "dimensions": body_dimensions(model)}  # fmt: skip
+
+
+def _adapted_body(pipeline: SingleFramePipeline, folder: ResultsFolder, seq, library, config, n_jobs, progress) -> dict:
+    """``[body_adaptation]``: the body fitted to the subject (mvpose.estimate.body_adaptation), in use from now on.
+
+    A folder that holds it already (a resumed run) reuses it; else a first pass with the library's body over the
+    calibration frames (a pipeline of its own, so the main pass pre-processes from the first frame as usual)
+    gives the hypotheses the fit starts from.  The body goes to ``body.toml``, its figures to hypotheses.h5 (for
+    a resume) and to run.json.
+    """
+    from mvpose.body.body_model import load_body_model
+    from mvpose.estimate.body_adaptation import (
+        calibration_frame_indices,
+        collect_calibration_frames,
+        fit_body,
+        write_body_toml,
+    )
+
+    ba = config.body_adaptation
+    path = folder.path / BODY_TOML
+    if path.is_file():
+        model = load_body_model(path)
+        record = json.loads(folder.h5.attrs.get(BODY_ATTR, "{}"))
+        if record.get("fingerprint") != model.fingerprint():
+            raise MvposeError(
+                f"{path} is not the body this run fitted (it was changed or replaced); restore it, or choose "
+                "another --out"
+            )
+        pipeline.use_body(model)
+        return record
+    if folder.finished_frames():
+        raise MvposeError(
+            f"{folder.path} holds finished frames but no {BODY_TOML}, so the body they were estimated with is "
+            "unknown; choose another --out"
+        )
+    calibration = SingleFramePipeline(library, seq, config, n_jobs=n_jobs)
+    prior = pipeline.preprocessor.prior_xy
+    calibration.preprocessor.prior_xy = None if prior is None else np.array(prior, dtype=np.float64)
+    indices = calibration_frame_indices(seq.frames, ba.frames, ba.stride)
+    frames = collect_calibration_frames(calibration, seq, indices, ba.hypotheses, progress)
+    fit = fit_body(
+        pipeline.library_model, frames, config.cascade, library_scale=pipeline.library_scale, settings=ba,
+        n_threads=n_jobs,
+    )  # fmt: skip
+    del calibration
+    record = {"source": "adapted", **fit.to_record(), "fingerprint": fit.model.fingerprint()}
+    lines = [f"{k} = {v:.4f}" for k, v in record["scales"].items()]
+    write_body_toml(
+        path, fit.model,
+        "The generic body adapted to this run's subject by mvpose.estimate.body_adaptation (docs/body_adaptation.md):\n"
+        + ", ".join(lines) + f"; eq. 9 chamfer of the calibration frames {fit.chamfer_start_px:.3f} px -> "
+        f"{fit.chamfer_end_px:.3f} px.",
+    )  # fmt: skip
+    with folder.writing():
+        folder.h5.attrs[BODY_ATTR] = json.dumps(record, sort_keys=True)
+    pipeline.use_body(fit.model)
+    return record
+
+
 def estimate_sequence(
     seq_dir: str | Path,
     library: str | Path,
@@ -767,6 +868,8 @@ def estimate_sequence(
     start_xy: tuple[float, float] | None = None,
     keypoints2d: str | Path | None = None,
     checkpoint_seconds: float | None = CHECKPOINT_SECONDS,
+    body: str | Path | None = None,
+    body_progress: Callable[[int, int], None] | None = None,
 ) -> EstimateReport:
     """Run the whole system (``config.mode``, Table 1) over ``frames`` of ``seq_dir``; write the results folder.
 
@@ -783,6 +886,11 @@ def estimate_sequence(
     ``keypoints2d``: a folder of per-camera 2D detections (OpenPose JSON layout) used as an extra cue
     (:mod:`mvpose.estimate.keypoint_cue`, settings in ``config.keypoints``); None: the paper's system.
     ``checkpoint_seconds``: how often the pose files are rewritten while the run goes on (None: only at the end).
+    ``body``: a body TOML (:func:`~mvpose.body.body_model.load_body_model`) to estimate with instead of the
+    generic body (rendering verification, local optimisation, texture, output keypoints; the library keeps its
+    own body for the detections).  ``config.body_adaptation.enabled`` instead fits the body to the subject
+    first (:func:`_adapted_body`, docs/body_adaptation.md); ``body_progress(i, n)`` reports that first pass.
+    Either way the body is written to ``out_dir/body.toml`` and described in run.json (``body``).
     An interrupt (KeyboardInterrupt) writes the pose files of the finished frames and raises
     :class:`~mvpose.export.errors.RunInterrupted`; a failed write raises :class:`~mvpose.errors.OutputWriteError`.
     """
@@ -796,6 +904,7 @@ def estimate_sequence(
     with seq:
         pipeline = SingleFramePipeline(library, seq, config, n_jobs=n_jobs)
         settings = {"config": config.to_dict(), "library": pipeline.library.attrs.get("content_sha256")}
+        given_body = _given_body(body, config, settings)
         if keypoints2d is not None:
             from mvpose.estimate.keypoint_cue import load_keypoint_cue
 
@@ -820,9 +929,14 @@ def estimate_sequence(
                 for key, value in (("detection_signature", pipeline.detection_signature()), ("mode", config.mode)):
                     if folder.h5.attrs.get(key) != value:
                         folder.h5.attrs[key] = value
+            body_record = None
+            if given_body is not None:
+                body_record = _use_given_body(pipeline, folder, given_body, body)
+            elif config.body_adaptation.enabled:
+                body_record = _adapted_body(pipeline, folder, seq, library, config, n_jobs, body_progress)
             run = _CascadeRun(
                 seq, pipeline, config, transition, folder, library=library, source_h5=source_h5,
                 detections_from=detections_from, progress=progress, texture_figures=texture_figures,
-                checkpoint_seconds=checkpoint_seconds, n_jobs=n_jobs, start=start,
+                checkpoint_seconds=checkpoint_seconds, n_jobs=n_jobs, start=start, body=body_record,
             )  # fmt: skip
             return run.run()

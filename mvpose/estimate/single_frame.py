@@ -130,6 +130,9 @@ class SingleFramePipeline:
 
         self.config = config
         self.model = model or load_body_model()
+        #: The body the library was built for: matching, selection and exemplar verification (§3.4-3.6.1) keep it
+        #: when :meth:`use_body` gives eq. 9, eq. 10 and the output another.
+        self.library_model = self.model
         self.n_jobs = int(n_jobs)
         self.library = open_library(library_path, model=self.model)
         lib = self.library
@@ -191,6 +194,19 @@ class SingleFramePipeline:
         self.keypoint_cue = None
         self.last_keypoints = None
         self.last_cameras_in_view: list[int] = []
+
+    def use_body(self, model: BodyModel) -> None:
+        """Estimate with ``model`` from now on: rendering verification (eq. 9), local optimisation (eq. 10), the 2D
+        keypoint cue, temporal predictions, texture and the output keypoints; the detections (§3.4-3.6.1) keep the
+        library's body (:attr:`library_model`).  ``model`` has the parts of the generic body (e.g. an adapted one,
+        :mod:`mvpose.estimate.body_adaptation`)."""
+        from mvpose.render.body_mesh import BodyMesh
+        from mvpose.render.rim_vertices import ContourSampler
+
+        cas = self.config.cascade
+        self.model = model
+        self.sampler = ContourSampler.from_model(model, cas.opt_contour_spacing_px / self.library_scale)
+        self.render_mesh = BodyMesh.from_model(model, *cas.rdr_mesh_resolution)
 
     def _empty(self, frame: int, timings: dict, counts: dict) -> FrameResult:
         return FrameResult(frame, False, np.zeros((0, 13)), np.zeros((0, 3)), np.zeros(0), counts, timings)
@@ -398,7 +414,7 @@ class SingleFramePipeline:
             sub,
             tree=self.tree,
             grid=self.grid,
-            model=self.model,
+            model=self.library_model,
             leaf_dts=self.leaf_dts,
             exemplar_size=self.exemplar_size,
             approx_root=approx_root,
@@ -417,7 +433,7 @@ class SingleFramePipeline:
             sub,
             grid=self.grid,
             tree=self.tree,
-            model=self.model,
+            model=self.library_model,
             approx_root=approx_root,
             config=cas,
             exemplar_size=self.exemplar_size,

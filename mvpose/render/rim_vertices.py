@@ -125,8 +125,12 @@ class ContourSampler:
         return int(self.shapes.shape[0])
 
     @classmethod
-    def from_params(cls, sq_params, spacing: float = DEFAULT_SPACING) -> ContourSampler:
-        """Grids of each row of ``sq_params`` (P, 7) with about ``spacing`` m between vertices."""
+    def from_params(cls, sq_params, spacing: float = DEFAULT_SPACING, grids: dict | None = None) -> ContourSampler:
+        """Grids of each row of ``sq_params`` (P, 7) with about ``spacing`` m between vertices.
+
+        ``grids``: a dict that keeps each part's grid by its parameters and spacing, so that samplers of bodies
+        that share parts (both arms of one body; the bodies of a shape search) sample each part once.
+        """
         from mvpose.body.surface_sampling import sample_surface
 
         params = np.asarray(sq_params, dtype=np.float64)
@@ -137,7 +141,12 @@ class ContourSampler:
         pts, nrm, prt, shapes, poles = [], [], [], [], []
         offsets = [0]
         for p in range(params.shape[0]):
-            grid = sample_surface(params[p], float(spacing))
+            key = (*params[p].tolist(), float(spacing))
+            grid = None if grids is None else grids.get(key)
+            if grid is None:
+                grid = sample_surface(params[p], float(spacing))
+                if grids is not None:
+                    grids[key] = grid
             nu, nv = grid.points.shape[:2]
             pts.append(grid.points.reshape(-1, 3))
             nrm.append(grid.normals.reshape(-1, 3))

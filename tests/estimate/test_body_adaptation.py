@@ -1,0 +1,291 @@
+"""Body-shape adaptation (mvpose.estimate.body_adaptation): the scaled body, its TOML, the fit on a synthetic rig,
+the [body_adaptation] configuration, and ``mvpose estimate`` with an adapted or a given body (resume included)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from mvpose.body.body_model import load_body_model
+from mvpose.body.kinematics import forward_kinematics, keypoints
+from mvpose.errors import ConfigError, MvposeError
+from mvpose.estimate import body_adaptation as ba
+from mvpose.estimate.estimate_config import (
+    BodyAdaptationConfig,
+    CascadeConfig,
+    estimate_config_from_dict,
+    load_estimate_config,
+)
+from mvpose.estimate.rendering_verification import edge_features_from_mask
+from mvpose.render.body_mesh import BodyMesh
+from mvpose.render.rasterize import render_silhouette
+from mvpose.sequence.pose_table import read_pose_table
+from mvpose.train.matching_likelihoods import look_at_camera
+
+pytestmark = pytest.mark.filterwarnings("ignore::mvpose.estimate.run_estimate.UntrainedLibraryWarning")
+
+ROOT = Path(__file__).resolve().parents[2]
+FAST = ROOT / "configs" / "estimate" / "fast.toml"
+GENERIC = load_body_model()
+
+
+def _shoulder_distance(kp):
+    return float(np.linalg.norm(kp[..., 2, :] - kp[..., 5, :], axis=-1).mean())
+
+
+# -- the scaled body and its file -----------------------------------------------------------------------------
+def test_unit_scales_give_the_generic_body_and_each_factor_changes_its_dimensions():
+    same = ba.scaled_body(GENERIC, ba.BodyScales())
+    assert same.fingerprint() == GENERIC.fingerprint()
+    assert ba.PARAMETERS == tuple(f.name for f in dataclasses.fields(ba.BodyScales))
+    assert set(ba.PARAMETERS) == set(BodyAdaptationConfig().bounds())
+    s = ba.BodyScales(torso_size=0.9, torso_length=1.3, shoulder_width=0.6, arm_length=0.8, girth=1.2)
+    body = ba.scaled_body(GENERIC, s, "small")
+    d, g = ba.body_dimensions(body), ba.body_dimensions(GENERIC)
+    assert body.name == "small"
+    assert d["shoulder_distance_m"] == pytest.approx(0.9 * 0.6 * g["shoulder_distance_m"])
+    assert d["upper_arm_m"] == pytest.approx(0.8 * g["upper_arm_m"])
+    assert d["forearm_m"] == pytest.approx(0.8 * g["forearm_m"])
+    assert d["torso_centre_to_shoulders_m"] == pytest.approx(0.9 * g["torso_centre_to_shoulders_m"])
+    # torso (part 0): the top stays where torso_size puts it, the bottom goes down; girth widens it.
+    t0, t1 = GENERIC.sq_params[0], body.sq_params[0]
+    assert body.part_centres[0, 2] + t1[2] == pytest.approx(0.9 * (GENERIC.part_centres[0, 2] + t0[2]))
+    top = GENERIC.part_centres[0, 2] + t0[2]
+    assert body.part_centres[0, 2] - t1[2] == pytest.approx(0.9 * (top - 2 * 1.3 * t0[2]))  # 1.3 x as long
+    assert t1[1] == pytest.approx(0.9 * 1.2 * t0[1])
+    # the arms: girth on the cross-section, arm_length on the long axis; the head only by torso_size.
+    assert body.sq_params[3, 0] == pytest.approx(1.2 * GENERIC.sq_params[3, 0])
+    assert body.sq_params[3, 2] == pytest.approx(0.8 * GENERIC.sq_params[3, 2])
+    np.testing.assert_allclose(body.sq_params[2, :3], 0.9 * GENERIC.sq_params[2, :3])
+    # the keypoints of the same pose follow.
+    pose = np.zeros(13)
+    pose[[0, 1]] = np.pi / 2
+    kp_g, kp_s = keypoints(GENERIC, pose[None], np.zeros((1, 3))), keypoints(body, pose[None], np.zeros((1, 3)))
+    assert _shoulder_distance(kp_s) == pytest.approx(0.9 * 0.6 * _shoulder_distance(kp_g))
+
+
+def test_body_toml_is_read_back_by_the_loader(tmp_path):
+    body = ba.scaled_body(GENERIC, ba.BodyScales(shoulder_width=0.77, arm_length=1.1), "mine")
+    path = ba.write_body_toml(tmp_path / "body.toml", body, "a comment\nover two lines")
+    text = path.read_text()
+    assert text.startswith("# a comment\n# over two lines\n")
+    again = load_body_model(path)
+    assert again.fingerprint() == body.fingerprint()
+    np.testing.assert_array_equal(again.sq_params, body.sq_params)
+
+
+def test_out_of_range_factors_are_refused_with_the_loaders_message():
+    with pytest.raises(ConfigError, match="a2"):
+        ba.scaled_body(GENERIC, ba.BodyScales(girth=8.0))
+
+
+def test_calibration_frames_and_hypotheses():
+    assert ba.calibration_frame_indices(range(3, 40), 4, 5) == [3, 8, 13, 18]
+    assert ba.calibration_frame_indices(range(0, 7), 8, 5) == [0, 5]
+    with pytest.raises(ValueError):
+        ba.calibration_frame_indices(range(10), 0, 5)
+    pose = np.zeros((5, 13))
+    pose[:, 2] = [0.0, 0.1, 0.2, np.pi, np.pi]
+    p, r = ba.calibration_hypotheses(pose, np.arange(15.0).reshape(5, 3), 2)
+    np.testing.assert_array_equal(p[:, 2], [0.0, 0.1, np.pi])  # the best two and the best facing away
+    np.testing.assert_array_equal(r[2], [9.0, 10.0, 11.0])
+    p, _ = ba.calibration_hypotheses(pose, np.zeros((5, 3)), 4)
+    assert len(p) == 4  # the other facing is among them already
+
+
+# -- the fit on a synthetic rig ---------------------------------------------------------------------------------
+def _rig():
+    centre = np.array([0.0, 0.0, 1.1])
+    cams = []
+    for k, a in enumerate(np.radians([20.0, 110.0, 200.0, 290.0])):
+        eye = centre + 4.0 * np.array([np.cos(a), np.sin(a), 0.0]) + [0.0, 0.0, 0.4]
+        cams.append(look_at_camera(f"c{k}", eye, centre, size=(120, 150), focal_px=240.0))  # ~60 px/m
+    return cams
+
+
+def _frames(body, poses, roots, cams):
+    mesh = BodyMesh.from_model(body, 16, 24)
+    frames = []
+    for f, (p, r) in enumerate(zip(poses, roots, strict=True)):
+        T = forward_kinematics(body, p[None], r[None]).part_transforms[0]
+        feats = [edge_features_from_mask(c, render_silhouette(mesh, T, c, mask_only=True).mask) for c in cams]
+        frames.append((f, feats))
+    return frames
+
+
+def _poses():
+    """Arms hanging with the elbows bent forward (the upper arm's length shows), and both arms stretched forward
+    (the shoulder width shows between them from the front, their length from the side)."""
+    pose = np.zeros((2, 13))
+    pose[:, [0, 1]] = np.pi / 2
+    pose[0, [6, 8, 10, 12]] = np.radians([15.0, 90.0, 15.0, 90.0])
+    pose[1, [5, 6, 9, 10]] = np.radians([90.0, 90.0, 90.0, 90.0])
+    pose[1, 2] = np.radians(30.0)
+    return pose, np.array([[0.0, 0.0, 1.1], [0.05, -0.03, 1.1]])
+
+
+def test_fit_recovers_a_scaled_body_from_the_generic_start():
+    truth = ba.BodyScales(shoulder_width=0.75, arm_length=0.85)
+    subject = ba.scaled_body(GENERIC, truth)
+    pose, root = _poses()
+    cams = _rig()
+    frames = [
+        # the hypotheses: the true poses, a little off (the fit re-optimises them with each candidate body).
+        ba.CalibrationFrame(f, feats, (pose[f] + np.radians(4.0))[None], (root[f] + [0.02, 0.0, 0.0])[None])
+        for f, feats in _frames(subject, pose, root, cams)
+    ]
+    settings = BodyAdaptationConfig(
+        torso_size=(1.0, 1.0), torso_length=(1.0, 1.0), girth=(1.0, 1.0), sweeps=2, grid_points=5, tolerance=0.03
+    )
+    cascade = CascadeConfig(opt_max_iterations=40)
+    fit = ba.fit_body(GENERIC, frames, cascade, library_scale=60.0, settings=settings, n_threads=2)
+    assert fit.scales.shoulder_width == pytest.approx(0.75, abs=0.05)
+    assert fit.scales.arm_length == pytest.approx(0.85, abs=0.05)
+    assert (fit.scales.torso_size, fit.scales.torso_length, fit.scales.girth) == (1.0, 1.0, 1.0)  # fixed
+    assert fit.chamfer_end_px < 0.7 * fit.chamfer_start_px
+    assert fit.chamfer_end_px == min(v for _, v in fit.trace) and fit.n_evaluations == len(fit.trace)
+    assert fit.frames == (0, 1) and fit.per_frame_end_px.shape == (2,)
+    record = fit.to_record()
+    assert json.loads(json.dumps(record)) == record
+    # The generic subject is left (nearly) generic.
+    generic_frames = [
+        ba.CalibrationFrame(f, feats, pose[f][None], root[f][None]) for f, feats in _frames(GENERIC, pose, root, cams)
+    ]
+    fit = ba.fit_body(GENERIC, generic_frames, cascade, library_scale=60.0, settings=settings, n_threads=2)
+    assert fit.scales.shoulder_width == pytest.approx(1.0, abs=0.06)
+    assert fit.scales.arm_length == pytest.approx(1.0, abs=0.05)
+
+
+def test_fit_without_usable_frames_says_so():
+    with pytest.raises(MvposeError, match="no calibration frame"):
+        ba.fit_body(GENERIC, [], CascadeConfig(), library_scale=60.0)
+
+
+# -- configuration --------------------------------------------------------------------------------------------
+def test_body_adaptation_config_is_off_by_default_and_validated():
+    assert load_estimate_config(FAST).body_adaptation == BodyAdaptationConfig()
+    assert not BodyAdaptationConfig().enabled
+    c = estimate_config_from_dict({"body_adaptation": {"enabled": True, "frames": 4, "girth": [1.0, 1.0]}}, "x.toml")
+    assert c.body_adaptation.enabled and c.body_adaptation.frames == 4
+    assert c.body_adaptation.bounds()["girth"] == (1.0, 1.0)
+    with pytest.raises(ConfigError, match=r"body_adaptation.*frame"):
+        estimate_config_from_dict({"body_adaptation": {"frame": 4}}, "x.toml")
+    with pytest.raises(ConfigError, match="arm_length"):
+        estimate_config_from_dict({"body_adaptation": {"arm_length": [1.2, 0.9]}}, "x.toml")
+    with pytest.raises(ConfigError, match="girth"):
+        estimate_config_from_dict({"body_adaptation": {"girth": [0.1, 1.0]}}, "x.toml")
+    with pytest.raises(ConfigError, match="stride"):
+        estimate_config_from_dict({"body_adaptation": {"stride": 0}}, "x.toml")
+
+
+# -- mvpose estimate with an adapted or a given body ------------------------------------------------------------
+SIM = {
+    "seed": 13,
+    "frame_rate": 20.0,
+    "cameras": {"count": 3, "width": 640, "height": 480},
+    "sequences": [{"name": "body", "actor": 3, "outfit": 1, "duration_s": 0.25, "activities": ["raise_both"]}],
+}
+#: Only arm_length searched, coarsely: the run's wiring is under test here, not the search.
+ADAPT = {"enabled": True, "frames": 2, "stride": 2, "hypotheses": 1, "sweeps": 1, "grid_points": 3,
+         "tolerance": 0.1, "torso_size": [1.0, 1.0], "torso_length": [1.0, 1.0], "shoulder_width": [1.0, 1.0],
+         "girth": [1.0, 1.0]}  # fmt: skip
+
+
+def _adapting_config():
+    c = load_estimate_config(FAST)
+    table = c.to_dict()
+    table["cascade"]["k_pos_ver_rdr_opt"] = 2
+    table["body_adaptation"] = ADAPT
+    return estimate_config_from_dict(table, "adapt.toml")
+
+
+@pytest.fixture(scope="module")
+def adapted(tmp_path_factory, tiny_library_path):
+    from mvpose.estimate.run_estimate import estimate_sequence
+    from mvpose.simulate.sim_config import simulation_config_from_dict
+    from mvpose.simulate.simulator import simulate
+
+    root = tmp_path_factory.mktemp("body")
+    lib = Path(shutil.copy(tiny_library_path, root / "tiny.h5"))
+    (seq,) = simulate(simulation_config_from_dict(SIM, "body.toml"), root / "sim")
+    calls = []
+    report = estimate_sequence(
+        seq.path, lib, root / "ref", config=_adapting_config(), n_jobs=2, body_progress=lambda i, n: calls.append(n)
+    )
+    return root, lib, seq.path, report, calls
+
+
+def test_an_adapting_run_stores_its_body_and_estimates_with_it(adapted):
+    root, _, _, report, calls = adapted
+    out = root / "ref"
+    body = load_body_model(out / "body.toml")
+    run = json.loads((out / "run.json").read_text())
+    assert run["body"]["source"] == "adapted" and run["body"] == report.body
+    assert run["body"]["fingerprint"] == body.fingerprint()
+    assert run["body"]["calibration_frames"] == [0, 2]
+    assert calls and calls[-1] == 3  # the first pass pre-processed frames 0..2
+    assert run["config"]["body_adaptation"]["enabled"] is True
+    scales = run["body"]["scales"]
+    assert (scales["torso_size"], scales["shoulder_width"], scales["girth"]) == (1.0, 1.0, 1.0)
+    # poses.csv holds the adapted body's keypoints of its poses.
+    est = read_pose_table(out / "poses.csv")
+    np.testing.assert_allclose(est.keypoints, keypoints(body, est.pose, est.root), atol=1e-9)
+
+
+def test_a_resumed_run_reuses_the_stored_body(adapted, tmp_path, monkeypatch):
+    from mvpose.estimate.run_estimate import estimate_sequence
+
+    root, lib, seq, _, _ = adapted
+    out = tmp_path / "resumed"
+    estimate_sequence(seq, lib, out, config=_adapting_config(), n_jobs=2, frames=(0, 3))
+    stored = (out / "body.toml").read_bytes()
+    assert stored == (root / "ref" / "body.toml").read_bytes()  # the same fit
+
+    def refit(*args, **kwargs):
+        raise AssertionError("a resumed run must not fit the body again")
+
+    monkeypatch.setattr(ba, "fit_body", refit)
+    report = estimate_sequence(seq, lib, out, config=_adapting_config(), n_jobs=2, resume=True)
+    assert report.resumed_frames == 3 and (out / "body.toml").read_bytes() == stored
+    assert (out / "poses.csv").read_bytes() == (root / "ref" / "poses.csv").read_bytes()
+    # A folder whose body was replaced is refused.
+    (out / "body.toml").write_text(ba.body_toml_text(GENERIC))
+    with pytest.raises(MvposeError, match="not the body this run fitted"):
+        estimate_sequence(seq, lib, out, config=_adapting_config(), n_jobs=2, resume=True)
+
+
+def test_estimate_with_a_given_body(adapted, tmp_path):
+    from mvpose_cli.main import cli
+
+    _, lib, seq, _, _ = adapted
+    given = ba.write_body_toml(tmp_path / "mine.toml", ba.scaled_body(GENERIC, ba.BodyScales(shoulder_width=0.7)))
+    out = tmp_path / "given"
+    result = CliRunner().invoke(
+        cli,
+        ["estimate", "--seq", str(seq), "--library", str(lib), "--out", str(out), "--config", str(FAST),
+         "--frames", "0:2", "--body", str(given), "--detections-only"],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    body = load_body_model(given)
+    run = json.loads((out / "run.json").read_text())
+    assert run["body"]["source"] == "given" and run["body"]["fingerprint"] == body.fingerprint()
+    assert load_body_model(out / "body.toml").fingerprint() == body.fingerprint()
+    est = read_pose_table(out / "poses.csv")
+    np.testing.assert_allclose(est.keypoints, keypoints(body, est.pose, est.root), atol=1e-9)
+    assert _shoulder_distance(est.keypoints) == pytest.approx(0.7 * 0.38)
+    # Both a given body and adaptation: refused, before any folder is made.
+    adapt = tmp_path / "adapt.toml"
+    adapt.write_text("[body_adaptation]\nenabled = true\n")
+    result = CliRunner().invoke(
+        cli,
+        ["estimate", "--seq", str(seq), "--library", str(lib), "--out", str(tmp_path / "both"), "--config",
+         str(adapt), "--body", str(given)],
+    )  # fmt: skip
+    assert result.exit_code != 0 and "give one of them" in result.output
+    assert not (tmp_path / "both").exists()
