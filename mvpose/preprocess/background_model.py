@@ -103,7 +103,7 @@ class SegmentationConfig:
     min_region_px: int = 0
     #: A region smaller than ``min_region_px`` within this many pixels (at a 640-px longest side) of a larger one
     #: is kept: a part of the subject cut off by a gap (a head over a neck taken for shadow), not speckle.
-    min_region_keep_near_px: int = 24
+    min_region_keep_near_px: int = 0
     #: What the mixture still calls shadow is marked DISPUTED (128) instead of background: carving keeps a voxel
     #: that fewer than half of its cameras doubt, so a person the mixture takes for a shadow in one view survives,
     #: a floor shadow (doubted by every camera) does not.
