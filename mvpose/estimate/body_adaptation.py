@@ -18,11 +18,11 @@ first-pass hypotheses, so E is a deterministic function of s.
 
 The scale factors (unitless, 1 is the generic body; frames and names of docs/body_model.md):
 
+* ``torso_length``: the torso superquadric's long axis a3, its upper end kept in place (the lower end moves
+  down by 2 (L − 1) a3): the silhouette above h_torso holds the hips and thighs, which the generic torso does
+  not reach; it is searched first, since searched after ``torso_size`` the whole trunk grew to cover them;
 * ``torso_size``: the trunk's lengths: the joint offsets (neck base, head pivot, shoulders) and every length
   of the torso, neck and head superquadrics (a1, a2, a3, centre);
-* ``torso_length``: the torso superquadric's long axis a3, its upper end kept in place (the lower end moves
-  down by 2 (L − 1) a3): the silhouette above h_torso holds the hips, which the generic torso does not reach, and
-  without this factor the fit makes the whole trunk larger to cover them;
 * ``shoulder_width``: the shoulder joints' distance from the spine (the y of ``joints.left_shoulder``);
 * ``arm_length``: the upper and lower arm lengths and the long axis (a3) and centre of the upper arm, lower
   arm and hand;
@@ -56,7 +56,7 @@ from mvpose.errors import MvposeError
 from mvpose.estimate.estimate_config import BodyAdaptationConfig
 
 #: The scale factors of :class:`BodyScales`, in the order the search visits them.
-PARAMETERS: tuple[str, ...] = ("torso_size", "torso_length", "shoulder_width", "arm_length", "girth")
+PARAMETERS: tuple[str, ...] = ("torso_length", "torso_size", "shoulder_width", "arm_length", "girth")
 #: The parts whose cross-section ``girth`` scales (the head keeps its shape).
 _GIRTH_PARTS = ("torso", "neck", "upper_arm", "lower_arm", "hand")
 _ARM_PARTS = ("upper_arm", "lower_arm", "hand")
@@ -67,8 +67,8 @@ _PARTS = ("torso", "neck", "head", "upper_arm", "lower_arm", "hand")
 class BodyScales:
     """Scale factors of the generic body (unitless; 1 everywhere is the generic body).  See the module docstring."""
 
-    torso_size: float = 1.0
     torso_length: float = 1.0
+    torso_size: float = 1.0
     shoulder_width: float = 1.0
     arm_length: float = 1.0
     girth: float = 1.0

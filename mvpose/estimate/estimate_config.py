@@ -238,15 +238,15 @@ class BodyAdaptationConfig:
     sweeps: int = field(default=2, metadata=meta(min=1, max=20))
     grid_points: int = field(default=5, metadata=meta(min=3, max=101))
     tolerance: float = field(default=0.02, metadata=meta(min=0.001, max=0.5))
+    torso_length: tuple[float, float] = field(default=(0.8, 2.0), metadata=_SCALE_BOUNDS)
     torso_size: tuple[float, float] = field(default=(0.8, 1.25), metadata=_SCALE_BOUNDS)
-    torso_length: tuple[float, float] = field(default=(0.8, 1.6), metadata=_SCALE_BOUNDS)
     shoulder_width: tuple[float, float] = field(default=(0.5, 1.3), metadata=_SCALE_BOUNDS)
     arm_length: tuple[float, float] = field(default=(0.7, 1.3), metadata=_SCALE_BOUNDS)
     girth: tuple[float, float] = field(default=(0.6, 1.5), metadata=_SCALE_BOUNDS)
 
     def bounds(self) -> dict[str, tuple[float, float]]:
         """The bounds of each factor of :class:`~mvpose.estimate.body_adaptation.BodyScales`."""
-        names = ("torso_size", "torso_length", "shoulder_width", "arm_length", "girth")
+        names = ("torso_length", "torso_size", "shoulder_width", "arm_length", "girth")
         return {p: tuple(float(v) for v in getattr(self, p)) for p in names}
 
 

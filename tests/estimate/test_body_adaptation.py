@@ -194,7 +194,7 @@ SIM = {
 #: Only arm_length searched, coarsely: the run's wiring is under test here, not the search.
 ADAPT = {"enabled": True, "frames": 2, "stride": 2, "hypotheses": 1, "sweeps": 1, "grid_points": 3,
          "tolerance": 0.1, "torso_size": [1.0, 1.0], "torso_length": [1.0, 1.0], "shoulder_width": [1.0, 1.0],
-         "girth": [1.0, 1.0]}  # fmt: skip
+         "girth": [1.0, 1.0], "arm_length": [0.8, 1.2]}  # fmt: skip
 
 
 def _adapting_config():
