@@ -69,7 +69,7 @@ BVH_TO_WORLD_AXES = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
 ANGLE_BOUNDS = np.radians(
     np.array(
         [
-            [60.0, 120.0],  # φt: lean to either side by up to 30°
+            [40.0, 140.0],  # φt: lean to either side by up to 50° (the torso in the world: the pelvis tilts too)
             [60.0, 170.0],  # θt: 30° back to 80° forward bend (bowing)
             [-np.inf, np.inf],  # ψt: turns, unwrapped
             [-70.0, 45.0],  # φh: look down (-) / up
