@@ -238,11 +238,14 @@ class BodyAdaptationConfig:
     sweeps: int = field(default=2, metadata=meta(min=1, max=20))
     grid_points: int = field(default=5, metadata=meta(min=3, max=101))
     tolerance: float = field(default=0.02, metadata=meta(min=0.001, max=0.5))
+    #: By default only torso_length is searched: on the rig-check and the real trial the other factors, fitted
+    #: from silhouettes, made the body larger than the subject (shoulders 0.46-0.57 m apart against 0.20 and
+    #: 0.35 m) and the real trial's poses worse (docs/body_adaptation.md).  Widen them to search them.
     torso_length: tuple[float, float] = field(default=(0.8, 2.0), metadata=_SCALE_BOUNDS)
-    torso_size: tuple[float, float] = field(default=(0.8, 1.25), metadata=_SCALE_BOUNDS)
-    shoulder_width: tuple[float, float] = field(default=(0.5, 1.3), metadata=_SCALE_BOUNDS)
-    arm_length: tuple[float, float] = field(default=(0.7, 1.3), metadata=_SCALE_BOUNDS)
-    girth: tuple[float, float] = field(default=(0.6, 1.5), metadata=_SCALE_BOUNDS)
+    torso_size: tuple[float, float] = field(default=(1.0, 1.0), metadata=_SCALE_BOUNDS)
+    shoulder_width: tuple[float, float] = field(default=(1.0, 1.0), metadata=_SCALE_BOUNDS)
+    arm_length: tuple[float, float] = field(default=(1.0, 1.0), metadata=_SCALE_BOUNDS)
+    girth: tuple[float, float] = field(default=(1.0, 1.0), metadata=_SCALE_BOUNDS)
 
     def bounds(self) -> dict[str, tuple[float, float]]:
         """The bounds of each factor of :class:`~mvpose.estimate.body_adaptation.BodyScales`."""

@@ -141,7 +141,14 @@ def test_fit_recovers_a_scaled_body_from_the_generic_start():
         for f, feats in _frames(subject, pose, root, cams)
     ]
     settings = BodyAdaptationConfig(
-        torso_size=(1.0, 1.0), torso_length=(1.0, 1.0), girth=(1.0, 1.0), sweeps=2, grid_points=5, tolerance=0.03
+        torso_size=(1.0, 1.0),
+        torso_length=(1.0, 1.0),
+        girth=(1.0, 1.0),
+        shoulder_width=(0.5, 1.3),
+        arm_length=(0.7, 1.3),
+        sweeps=2,
+        grid_points=5,
+        tolerance=0.03,
     )
     cascade = CascadeConfig(opt_max_iterations=40)
     fit = ba.fit_body(GENERIC, frames, cascade, library_scale=60.0, settings=settings, n_threads=2)
@@ -174,6 +181,8 @@ def test_body_adaptation_config_is_off_by_default_and_validated():
     c = estimate_config_from_dict({"body_adaptation": {"enabled": True, "frames": 4, "girth": [1.0, 1.0]}}, "x.toml")
     assert c.body_adaptation.enabled and c.body_adaptation.frames == 4
     assert c.body_adaptation.bounds()["girth"] == (1.0, 1.0)
+    free = [p for p, (lo, hi) in BodyAdaptationConfig().bounds().items() if lo < hi]
+    assert free == ["torso_length"]  # the default searches the torso's length alone
     with pytest.raises(ConfigError, match=r"body_adaptation.*frame"):
         estimate_config_from_dict({"body_adaptation": {"frame": 4}}, "x.toml")
     with pytest.raises(ConfigError, match="arm_length"):
