@@ -39,12 +39,15 @@ def test_balanced_preset_keeps_the_papers_cascade_and_prunes_the_traversal():
     paper = load_estimate_config(PAPER)
     cfg = load_estimate_config(PAPER.parent / "balanced.toml")
     # Every K value and threshold of the paper's cascade; only the optimisation's rim settings, which the
-    # paper leaves open, are coarser (docs/estimate_speed.md, "Settings the paper leaves open").
+    # paper leaves open, are coarser (docs/estimate_speed.md, "Settings the paper leaves open"), and eq. 9's
+    # chamfer is capped (docs/robust_chamfer.md).
     assert (cfg.cascade.opt_rim_every, cfg.cascade.opt_contour_spacing_px) == (20, 1.5)
+    assert (cfg.cascade.rdr_chamfer_truncation_px, paper.cascade.rdr_chamfer_truncation_px) == (5.0, 0.0)
     same_rims = dataclasses.replace(
         cfg.cascade,
         opt_rim_every=paper.cascade.opt_rim_every,
         opt_contour_spacing_px=paper.cascade.opt_contour_spacing_px,
+        rdr_chamfer_truncation_px=paper.cascade.rdr_chamfer_truncation_px,
     )
     assert same_rims == paper.cascade and cfg.preprocess == paper.preprocess and cfg.temporal == paper.temporal
     assert cfg.matching.survival_quantile > paper.matching.survival_quantile
