@@ -3,11 +3,11 @@
 # Usage: scripts/real_trial.sh [SEQDIR] [OUT]
 #   SEQDIR defaults to ../shared/data/pose2sim-balancing when it exists, else the trial is fetched from PyPI
 #   (`mvpose fetch-demo pose2sim`, the pose2sim wheel, no install) into OUT/balancing.
-#   The library is configs/library/lean.toml (torso lean in the grid), trained on simulated sequences of a
-#   subject balancing and leaning (configs/sim/lean_train.toml) and, when ../shared's motion capture is there,
-#   its training takes; built once into OUT/lean.h5 (about 6 minutes) and reused by later runs.
-#   LIBRARY=FILE picks another library (e.g. a tiny one: seconds to build, no lean, worse poses);
-#   CONFIG=FILE the estimate preset (default configs/estimate/lean_fast.toml).
+#   The library is configs/library/standard.toml, built once into OUT/standard.h5 (about 6 minutes on two
+#   cores) and reused by later runs. It is not trained: the models `mvpose train` learns from simulated
+#   footage fit this trial worse than the untrained defaults (docs/facing.md).
+#   LIBRARY=FILE picks another library (e.g. a tiny one: seconds to build, worse poses);
+#   CONFIG=FILE the estimate preset (default configs/estimate/fast.toml).
 #   KEYPOINTS2D=DIR per-camera 2D detections (OpenPose JSON layout) used as an extra cue and checked against
 #   (default: SEQDIR/keypoints2d-blazepose or SEQDIR/keypoints2d when one exists).
 #   DETECT=1 (make real-detect): without detections, detect them first with `mvpose detect-keypoints` (MediaPipe
@@ -28,16 +28,10 @@ if [ -z "$seq" ]; then
 fi
 mkdir -p "$out"
 "$bin/mvpose" check-sequence "$seq"
-library="${LIBRARY:-$out/lean.h5}"
+library="${LIBRARY:-$out/standard.h5}"
 if [ ! -f "$library" ]; then
-    mocap="$here/../shared/data/mocap-bandai-namco/bvh"
-    motion=()
-    [ -d "$mocap" ] && motion=(--motion-bvh "$mocap")
-    "$bin/mvpose" build-library --config "$here/configs/library/lean.toml" --out "$out/lean.partial.h5"
-    "$bin/mvpose" simulate --config "$here/configs/sim/lean_train.toml" --out "$out/lean_train"
-    "$bin/mvpose" train --library "$out/lean.partial.h5" --seqs "$out"/lean_train/lean_* "${motion[@]}" \
-        --frame-rate 60 --plots "$out/lean_plots"
-    mv "$out/lean.partial.h5" "$library"
+    "$bin/mvpose" build-library --config "$here/configs/library/standard.toml" --out "$out/standard.partial.h5"
+    mv "$out/standard.partial.h5" "$library"
 fi
 rm -rf "$out/estimate"
 # 2D detections of the trial, when there are some (KEYPOINTS2D=DIR, or SEQDIR/keypoints2d-blazepose): an extra cue.
@@ -60,7 +54,7 @@ fi
 cue=()
 [ -n "$keypoints" ] && cue=(--keypoints2d "$keypoints")
 "$bin/mvpose" estimate --seq "$seq" --library "$library" --out "$out/estimate" \
-    --config "${CONFIG:-$here/configs/estimate/lean_fast.toml}" "${cue[@]}"
+    --config "${CONFIG:-$here/configs/estimate/fast.toml}" "${cue[@]}"
 [ -n "$keypoints" ] && "$bin/mvpose" eval --keypoints2d "$keypoints" --seq "$seq" --pred "$out/estimate" \
     --out "$out/estimate/keypoints2d_check"
 "$bin/mvpose" render --seq "$seq" --results "$out/estimate" --png-every 10
