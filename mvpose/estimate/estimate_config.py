@@ -239,7 +239,7 @@ class BodyAdaptationConfig:
     grid_points: int = field(default=5, metadata=meta(min=3, max=101))
     tolerance: float = field(default=0.02, metadata=meta(min=0.001, max=0.5))
     #: By default only torso_length is searched: on the rig-check and the real trial the other factors, fitted
-    #: from silhouettes, made the body larger than the subject (shoulders 0.46-0.57 m apart against 0.20 and
+    #: from silhouettes, made the body larger than the subject (shoulders 0.45-0.53 m apart against 0.20 and
     #: 0.35 m) and the real trial's poses worse (docs/body_adaptation.md).  Widen them to search them.
     torso_length: tuple[float, float] = field(default=(0.8, 2.0), metadata=_SCALE_BOUNDS)
     torso_size: tuple[float, float] = field(default=(1.0, 1.0), metadata=_SCALE_BOUNDS)
