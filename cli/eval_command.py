@@ -76,6 +76,15 @@ LABELLED_FOLDER = LabelledFolder()
 )
 @click.option("--no-plots", is_flag=True, help="Write no PNG plots (matplotlib not needed).")
 @click.option(
+    "--joints",
+    type=click.Choice(["all", "arms"]),
+    default="all",
+    show_default=True,
+    help="Keypoints scored: all = eq. 7 over the 8 keypoints; arms = only the six arm joints (shoulders, elbows, "
+    "wrists), for ground truth whose torso and head centres are defined otherwise (e.g. from a motion-capture "
+    "skeleton). Applies to every table, file and plot, and each names the joints scored.",
+)
+@click.option(
     "--correct-cm",
     type=click.FloatRange(min=0.0, min_open=True),
     default=10.0,
@@ -124,6 +133,7 @@ def eval_command(
     cases_file: Path | None,
     out_dir: Path | None,
     no_plots: bool,
+    joints: str,
     correct_cm: float,
     keypoints_dir: Path | None,
     seq_dir: Path | None,
@@ -140,6 +150,16 @@ def eval_command(
     per stage), errors.csv (per frame), summary.json and the plots of Fig. 13
     (error over time) and Fig. 10 (best of the top K per stage).
 
+    --joints arms scores only the six arm joints (shoulders, elbows, wrists)
+    instead of all 8 keypoints, everywhere; the error column names the joints
+    scored.
+
+    The "facing right" column, always reported, is N/M: of the M scored
+    frames, the N whose left/right labels fit the truth better than with left
+    and right exchanged (mean distance of the six arm joints as labelled vs
+    swapped; a front/back flip of the body shows as a swap). summary.json and
+    errors.csv also give the arm-joint error as labelled and swapped.
+
     Results folders with the same label are pooled over their sequences;
     different labels for one sequence are compared side by side.
 
@@ -151,6 +171,7 @@ def eval_command(
     \b
     Examples:
       mvpose eval --pred out/est --gt out/sim/smoke
+      mvpose eval --gt rigcheck --pred out/rc --joints arms    # arm joints only, and the facing
       mvpose eval --gt sim/seq02 --pred full=out/full/seq02 --pred shape-det=out/det/seq02 --out report
       mvpose eval --case sim/seq01 full=out/full/seq01 --case sim/seq02 full=out/full/seq02 --out report
       mvpose eval --cases cases.toml --out report
@@ -184,7 +205,12 @@ def eval_command(
     bar = StepProgress()
     try:
         report = evaluate(
-            todo, out_dir, plots=not no_plots, correct_cm=correct_cm, progress=lambda s, i, n: bar(s, i, n)
+            todo,
+            out_dir,
+            plots=not no_plots,
+            correct_cm=correct_cm,
+            joints=joints,
+            progress=lambda s, i, n: bar(s, i, n),
         )
     finally:
         bar.close()

@@ -71,13 +71,15 @@ def plot_pose_error_over_time(
     title: str = "",
     background_label: str = "",
     correct_cm: float = 10.0,
+    ylabel: str = "pose error, eq. 7 (cm)",
 ) -> Path:
     """Fig. 13's form: eq. 7 error (cm) vs frame per configuration, over the hypotheses' error histograms.
 
     ``curves`` maps a configuration label to (frames, errors in cm, NaN where
     the frame has no estimate).  ``hypothesis_errors`` maps a frame to the
     errors of its hypotheses (:func:`mvpose.evaluate.pose_errors.hypothesis_errors_cm`);
-    ``background_label`` names where they come from in the legend.
+    ``background_label`` names where they come from in the legend;
+    ``ylabel`` names the error (which joints were scored).
     """
     plt = require_matplotlib()
     path = Path(path)
@@ -125,7 +127,7 @@ def plot_pose_error_over_time(
     ax.set_xlim(lo - 0.5, hi + 0.5)
     ax.set_ylim(0.0, top)
     ax.set_xlabel("frame")
-    ax.set_ylabel("pose error, eq. 7 (cm)")
+    ax.set_ylabel(ylabel)
     ax.set_title(title or "Pose error over time")
     ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
     fig.savefig(path, dpi=110)
@@ -139,8 +141,12 @@ def plot_best_of_top_k(
     *,
     n_frames: Mapping[str, int] | None = None,
     title: str = "",
+    ylabel: str = "best pose error among top K, eq. 7 (cm)",
 ) -> Path:
-    """Fig. 10's form: mean over frames of the smallest eq. 7 error (cm) among the top K, vs K, per stage."""
+    """Fig. 10's form: mean over frames of the smallest eq. 7 error (cm) among the top K, vs K, per stage.
+
+    ``ylabel`` names the error (which joints were scored).
+    """
     plt = require_matplotlib()
     path = Path(path)
     if not any(curves.values()):
@@ -155,7 +161,7 @@ def plot_best_of_top_k(
             label += f", {n_frames[stage]} frames"
         ax.plot(ks, [per_k[int(k)] for k in ks], marker="." if ks.size < 30 else None, label=label)
     ax.set_xlabel("K (best-ranked hypotheses)")
-    ax.set_ylabel("best pose error among top K, eq. 7 (cm)")
+    ax.set_ylabel(ylabel)
     ax.set_ylim(bottom=0.0)
     ax.grid(True, color="0.9")
     ax.set_title(title or "Best of the top K after each verification stage")

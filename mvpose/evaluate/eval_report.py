@@ -9,8 +9,9 @@ pooled into one row ("over the data set", like the paper's tables).
 The report folder holds:
 
 * ``report.md``: Table 1's form (mean ± std of the per-frame eq. 7 error, cm,
-  median, fraction < 10 cm, frames missing, time per frame from run.json) and
-  Table 2's form (per keypoint) per configuration, overall and per sequence;
+  median, fraction < 10 cm, frames missing, time per frame from run.json, the
+  frames facing the right way) and Table 2's form (per keypoint) per
+  configuration, overall and per sequence;
   Fig. 10's numbers; the time per frame by stage; links to the plots; the
   command line that reproduces it;
 * ``errors.csv``: one row per configuration, sequence and frame;
@@ -18,6 +19,13 @@ The report folder holds:
 * the plots (:mod:`mvpose.evaluate.eval_plots`): ``pose_error_over_time_<sequence>.png``
   per sequence and ``best_of_top_k_<configuration>.png`` per configuration
   whose results folders have ``hypotheses.h5`` with verification stages.
+
+``joints="arms"`` scores only the six arm joints (shoulders, elbows, wrists)
+instead of eq. 7's 8 keypoints, in every table, file and plot, for ground
+truth whose torso and head centres are defined otherwise; each output names
+the joints it scored.  The facing (frames whose left/right labels fit the
+truth better than exchanged, :mod:`mvpose.evaluate.pose_errors`) is reported
+either way.
 """
 
 from __future__ import annotations
@@ -38,6 +46,7 @@ import numpy as np
 from mvpose.errors import MvposeError
 from mvpose.evaluate.pose_errors import (
     CORRECT_CM,
+    JOINT_SET_TEXT,
     KEYPOINT_LABELS,
     ErrorSummary,
     FrameErrors,
@@ -45,6 +54,7 @@ from mvpose.evaluate.pose_errors import (
     format_frames,
     frame_errors,
     hypothesis_errors_cm,
+    joint_indices,
     pool_best_of_top_k,
     summarise_errors,
 )
@@ -113,7 +123,8 @@ class EvalReport:
     ``overall[label]`` pools the cases of a configuration over its sequences;
     ``times[label]`` is its run.json time per frame weighted by frames (None
     without run.json); ``top_k[label]`` Fig. 10's pooled curves.  ``files``
-    lists what was written (empty when ``out_dir`` is None).
+    lists what was written (empty when ``out_dir`` is None).  ``joints``:
+    the joint set scored ("all": eq. 7; "arms": the six arm joints).
     """
 
     out_dir: Path | None
@@ -124,12 +135,17 @@ class EvalReport:
     top_k: dict[str, tuple[dict[str, dict[int, float]], dict[str, int]]]
     command_line: str
     correct_cm: float
+    joints: str = "all"
     files: list[Path] = field(default_factory=list)
 
     def table_text(self) -> str:
-        """Table 1 as aligned plain text: one row per case, then per configuration over all its sequences."""
-        head = ("configuration", "sequence", "frames", "scored", "missing", "mean±std cm", "median", "<10cm", "s/frame")
-        head = (*head[:7], f"<{self.correct_cm:g}cm", head[8])
+        """Table 1 as aligned plain text: one row per case, then per configuration over all its sequences.
+
+        The error column names the joints scored ("all 8" or "arms"); "facing right" is N/M scored frames.
+        """
+        scored = "all 8" if self.joints == "all" else self.joints
+        head = ("configuration", "sequence", "frames", "scored", "missing", f"mean±std cm ({scored})", "median",
+                f"<{self.correct_cm:g}cm", "s/frame", "facing right")  # fmt: skip
         rows = [_text_row(r.case.label, r.sequence, r.summary, r.times) for r in self.cases]
         if len(self.cases) > len(self.labels):
             rows += [_text_row(k, "all", self.overall[k], self.times[k]) for k in self.labels]
@@ -149,7 +165,7 @@ def _pct(x: float) -> str:
 def _text_row(label: str, sequence: str, s: ErrorSummary, t: RunTimes | None) -> tuple[str, ...]:
     mean = f"{_fmt(s.mean_cm)} ± {_fmt(s.std_cm)}"
     return (label, sequence, str(s.n_frames), str(s.n_scored), str(s.n_missing), mean, _fmt(s.median_cm),
-            _pct(s.fraction_below), _fmt(t.seconds_per_frame if t else None, 3))  # fmt: skip
+            _pct(s.fraction_below), _fmt(t.seconds_per_frame if t else None, 3), s.facing_text)  # fmt: skip
 
 
 def _safe_name(name: str) -> str:
@@ -328,7 +344,9 @@ def _sequence_names(cases: list[EvalCase]) -> dict[Path, str]:
     return names
 
 
-def canonical_command_line(cases: Sequence[EvalCase], out_dir: Path | None, plots: bool, correct_cm: float) -> str:
+def canonical_command_line(
+    cases: Sequence[EvalCase], out_dir: Path | None, plots: bool, correct_cm: float, joints: str = "all"
+) -> str:
     """The ``mvpose eval`` command that reproduces an evaluation of ``cases`` (absolute paths)."""
     words = ["mvpose", "eval"]
     for c in cases:
@@ -339,21 +357,23 @@ def canonical_command_line(cases: Sequence[EvalCase], out_dir: Path | None, plot
         words.append("--no-plots")
     if correct_cm != CORRECT_CM:
         words += ["--correct-cm", f"{correct_cm:g}"]
+    if joints != "all":
+        words += ["--joints", joints]
     return shlex.join(words)
 
 
-def _score_case(case: EvalCase, name: str, correct_cm: float, with_hypotheses: bool) -> CaseResult:
+def _score_case(case: EvalCase, name: str, correct_cm: float, with_hypotheses: bool, joints: str) -> CaseResult:
     poses = _results_folder(case.pred_dir)
     folder = poses.parent  # run.json and hypotheses.h5 sit beside the table
     gt_path = _groundtruth_file(case.seq_dir)
     estimate: PoseTable = read_pose_table(poses)
     groundtruth = read_pose_table(gt_path)
-    errors = frame_errors(estimate, groundtruth, estimate_name=str(poses), groundtruth_name=str(gt_path))
+    errors = frame_errors(estimate, groundtruth, estimate_name=str(poses), groundtruth_name=str(gt_path), joints=joints)
     result = CaseResult(case, name, errors, summarise_errors(errors, correct_cm), read_run_times(folder))
     hyp = folder / "hypotheses.h5"
     if with_hypotheses and hyp.is_file():
-        result.top_k, result.top_k_frames = best_of_top_k(hyp, gt_path, TOP_K)
-        result.hypothesis_errors = hypothesis_errors_cm(hyp, groundtruth)
+        result.top_k, result.top_k_frames = best_of_top_k(hyp, gt_path, TOP_K, joints=joints)
+        result.hypothesis_errors = hypothesis_errors_cm(hyp, groundtruth, joints=joints)
     return result
 
 
@@ -365,6 +385,7 @@ def evaluate(
     *,
     plots: bool = True,
     correct_cm: float = CORRECT_CM,
+    joints: str = "all",
     progress: Callable[[str, int, int], None] | None = None,
 ) -> EvalReport:
     """Score each (results folder, sequence folder) pair against its ground truth (eq. 7, §4) and write the report.
@@ -378,8 +399,12 @@ def evaluate(
     Table 2's numbers only (hypotheses.h5, for Figs. 10 and 13, is then not read).
     ``command_line`` is recorded in the report (default: the equivalent
     ``mvpose eval --case ...``).  ``plots=False`` skips the PNGs (no
-    matplotlib needed).  ``progress(step, done, total)`` is called per case.
+    matplotlib needed).  ``joints``: "all" scores eq. 7 over the 8 keypoints,
+    "arms" only the six arm joints (shoulders, elbows, wrists), everywhere;
+    the facing is reported either way.  ``progress(step, done, total)`` is
+    called per case.
     """
+    joint_indices(joints)  # an unknown joint set fails before any work
     if not (correct_cm > 0 and math.isfinite(correct_cm)):
         raise MvposeError(f"correct_cm must be a positive number of centimetres, got {correct_cm}")
     cases = _resolve_cases(pairs, labels)
@@ -393,7 +418,9 @@ def evaluate(
     names = _sequence_names(cases)
     results = []
     for i, c in enumerate(cases):
-        results.append(_score_case(c, names[c.seq_dir.resolve()], correct_cm, with_hypotheses=out_dir is not None))
+        results.append(
+            _score_case(c, names[c.seq_dir.resolve()], correct_cm, with_hypotheses=out_dir is not None, joints=joints)
+        )
         if progress is not None:
             progress("scoring", i + 1, len(cases))
     label_order = list(dict.fromkeys(c.label for c in cases))
@@ -405,8 +432,9 @@ def evaluate(
         overall={k: summarise_errors([r.errors for r in rs], correct_cm) for k, rs in mine.items()},
         times={k: _pool_times([r.times for r in rs]) for k, rs in mine.items()},
         top_k={k: pool_best_of_top_k((r.top_k, r.top_k_frames) for r in rs if r.top_k) for k, rs in mine.items()},
-        command_line=command_line or canonical_command_line(cases, out_dir, plots, correct_cm),
+        command_line=command_line or canonical_command_line(cases, out_dir, plots, correct_cm, joints),
         correct_cm=correct_cm,
+        joints=joints,
     )
     if out_dir is not None:
         _write_report(report, plots, progress)
@@ -430,9 +458,10 @@ def _write_plots(report: EvalReport, progress) -> dict[str, list[Path]]:
             path,
             curves,
             background.hypothesis_errors if background else None,
-            title=f"{seq}: pose error over time (Fig. 13's form)",
+            title=f"{seq}: pose error over time (Fig. 13's form), {JOINT_SET_TEXT[report.joints]}",
             background_label=background.case.label if background and len(rs) > 1 else "",
             correct_cm=report.correct_cm,
+            ylabel=_error_axis_label(report.joints),
         )
         written.setdefault(seq, []).append(path)
         done += 1
@@ -444,8 +473,9 @@ def _write_plots(report: EvalReport, progress) -> dict[str, list[Path]]:
             continue
         path = out / f"best_of_top_k_{_safe_name(k)}.png"
         n_seq = len({r.sequence for r in report.cases if r.case.label == k and r.top_k})
-        title = f"{k}: best of the top K (Fig. 10's form), {n_seq} sequence(s)"
-        plot_best_of_top_k(path, curves, n_frames=n_frames, title=title)
+        title = f"{k}: best of the top K (Fig. 10's form), {n_seq} sequence(s), {JOINT_SET_TEXT[report.joints]}"
+        ylabel = f"best {_error_axis_label(report.joints).replace('pose error', 'pose error among top K')}"
+        plot_best_of_top_k(path, curves, n_frames=n_frames, title=title, ylabel=ylabel)
         written.setdefault(f"label:{k}", []).append(path)
         done += 1
         if progress is not None:
@@ -453,24 +483,33 @@ def _write_plots(report: EvalReport, progress) -> dict[str, list[Path]]:
     return written
 
 
-def _table1(rows: list[tuple[str, ErrorSummary, RunTimes | None]], correct_cm: float, first: str) -> list[str]:
+def _error_axis_label(joints: str) -> str:
+    return "pose error, eq. 7 (cm)" if joints == "all" else f"pose error, {joints} joints only (cm)"
+
+
+def _table1(
+    rows: list[tuple[str, ErrorSummary, RunTimes | None]], correct_cm: float, first: str, joints: str = "all"
+) -> list[str]:
+    scored = "8 keypoints" if joints == "all" else f"{len(joint_indices(joints))} {joints.rstrip('s')} joints"
     lines = [
-        f"| {first} | Frames | Scored | Missing | Mean pose error (cm) | Std. dev. (cm) | Median (cm) "
-        f"| < {correct_cm:g} cm | Time per frame (s) |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        f"| {first} | Frames | Scored | Missing | Mean pose error, {scored} (cm) | Std. dev. (cm) | Median (cm) "
+        f"| < {correct_cm:g} cm | Time per frame (s) | Facing right |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for name, s, t in rows:
         lines.append(
             f"| {_md(name)} | {s.n_frames} | {s.n_scored} | {s.n_missing} | {_fmt(s.mean_cm)} | {_fmt(s.std_cm)} "
-            f"| {_fmt(s.median_cm)} | {_pct(s.fraction_below)} | {_fmt(t.seconds_per_frame if t else None, 3)} |"
+            f"| {_fmt(s.median_cm)} | {_pct(s.fraction_below)} | {_fmt(t.seconds_per_frame if t else None, 3)} "
+            f"| {s.facing_text} ({_pct(s.facing_right_fraction)}) |"
         )
     return lines
 
 
-def _table2(rows: list[tuple[str, ErrorSummary]]) -> list[str]:
+def _table2(rows: list[tuple[str, ErrorSummary]], joints: str = "all") -> list[str]:
+    labels = [KEYPOINT_LABELS[i] for i in joint_indices(joints)]
     lines = [
-        "| Configuration | | " + " | ".join(KEYPOINT_LABELS) + " |",
-        "| --- | --- |" + " ---: |" * len(KEYPOINT_LABELS),
+        "| Configuration | | " + " | ".join(labels) + " |",
+        "| --- | --- |" + " ---: |" * len(labels),
     ]
     for name, s in rows:
         lines.append(f"| {_md(name)} | Avg. pose error | " + " | ".join(_fmt(v) for v in s.keypoint_mean_cm) + " |")
@@ -508,11 +547,43 @@ def _top_k_table(report: EvalReport) -> list[str]:
     return lines
 
 
+def _facing_table(report: EvalReport) -> list[str]:
+    lines = [
+        "Arm joints as labelled and with left and right exchanged (mean over scored frames, cm):",
+        "",
+        "| Configuration | Sequence | Arm joints (cm) | Left/right exchanged (cm) | Facing right |",
+        "| --- | --- | ---: | ---: | ---: |",
+    ]
+    rows = [(r.case.label, r.sequence, r.summary) for r in report.cases]
+    if len(report.cases) > len(report.labels):
+        rows += [(k, "all", report.overall[k]) for k in report.labels]
+    for name, seq, s in rows:
+        lines.append(
+            f"| {_md(name)} | {_md(seq)} | {_fmt(s.arm_mean_cm)} | {_fmt(s.arm_swapped_mean_cm)} "
+            f"| {s.facing_text} ({_pct(s.facing_right_fraction)}) |"
+        )
+    return lines
+
+
 def _report_markdown(report: EvalReport, plots: dict[str, list[Path]]) -> str:
     c = report.correct_cm
+    j = report.joints
     n_seq = len({r.sequence for r in report.cases})
+    if j == "all":
+        measure = (
+            "The pose error of a frame is eq. 7: the mean Euclidean distance (cm) between the estimated and the "
+            "ground-truth keypoints B (torso centre, head centre, shoulders, elbows, wrists) of the subject "
+            "(person 0)."
+        )
+    else:
+        measure = (
+            f"Joints scored: {JOINT_SET_TEXT[j]} (`--joints {j}`). The pose error of a frame is the mean Euclidean "
+            "distance (cm) between the estimated and the ground-truth joints of that set of the subject (person 0); "
+            "the other keypoints of eq. 7 are not scored."
+        )
+    title = "(§4, eq. 7)" if j == "all" else f", {j} joints only"
     lines = [
-        "# Pose error against ground truth (§4, eq. 7)",
+        f"# Pose error against ground truth {title}".replace(" ,", ","),
         "",
         "Reproduce with:",
         "",
@@ -520,22 +591,26 @@ def _report_markdown(report: EvalReport, plots: dict[str, list[Path]]) -> str:
         report.command_line,
         "```",
         "",
-        "The pose error of a frame is eq. 7: the mean Euclidean distance (cm) between the estimated and the "
-        "ground-truth keypoints B (torso centre, head centre, shoulders, elbows, wrists) of the subject "
-        "(person 0). Mean, standard deviation (population) and median are over the frames with an estimate, "
+        f"{measure} Mean, standard deviation (population) and median are over the frames with an estimate, "
         f"pooled over sequences; a frame is correct below {c:g} cm. *Frames*: frames with ground truth in the "
         "estimate's frame range; *Missing*: those without an estimate (left out of the mean, counted here). "
-        "Time per frame: from each results folder's run.json, weighted by frames.",
+        "Time per frame: from each results folder's run.json, weighted by frames. *Facing right*: scored frames "
+        "whose left/right labels fit the truth better than with left and right exchanged (mean distance of the "
+        "six arm joints; a front/back flip of the body shows as a swap).",
         "",
         f"## Table 1: mean pose error per configuration ({n_seq} sequence(s))",
         "",
-        *_table1([(k, report.overall[k], report.times[k]) for k in report.labels], c, "Configuration"),
+        *_table1([(k, report.overall[k], report.times[k]) for k in report.labels], c, "Configuration", j),
         "",
-        f"## Table 2: pose error per keypoint (summands of eq. 7, cm; {n_seq} sequence(s))",
+        *_facing_table(report),
         "",
-        *_table2([(k, report.overall[k]) for k in report.labels]),
+        f"## Table 2: pose error per keypoint ({'summands of eq. 7' if j == 'all' else j + ' only'}, cm; "
+        f"{n_seq} sequence(s))",
         "",
-        "## Fig. 10: best of the top K hypotheses after each verification stage (cm)",
+        *_table2([(k, report.overall[k]) for k in report.labels], j),
+        "",
+        "## Fig. 10: best of the top K hypotheses after each verification stage "
+        f"({'cm' if j == 'all' else j + ' only, cm'})",
         "",
         *_top_k_table(report),
         "",
@@ -554,8 +629,8 @@ def _report_markdown(report: EvalReport, plots: dict[str, list[Path]]) -> str:
     for seq in dict.fromkeys(r.sequence for r in report.cases):
         rs = [r for r in report.cases if r.sequence == seq]
         lines += [f"### {_md(seq)}", "", f"Sequence folder: `{rs[0].case.seq_dir.resolve()}`", ""]
-        lines += _table1([(r.case.label, r.summary, r.times) for r in rs], c, "Configuration")
-        lines += ["", *_table2([(r.case.label, r.summary) for r in rs]), ""]
+        lines += _table1([(r.case.label, r.summary, r.times) for r in rs], c, "Configuration", j)
+        lines += ["", *_table2([(r.case.label, r.summary) for r in rs], j), ""]
         for r in rs:
             e = r.errors
             lines.append(
@@ -575,21 +650,27 @@ def _report_markdown(report: EvalReport, plots: dict[str, list[Path]]) -> str:
 
 
 def _write_errors_csv(path: Path, report: EvalReport) -> None:
+    idx = joint_indices(report.joints)
     with path.open("w", newline="", encoding="utf-8") as f:
         w = csv.writer(f, lineterminator="\n")
-        w.writerow(["configuration", "sequence", "frame", "time", "status", "source", "error_cm",
-                    *(f"{k}_cm" for k in KEYPOINT_NAMES)])  # fmt: skip
+        w.writerow(["configuration", "sequence", "frame", "time", "status", "source", "joints", "error_cm",
+                    *(f"{KEYPOINT_NAMES[k]}_cm" for k in idx), "arm_error_cm", "arm_swapped_cm",
+                    "facing_right"])  # fmt: skip
         for r in report.cases:
             e = r.errors
             for i in range(len(e)):
                 scored = bool(np.isfinite(e.error_cm[i]))
-                values = [repr(float(v)) if scored else "" for v in (e.error_cm[i], *e.keypoint_error_cm[i])]
+                arm = (e.arm_error_cm[i], e.arm_swapped_error_cm[i])
+                numbers = (e.error_cm[i], *e.keypoint_error_cm[i][list(idx)], *arm)
+                values = [repr(float(v)) if scored else "" for v in numbers]
+                facing = str(int(e.facing_right[i])) if scored else ""
                 status = "scored" if scored else "missing"
                 time = repr(float(e.time[i])) if np.isfinite(e.time[i]) else ""
-                w.writerow([r.case.label, r.sequence, int(e.frame[i]), time, status, e.source[i], *values])
+                w.writerow([r.case.label, r.sequence, int(e.frame[i]), time, status, e.source[i], report.joints,
+                            *values, facing])  # fmt: skip
             for fr in e.frames_without_groundtruth:
-                blank = [""] * (1 + len(KEYPOINT_NAMES))
-                w.writerow([r.case.label, r.sequence, int(fr), "", "no_groundtruth", "", *blank])
+                blank = [""] * (len(idx) + 4)
+                w.writerow([r.case.label, r.sequence, int(fr), "", "no_groundtruth", "", report.joints, *blank])
 
 
 def _times_dict(t: RunTimes | None) -> dict | None:
@@ -606,6 +687,8 @@ def _summary_json(report: EvalReport, files: list[Path]) -> dict:
     return {
         "command_line": report.command_line,
         "correct_cm": report.correct_cm,
+        "joints": report.joints,
+        "joint_names": [KEYPOINT_NAMES[i] for i in joint_indices(report.joints)],
         "configurations": {
             k: {
                 "summary": report.overall[k].to_dict(),

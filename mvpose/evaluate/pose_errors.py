@@ -19,9 +19,21 @@ Which frames count:
 * estimate rows without ground truth, and ground-truth frames outside the
   estimate's range, are counted and listed, never scored.
 
+Which keypoints are scored (``joints``, :data:`JOINT_SETS`): ``"all"`` is
+eq. 7 over the 8 keypoints; ``"arms"`` scores only the six arm joints (left and
+right shoulder, elbow, wrist), for ground truth whose torso and head centres
+are defined otherwise (e.g. from a motion-capture skeleton).  With ``"arms"`` a
+row needs only the arm joints; with ``"all"`` it needs all 8.
+
+The *facing* is always measured, on the arm joints: a scored frame faces the
+right way when the mean distance of the six arm joints as labelled is smaller
+than with the estimate's left and right exchanged (a front/back flip of the
+body shows as such a swap); a tie counts as not facing the right way.
+
 Summaries pool the per-frame errors (of one or many sequences): mean, standard
 deviation (population, ``ddof=0``), median and the fraction below the paper's
-10 cm "correct" threshold (§4.1), per frame and per keypoint.
+10 cm "correct" threshold (§4.1), per frame and per keypoint, and the share of
+frames facing the right way.
 """
 
 from __future__ import annotations
@@ -43,10 +55,43 @@ KEYPOINT_LABELS = (
     "L. shoulder", "L. elbow", "L. wrist",
     "R. shoulder", "R. elbow", "R. wrist",
 )  # fmt: skip
+#: The keypoint sets ``mvpose eval --joints`` scores: name -> indices into :data:`KEYPOINT_NAMES`.
+JOINT_SETS = {"all": tuple(range(len(KEYPOINT_NAMES))), "arms": (2, 3, 4, 5, 6, 7)}
+#: How reports name each joint set.
+JOINT_SET_TEXT = {
+    "all": "all 8 keypoints (eq. 7)",
+    "arms": "the 6 arm joints (shoulders, elbows, wrists)",
+}
+#: The arm joints (left shoulder, elbow, wrist, right shoulder, elbow, wrist) ...
+ARM_JOINTS = JOINT_SETS["arms"]
+#: ... and, position by position, the joint of the other side (left and right exchanged).
+SWAPPED_ARM_JOINTS = (5, 6, 7, 2, 3, 4)
 #: A pose closer than this to the ground truth (eq. 7, cm) is "correct" (§4.1).
 CORRECT_CM = 10.0
 #: The verification stages of §3.6.1–3.6.3 in cascade order (Fig. 10's curves).
 VERIFICATION_STAGES = ("exemplar_verification", "rendering_verification", "optimisation")
+
+
+def joint_indices(joints: str) -> tuple[int, ...]:
+    """Indices into :data:`KEYPOINT_NAMES` of the joint set ``joints`` ("all" or "arms")."""
+    try:
+        return JOINT_SETS[joints]
+    except KeyError:
+        raise MvposeError(f"unknown joint set {joints!r}: use {' or '.join(map(repr, JOINT_SETS))}") from None
+
+
+def arm_errors_cm(estimate_keypoints, groundtruth_keypoints) -> tuple[np.ndarray, np.ndarray]:
+    """Mean distance (cm) of the six arm joints as labelled and with the estimate's left and right exchanged.
+
+    (..., 8, 3) metres -> two (...) arrays in cm; NaN where a keypoint is missing.
+    A frame faces the right way when the first is smaller than the second.
+    """
+    a = np.asarray(estimate_keypoints, dtype=np.float64)
+    b = np.asarray(groundtruth_keypoints, dtype=np.float64)
+    truth = b[..., ARM_JOINTS, :]
+    as_labelled = 100.0 * np.linalg.norm(a[..., ARM_JOINTS, :] - truth, axis=-1).mean(axis=-1)
+    swapped = 100.0 * np.linalg.norm(a[..., SWAPPED_ARM_JOINTS, :] - truth, axis=-1).mean(axis=-1)
+    return as_labelled, swapped
 
 
 def keypoint_errors_cm(estimate_keypoints, groundtruth_keypoints) -> np.ndarray:
@@ -69,7 +114,11 @@ class FrameErrors:
     or "" (missing, or not given); ``frames_without_groundtruth`` the estimate's
     frames (with a pose or not) that have no ground truth;
     ``frames_outside_estimate`` the ground-truth frames before the estimate's
-    first or after its last frame.
+    first or after its last frame.  ``joints``: the joint set ``error_cm``
+    averages (:data:`JOINT_SETS`; eq. 7 is "all"); ``arm_error_cm`` and
+    ``arm_swapped_error_cm`` (N,) cm: mean distance of the six arm joints as
+    labelled and with left and right exchanged (:func:`arm_errors_cm`), NaN
+    where missing.
     """
 
     frame: np.ndarray
@@ -79,6 +128,14 @@ class FrameErrors:
     source: np.ndarray
     frames_without_groundtruth: np.ndarray
     frames_outside_estimate: np.ndarray
+    arm_error_cm: np.ndarray
+    arm_swapped_error_cm: np.ndarray
+    joints: str = "all"
+
+    @property
+    def facing_right(self) -> np.ndarray:
+        """(N,) bool: scored, and the labels as given fit the truth better than left and right exchanged."""
+        return self.scored & (self.arm_error_cm < self.arm_swapped_error_cm)
 
     @property
     def scored(self) -> np.ndarray:
@@ -94,22 +151,26 @@ class FrameErrors:
         return int(self.frame.shape[0])
 
 
-def _complete_rows(table: PoseTable, rows: np.ndarray, what: str) -> np.ndarray:
-    """(len(rows),) bool: keypoints all given; raise for rows with only some of them."""
-    finite = np.isfinite(table.keypoints[rows]).reshape(len(rows), 3 * len(KEYPOINT_NAMES))
+def _complete_rows(table: PoseTable, rows: np.ndarray, what: str, joints: str = "all") -> np.ndarray:
+    """(len(rows),) bool: the keypoints of ``joints`` all given; raise for rows with only some of them."""
+    idx = joint_indices(joints)
+    finite = np.isfinite(table.keypoints[rows][:, idx]).reshape(len(rows), 3 * len(idx))
     partial = finite.any(axis=1) & ~finite.all(axis=1)
     if partial.any():
         bad = table.frame[rows][partial]
+        names = [KEYPOINT_NAMES[i] for i in idx]
         raise MvposeError(
             f"{what}: frame(s) {format_frames(bad)} give only some of the keypoint columns "
-            f"(<name>_x/_y/_z of {', '.join(KEYPOINT_NAMES)}); give all 24 values or leave the row empty"
+            f"(<name>_x/_y/_z of {', '.join(names)}); give all {3 * len(idx)} values or leave the row empty"
         )
     return finite.all(axis=1)
 
 
-def _groundtruth_keypoints(groundtruth: PoseTable, subject: int, what: str) -> dict[int, tuple[np.ndarray, float]]:
+def _groundtruth_keypoints(
+    groundtruth: PoseTable, subject: int, what: str, joints: str = "all"
+) -> dict[int, tuple[np.ndarray, float]]:
     rows = np.flatnonzero(groundtruth.person == subject)
-    present = _complete_rows(groundtruth, rows, what)
+    present = _complete_rows(groundtruth, rows, what, joints)
     out: dict[int, tuple[np.ndarray, float]] = {}
     for i in rows[present]:
         f = int(groundtruth.frame[i])
@@ -119,10 +180,10 @@ def _groundtruth_keypoints(groundtruth: PoseTable, subject: int, what: str) -> d
     return out
 
 
-def _estimate_rows(estimate: PoseTable, subject: int, what: str) -> dict[int, int]:
+def _estimate_rows(estimate: PoseTable, subject: int, what: str, joints: str = "all") -> dict[int, int]:
     """frame -> row of the subject's pose (the best-ranked one where several are given)."""
     rows = np.flatnonzero((estimate.person == subject) | (estimate.person == MISSING_INT))
-    present = _complete_rows(estimate, rows, what)
+    present = _complete_rows(estimate, rows, what, joints)
     rank = estimate.rank if estimate.rank is not None else np.full(len(estimate), MISSING_INT)
     best: dict[int, int] = {}
     for i in rows[present]:
@@ -150,22 +211,26 @@ def frame_errors(
     subject: int = 0,
     estimate_name: str = "poses.csv",
     groundtruth_name: str = "groundtruth.csv",
+    joints: str = "all",
 ) -> FrameErrors:
     """Per-frame eq. 7 error (cm) and its per-keypoint summands of ``estimate`` against ``groundtruth``.
 
-    ``subject`` is the ground-truth person scored.  The names are used in error
-    messages (pass the file paths).  Raises :class:`MvposeError` when no frame
-    of the estimate has ground truth.
+    ``subject`` is the ground-truth person scored.  ``joints`` ("all" or
+    "arms", :data:`JOINT_SETS`): the keypoints the frame error averages and
+    that a row must give.  The names are used in error messages (pass the
+    file paths).  Raises :class:`MvposeError` when no frame of the estimate
+    has ground truth.
     """
+    idx = joint_indices(joints)
     if len(estimate) == 0:
         raise MvposeError(f"{estimate_name} holds no rows; run `mvpose estimate` again or pick another results folder")
-    gt = _groundtruth_keypoints(groundtruth, subject, groundtruth_name)
+    gt = _groundtruth_keypoints(groundtruth, subject, groundtruth_name, joints)
     if not gt:
         raise MvposeError(
             f"{groundtruth_name} holds no ground truth for person {subject} "
-            "(rows with all keypoint columns); the subject is person 0"
+            f"(rows with the keypoint columns of {JOINT_SET_TEXT[joints]}); the subject is person 0"
         )
-    est = _estimate_rows(estimate, subject, estimate_name)
+    est = _estimate_rows(estimate, subject, estimate_name, joints)
     listed = np.unique(estimate.frame)
     first, last = int(listed[0]), int(listed[-1])
     gt_frames = np.array(sorted(gt), dtype=np.int64)
@@ -186,14 +251,19 @@ def frame_errors(
             est_kp[j] = estimate.keypoints[i]
             if estimate.source is not None:
                 source[j] = str(estimate.source[i])
+    per_keypoint = keypoint_errors_cm(est_kp, gt_kp)
+    arm, arm_swapped = arm_errors_cm(est_kp, gt_kp)
     return FrameErrors(
         frame=frames,
         time=np.array([gt[int(f)][1] for f in frames], dtype=np.float64),
-        error_cm=keypoint_distance_cm(est_kp, gt_kp),
-        keypoint_error_cm=keypoint_errors_cm(est_kp, gt_kp),
+        error_cm=keypoint_distance_cm(est_kp, gt_kp) if joints == "all" else per_keypoint[:, idx].mean(axis=1),
+        keypoint_error_cm=per_keypoint,
         source=source.astype(str),
         frames_without_groundtruth=listed[~np.isin(listed, gt_frames)],
         frames_outside_estimate=gt_frames[~inside],
+        arm_error_cm=arm,
+        arm_swapped_error_cm=arm_swapped,
+        joints=joints,
     )
 
 
@@ -201,13 +271,20 @@ def frame_errors(
 class ErrorSummary:
     """Table 1 / Table 2 numbers over the frames of one or more :class:`FrameErrors`.
 
-    ``mean_cm``, ``std_cm`` (population, ddof=0), ``median_cm``, ``max_cm``:
-    of the per-frame eq. 7 errors of the scored frames (NaN when none is
-    scored).  ``fraction_below``: scored frames with error < ``correct_cm``
-    over scored frames; ``fraction_below_of_all``: the same over all
-    evaluated frames (a missing frame is not correct).  ``keypoint_mean_cm``
-    and ``keypoint_std_cm``: per keypoint of B (Table 2), over scored frames.
-    ``n_by_source``: scored frames per ``source`` value.
+    ``joints``: the joint set scored (:data:`JOINT_SETS`); ``mean_cm``,
+    ``std_cm`` (population, ddof=0), ``median_cm``, ``max_cm``: of the
+    per-frame errors over those joints (eq. 7 for "all") of the scored frames
+    (NaN when none is scored).  ``fraction_below``: scored frames with error <
+    ``correct_cm`` over scored frames; ``fraction_below_of_all``: the same over
+    all evaluated frames (a missing frame is not correct).
+    ``keypoint_mean_cm`` and ``keypoint_std_cm``: per scored keypoint (names
+    in ``keypoint_names``, Table 2), over scored frames.  ``n_by_source``:
+    scored frames per ``source`` value.  The facing, whatever ``joints``:
+    ``n_facing_right`` scored frames whose left/right labels fit the truth
+    better than exchanged, ``facing_right_fraction`` their share of the scored
+    frames; ``arm_mean_cm`` and ``arm_swapped_mean_cm`` the mean over scored
+    frames of the six arm joints' mean distance as labelled and with left and
+    right exchanged (cm).
     """
 
     n_sequences: int
@@ -226,6 +303,17 @@ class ErrorSummary:
     keypoint_mean_cm: tuple[float, ...]
     keypoint_std_cm: tuple[float, ...]
     n_by_source: Mapping[str, int]
+    joints: str
+    keypoint_names: tuple[str, ...]
+    n_facing_right: int
+    facing_right_fraction: float
+    arm_mean_cm: float
+    arm_swapped_mean_cm: float
+
+    @property
+    def facing_text(self) -> str:
+        """'facing right N of M' as ``N/M``."""
+        return f"{self.n_facing_right}/{self.n_scored}"
 
     def to_dict(self) -> dict:
         """JSON-ready dict (NaN -> None; per-keypoint values keyed by keypoint name)."""
@@ -233,7 +321,9 @@ class ErrorSummary:
         def num(x: float) -> float | None:
             return None if not math.isfinite(x) else float(x)
 
+        names = self.keypoint_names
         return {
+            "joints": self.joints,
             "n_sequences": self.n_sequences,
             "n_frames": self.n_frames,
             "n_scored": self.n_scored,
@@ -247,26 +337,41 @@ class ErrorSummary:
             "correct_cm": self.correct_cm,
             "fraction_below": num(self.fraction_below),
             "fraction_below_of_all": num(self.fraction_below_of_all),
-            "keypoint_mean_cm": {k: num(v) for k, v in zip(KEYPOINT_NAMES, self.keypoint_mean_cm, strict=True)},
-            "keypoint_std_cm": {k: num(v) for k, v in zip(KEYPOINT_NAMES, self.keypoint_std_cm, strict=True)},
+            "keypoint_mean_cm": {k: num(v) for k, v in zip(names, self.keypoint_mean_cm, strict=True)},
+            "keypoint_std_cm": {k: num(v) for k, v in zip(names, self.keypoint_std_cm, strict=True)},
             "n_by_source": dict(self.n_by_source),
+            "n_facing_right": self.n_facing_right,
+            "facing_right_fraction": num(self.facing_right_fraction),
+            "arm_mean_cm": num(self.arm_mean_cm),
+            "arm_swapped_mean_cm": num(self.arm_swapped_mean_cm),
         }
 
 
 def summarise_errors(errors: FrameErrors | Iterable[FrameErrors], correct_cm: float = CORRECT_CM) -> ErrorSummary:
-    """Pool the per-frame errors of one or many sequences into Table 1's and Table 2's numbers."""
+    """Pool the per-frame errors of one or many sequences into Table 1's and Table 2's numbers and the facing.
+
+    All parts must score the same joint set.
+    """
     parts = [errors] if isinstance(errors, FrameErrors) else list(errors)
     if not parts:
         raise MvposeError("summarise_errors needs at least one FrameErrors")
+    joints = {p.joints for p in parts}
+    if len(joints) > 1:
+        raise MvposeError(f"cannot pool errors over different joint sets ({', '.join(sorted(joints))})")
+    (joints,) = joints
+    idx = joint_indices(joints)
     e = np.concatenate([p.error_cm for p in parts])
-    kp = np.concatenate([p.keypoint_error_cm for p in parts]).reshape(-1, len(KEYPOINT_NAMES))
+    kp = np.concatenate([p.keypoint_error_cm for p in parts]).reshape(-1, len(KEYPOINT_NAMES))[:, idx]
     source = np.concatenate([p.source for p in parts])
+    arm = np.concatenate([p.arm_error_cm for p in parts])
+    arm_swapped = np.concatenate([p.arm_swapped_error_cm for p in parts])
+    right = int(sum(np.count_nonzero(p.facing_right) for p in parts))
     scored = np.isfinite(e)
     es, ks = e[scored], kp[scored]
     have = es.size > 0
     below = int(np.count_nonzero(es < correct_cm))
     sources, counts = np.unique(source[scored], return_counts=True)
-    nan8 = (math.nan,) * len(KEYPOINT_NAMES)
+    nans = (math.nan,) * len(idx)
     return ErrorSummary(
         n_sequences=len(parts),
         n_frames=int(e.size),
@@ -281,9 +386,15 @@ def summarise_errors(errors: FrameErrors | Iterable[FrameErrors], correct_cm: fl
         correct_cm=float(correct_cm),
         fraction_below=below / es.size if have else math.nan,
         fraction_below_of_all=below / e.size if e.size else math.nan,
-        keypoint_mean_cm=tuple(float(v) for v in ks.mean(axis=0)) if have else nan8,
-        keypoint_std_cm=tuple(float(v) for v in ks.std(axis=0)) if have else nan8,
+        keypoint_mean_cm=tuple(float(v) for v in ks.mean(axis=0)) if have else nans,
+        keypoint_std_cm=tuple(float(v) for v in ks.std(axis=0)) if have else nans,
         n_by_source={str(s) or "unspecified": int(c) for s, c in zip(sources, counts, strict=True)},
+        joints=joints,
+        keypoint_names=tuple(KEYPOINT_NAMES[i] for i in idx),
+        n_facing_right=right,
+        facing_right_fraction=right / es.size if have else math.nan,
+        arm_mean_cm=float(arm[scored].mean()) if have else math.nan,
+        arm_swapped_mean_cm=float(arm_swapped[scored].mean()) if have else math.nan,
     )
 
 
@@ -309,22 +420,30 @@ def _open_hypotheses(path: Path):
         raise MvposeError(f"{path} is not a readable HDF5 file ({exc}); re-run `mvpose estimate`") from None
 
 
+def _joint_error_cm(kp, gt_kp, idx: tuple[int, ...]) -> np.ndarray:
+    """(H, 8, 3) hypotheses' keypoints against (8, 3) truth -> (H,) mean distance over ``idx`` in cm."""
+    return 100.0 * np.linalg.norm(kp[:, idx] - gt_kp[None, idx], axis=-1).mean(axis=-1)
+
+
 def hypothesis_errors_cm(
-    hypotheses_path: str | Path, groundtruth: PoseTable, *, subject: int = 0, model=None
+    hypotheses_path: str | Path, groundtruth: PoseTable, *, subject: int = 0, model=None, joints: str = "all"
 ) -> dict[int, np.ndarray]:
-    """Eq. 7 error (cm) of every final hypothesis per frame (``frames/<frame>/pose,root`` of hypotheses.h5).
+    """Error (cm) of every final hypothesis per frame (``frames/<frame>/pose,root`` of hypotheses.h5).
 
     The background of Fig. 13: the distribution of the pose error over the
-    poses a frame's cascade produced, in rank order.  The keypoints of each
-    hypothesis (π, x) come from forward kinematics of ``model`` (default: the
-    generic body model the estimate uses, §3.2).  Frames without ground truth
-    or hypotheses are left out; other groups in the file are ignored.
+    poses a frame's cascade produced, in rank order; the mean distance over
+    the keypoints of ``joints`` (:data:`JOINT_SETS`; eq. 7 for "all").  The
+    keypoints of each hypothesis (π, x) come from forward kinematics of
+    ``model`` (default: the generic body model the estimate uses, §3.2).
+    Frames without ground truth or hypotheses are left out; other groups in
+    the file are ignored.
     """
     from mvpose.body.body_model import load_body_model
     from mvpose.body.kinematics import keypoints
 
+    idx = joint_indices(joints)
     path = Path(hypotheses_path)
-    gt = _groundtruth_keypoints(groundtruth, subject, "ground truth")
+    gt = _groundtruth_keypoints(groundtruth, subject, "ground truth", joints)
     model = model or load_body_model()
     out: dict[int, np.ndarray] = {}
     with _open_hypotheses(path) as h5:
@@ -342,42 +461,53 @@ def hypothesis_errors_cm(
             root = np.asarray(g["root"][()], np.float64).reshape(-1, 3)
             if len(pose) == 0:
                 continue
-            out[f] = keypoint_distance_cm(keypoints(model, pose, root), gt[f][0][None])
+            out[f] = _joint_error_cm(keypoints(model, pose, root), gt[f][0], idx)
     return dict(sorted(out.items()))
 
 
 def best_of_top_k(
-    hypotheses_path: str | Path, groundtruth_path: str | Path, ks: Iterable[int] = range(1, 101), *, model=None
+    hypotheses_path: str | Path,
+    groundtruth_path: str | Path,
+    ks: Iterable[int] = range(1, 101),
+    *,
+    model=None,
+    joints: str = "all",
 ) -> tuple[dict[str, dict[int, float]], dict[str, int]]:
     """Fig. 10's measure for one results folder, and the number of frames behind each stage's curve.
 
     Returns ``(curves, n_frames)``: ``curves[stage][K]`` is the mean over frames
-    of the smallest eq. 7 error (cm) among the K best-ranked hypotheses after
-    that verification stage (§3.6.1–3.6.3), from
-    :func:`mvpose.estimate.run_estimate.best_of_top_k_errors`; ``n_frames[stage]``
-    counts the frames with ground truth and hypotheses at that stage (the
-    weights of :func:`pool_best_of_top_k`).  Stages are in cascade order.
+    of the smallest error (cm) among the K best-ranked hypotheses after that
+    verification stage (§3.6.1–3.6.3; ``stage_<name>`` groups of
+    hypotheses.h5), the error being the mean distance over the keypoints of
+    ``joints`` (eq. 7 for "all"); ``n_frames[stage]`` counts the frames with
+    ground truth and hypotheses at that stage (the weights of
+    :func:`pool_best_of_top_k`).  Stages are in cascade order.
     """
-    from mvpose.estimate.run_estimate import best_of_top_k_errors
+    from mvpose.body.body_model import load_body_model
+    from mvpose.body.kinematics import keypoints
     from mvpose.sequence.pose_table import read_pose_table
 
+    idx = joint_indices(joints)
     path = Path(hypotheses_path)
     ks = tuple(int(k) for k in ks)
-    gt = read_pose_table(groundtruth_path)
-    gt_frames = {int(f) for f in gt.frame[gt.person == 0]}
-    counts: dict[str, int] = {}
-    # Opened here first for a clear message on a missing or corrupt file.
+    gt = _groundtruth_keypoints(read_pose_table(groundtruth_path), 0, str(groundtruth_path), joints)
+    model = model or load_body_model()
+    best: dict[str, list[np.ndarray]] = {}  # stage -> per frame, the best error among the top K for each K
     with _open_hypotheses(path) as h5:
         for name, g in h5.get("frames", {}).items():
-            if not name.isdigit() or int(name) not in gt_frames:
+            if not name.isdigit() or int(name) not in gt:
                 continue
+            truth = gt[int(name)][0]
             for key in g:
-                if key.startswith("stage_") and "pose" in g[key] and len(g[key]["pose"]) > 0:
-                    stage = key[len("stage_") :]
-                    counts[stage] = counts.get(stage, 0) + 1
-    curves = best_of_top_k_errors(path, groundtruth_path, ks=ks, model=model)
-    order = [s for s in VERIFICATION_STAGES if s in curves] + sorted(s for s in curves if s not in VERIFICATION_STAGES)
-    return {s: curves[s] for s in order}, {s: counts.get(s, 0) for s in order}
+                if not key.startswith("stage_") or "pose" not in g[key] or len(g[key]["pose"]) == 0:
+                    continue
+                pose = np.asarray(g[key]["pose"][()], np.float64).reshape(-1, 13)
+                root = np.asarray(g[key]["root"][()], np.float64).reshape(-1, 3)
+                running = np.minimum.accumulate(_joint_error_cm(keypoints(model, pose, root), truth, idx))
+                best.setdefault(key[len("stage_") :], []).append(running[np.minimum(ks, len(running)) - 1])
+    order = [s for s in VERIFICATION_STAGES if s in best] + sorted(s for s in best if s not in VERIFICATION_STAGES)
+    curves = {s: dict(zip(ks, (float(v) for v in np.mean(best[s], axis=0)), strict=True)) for s in order}
+    return curves, {s: len(best[s]) for s in order}
 
 
 def pool_best_of_top_k(

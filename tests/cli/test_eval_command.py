@@ -36,7 +36,9 @@ def test_pred_gt_prints_table1_without_writing(pair):
     header, row = result.stdout.splitlines()[:2]
     assert header.split()[:5] == ["configuration", "sequence", "frames", "scored", "missing"]
     assert row.split() == ["estimate", "seq", "6", "5", "1", f"{kept.mean():.2f}", "±", f"{kept.std():.2f}",
-                           f"{np.median(kept):.2f}", f"{100 * np.mean(kept < 10):.1f}", "%", "1.500"]  # fmt: skip
+                           f"{np.median(kept):.2f}", f"{100 * np.mean(kept < 10):.1f}", "%", "1.500",
+                           "5/5"]  # fmt: skip
+    assert "mean±std cm (all 8)" in header and header.endswith("facing right")
     assert "estimate on seq: 1 frame(s) without an estimate, 0 estimated frame(s) without ground truth" in result.stdout
     assert "note:" in result.stdout and "says it was estimated on elsewhere" in result.stdout
     assert not (pair / "out" / "report.md").exists()
