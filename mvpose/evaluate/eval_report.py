@@ -581,7 +581,7 @@ def _report_markdown(report: EvalReport, plots: dict[str, list[Path]]) -> str:
             "distance (cm) between the estimated and the ground-truth joints of that set of the subject (person 0); "
             "the other keypoints of eq. 7 are not scored."
         )
-    title = "(§4, eq. 7)" if j == "all" else f", {j} joints only"
+    title = "(§4, eq. 7)" if j == "all" else f", {j.rstrip('s')} joints only"
     lines = [
         f"# Pose error against ground truth {title}".replace(" ,", ","),
         "",

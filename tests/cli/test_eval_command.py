@@ -123,3 +123,15 @@ def test_usage_errors_exit_2(pair):
     assert bad_label.exit_code == 2 and "non-empty label" in bad_label.output
     help_text = run("--help").output
     assert "mvpose eval --gt sim/seq02 --pred full=out/full/seq02" in help_text and "--cases" in help_text
+    assert "--joints arms" in help_text and "facing right" in help_text
+    bad_joints = run("--pred", pair / "out", "--gt", pair / "seq", "--joints", "legs")
+    assert bad_joints.exit_code == 2 and "'legs' is not one of 'all', 'arms'" in bad_joints.output
+
+
+def test_joints_arms_scores_the_arm_joints(pair):
+    result = run("--pred", pair / "det", "--gt", pair / "seq", "--joints", "arms")
+    assert result.exit_code == 0, result.output
+    header, row = result.stdout.splitlines()[:2]
+    arm = (CM + 1.0) * (np.arange(3, 9) / 4.5).mean()
+    assert "mean±std cm (arms)" in header
+    assert f"{arm.mean():.2f} ± {arm.std():.2f}" in row and row.endswith(" 6/6")

@@ -16,8 +16,8 @@ from mvpose.body.body_model import load_body_model
 from mvpose.body.kinematics import keypoints
 from mvpose.errors import MvposeError
 from mvpose.evaluate.eval_report import EvalCase, evaluate, load_cases_file, read_run_times
-from mvpose.sequence.pose_table import PoseTable, write_pose_table
-from tests.evaluate.test_pose_errors import random_poses, write_hypotheses
+from mvpose.sequence.pose_table import PoseTable, read_pose_table, write_pose_table
+from tests.evaluate.test_pose_errors import left_right_swapped, random_poses, write_hypotheses
 
 #: Weights of the keypoints' shifts (mean 1): keypoint k of frame i moves by cm[i] * W[k], so eq. 7 is cm[i].
 W = np.arange(1, 9) / 4.5
@@ -290,3 +290,63 @@ def test_no_plots_and_missing_matplotlib(data, tmp_path, monkeypatch):
     with pytest.raises(MvposeError, match=r"pip install mvpose\[plots\]"):
         evaluate([(root / "full_b", root / "seqB")], tmp_path / "r2")
     assert not (tmp_path / "r2").exists()  # checked before any work
+
+
+#: The arm joints' mean weight in W: with --joints arms the error of frame i is cm[i] * ARM_W.
+ARM_W = W[2:].mean()
+
+
+def test_arms_scores_only_the_arm_joints_everywhere_and_the_facing(data, tmp_path):
+    root, _ = data
+    folder = Path(shutil.copytree(root / "full_b", tmp_path / "swapped_b"))
+    table = read_pose_table(folder / "poses.csv")
+    table.keypoints[:] = left_right_swapped(table.keypoints)
+    write_pose_table(folder / "poses.csv", table)
+    pairs = [(root / "full_b", root / "seqB", "full"), (folder, root / "seqB", "swapped")]
+    report = evaluate(pairs, tmp_path / "r", joints="arms")
+    assert report.overall["full"].mean_cm == pytest.approx(CM_B_FULL.mean() * ARM_W)
+    assert (report.overall["full"].n_facing_right, report.overall["swapped"].n_facing_right) == (5, 0)
+    text = report.table_text()
+    assert "mean±std cm (arms)" in text.splitlines()[0] and text.splitlines()[0].endswith("facing right")
+    assert text.splitlines()[1].endswith(" 5/5") and text.splitlines()[2].endswith(" 0/5")
+
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert md.startswith("# Pose error against ground truth, arm joints only")
+    assert "| Mean pose error, 6 arm joints (cm) |" in md and "--joints arms" in md
+    arm = CM_B_FULL * ARM_W
+    assert f"| full | 5 | 5 | 0 | {arm.mean():.2f} | {arm.std():.2f} | {np.median(arm):.2f} |" in md
+    assert "| 5/5 (100.0 %) |" in md and "| 0/5 (0.0 %) |" in md
+    assert "| Configuration | | L. shoulder | L. elbow | L. wrist | R. shoulder | R. elbow | R. wrist |" in md
+    assert "Torso ctr." not in md and "Head ctr." not in md
+    assert f"| full | Avg. pose error | {CM_B_FULL.mean() * W[2]:.2f} |" in md
+
+    with (tmp_path / "r" / "errors.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert "torso_center_cm" not in rows[0] and "head_center_cm" not in rows[0]
+    full = [r for r in rows if r["configuration"] == "full"]
+    assert {r["joints"] for r in rows} == {"arms"} and [r["facing_right"] for r in full] == ["1"] * 5
+    for r, cm in zip(full, CM_B_FULL, strict=True):
+        assert float(r["error_cm"]) == pytest.approx(cm * ARM_W) == pytest.approx(float(r["arm_error_cm"]))
+        assert float(r["arm_swapped_cm"]) > float(r["arm_error_cm"])
+    assert {r["facing_right"] for r in rows if r["configuration"] == "swapped"} == {"0"}
+
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert s["joints"] == "arms" and s["joint_names"][0] == "l_shoulder" and len(s["joint_names"]) == 6
+    full_s, swapped_s = (s["configurations"][k]["summary"] for k in ("full", "swapped"))
+    assert full_s["joints"] == "arms" and set(full_s["keypoint_mean_cm"]) == set(s["joint_names"])
+    assert (full_s["n_facing_right"], full_s["facing_right_fraction"]) == (5, 1.0)
+    assert (swapped_s["n_facing_right"], swapped_s["facing_right_fraction"]) == (0, 0.0)
+    # The swapped estimate exchanged back is the full one.
+    assert swapped_s["arm_swapped_mean_cm"] == pytest.approx(full_s["arm_mean_cm"])
+    assert (tmp_path / "r" / "pose_error_over_time_seqB.png").is_file()
+
+
+def test_all_joints_report_names_eq7_and_still_reports_the_facing(data):
+    root, _ = data
+    md = (root / "report" / "report.md").read_text()
+    assert md.startswith("# Pose error against ground truth (§4, eq. 7)")
+    assert "| Mean pose error, 8 keypoints (cm) |" in md and "| Facing right |" in md
+    s = json.loads((root / "report" / "summary.json").read_text())
+    assert s["joints"] == "all" and s["configurations"]["full"]["summary"]["n_facing_right"] == 13
+    with pytest.raises(MvposeError, match="unknown joint set 'legs'"):
+        evaluate([(root / "full_b", root / "seqB")], None, joints="legs")

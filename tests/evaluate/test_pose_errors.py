@@ -12,6 +12,9 @@ from mvpose.body.body_model import load_body_model
 from mvpose.body.kinematics import keypoints
 from mvpose.errors import MvposeError
 from mvpose.evaluate.pose_errors import (
+    ARM_JOINTS,
+    SWAPPED_ARM_JOINTS,
+    arm_errors_cm,
     best_of_top_k,
     format_frames,
     frame_errors,
@@ -285,3 +288,130 @@ def test_best_of_top_k_and_its_pooling_over_sequences(tmp_path):
     assert n == {"exemplar_verification": 5, "optimisation": 5}
     for (st, k), mins in brute.items():
         assert pooled[st][k] == pytest.approx(np.mean(mins))
+
+
+# A standing subject facing +x (the left arm at +y), metres, in KEYPOINT_NAMES order.
+FRONT = np.array([
+    [0.0, 0.0, 1.10], [0.0, 0.0, 1.50],                      # torso centre, head centre
+    [0.0, 0.20, 1.35], [0.0, 0.25, 1.10], [0.10, 0.25, 0.90],  # left shoulder, elbow, wrist
+    [0.0, -0.20, 1.35], [0.0, -0.25, 1.10], [0.10, -0.25, 0.90],  # right shoulder, elbow, wrist
+])  # fmt: skip
+#: Moves of the arm joints in the "by hand" estimate (m): 3-4-5 triangles, so the distances are 5, 10, 15, 5, 10, 15 cm.
+ARM_MOVES = np.array(
+    [[0.03, 0.04, 0], [0.06, 0.08, 0], [0, 0.09, 0.12], [0.04, 0, 0.03], [0, 0.06, 0.08], [0.09, 0, 0.12]]
+)
+
+
+def left_right_swapped(kp) -> np.ndarray:
+    out = np.array(kp, dtype=np.float64)
+    out[..., ARM_JOINTS, :] = np.asarray(kp)[..., SWAPPED_ARM_JOINTS, :]
+    return out
+
+
+def by_hand_estimate(n: int) -> np.ndarray:
+    """FRONT with the arm joints moved by ARM_MOVES and the torso and head centres by 1 m (not scored by "arms")."""
+    est = np.repeat(FRONT[None], n, axis=0)
+    est[:, list(ARM_JOINTS)] += ARM_MOVES
+    est[:, :2, 2] += 1.0
+    return est
+
+
+def test_arm_joints_error_by_hand_and_all_joints_still_eq7():
+    gt = table(range(4), np.repeat(FRONT[None], 4, axis=0), estimate=False)
+    est = table(range(4), by_hand_estimate(4))
+    arms = frame_errors(est, gt, joints="arms")
+    # Mean of 5, 10, 15, 5, 10, 15 cm; the torso and head centres, 100 cm off, are not scored.
+    np.testing.assert_allclose(arms.error_cm, 10.0)
+    everything = frame_errors(est, gt)
+    np.testing.assert_allclose(everything.error_cm, (2 * 100.0 + 6 * 10.0) / 8)
+    assert arms.joints == "arms" and everything.joints == "all"
+    s = summarise_errors(arms)
+    assert s.mean_cm == pytest.approx(10.0) and s.keypoint_names[0] == "l_shoulder" and len(s.keypoint_names) == 6
+    np.testing.assert_allclose(s.keypoint_mean_cm, [5.0, 10.0, 15.0, 5.0, 10.0, 15.0])
+    assert s.to_dict()["keypoint_mean_cm"] == pytest.approx(
+        {"l_shoulder": 5.0, "l_elbow": 10.0, "l_wrist": 15.0, "r_shoulder": 5.0, "r_elbow": 10.0, "r_wrist": 15.0}
+    )
+    assert summarise_errors(everything).mean_cm == pytest.approx(32.5)
+    with pytest.raises(MvposeError, match="cannot pool errors over different joint sets"):
+        summarise_errors([arms, everything])
+    with pytest.raises(MvposeError, match="unknown joint set 'legs'"):
+        frame_errors(est, gt, joints="legs")
+
+
+def test_facing_the_truth_is_100_percent_a_swapped_estimate_0():
+    rng = np.random.default_rng(12)
+    gt_kp = np.repeat(FRONT[None], 5, axis=0) + rng.normal(0, 0.01, (5, 8, 3))
+    gt = table(range(5), gt_kp, estimate=False)
+    truth = summarise_errors(frame_errors(table(range(5), gt_kp), gt))
+    assert (truth.n_facing_right, truth.n_scored, truth.facing_right_fraction) == (5, 5, 1.0)
+    assert truth.arm_mean_cm == pytest.approx(0.0) and truth.facing_text == "5/5"
+    swapped = frame_errors(table(range(5), left_right_swapped(gt_kp)), gt, joints="arms")
+    s = summarise_errors(swapped)
+    assert (s.n_facing_right, s.facing_right_fraction) == (0, 0.0)
+    # Exchanged back, the swapped estimate is the truth; as labelled each arm joint is its mirror image's distance.
+    assert s.arm_swapped_mean_cm == pytest.approx(0.0, abs=1e-9)
+    mirror = 100 * np.linalg.norm(gt_kp[:, SWAPPED_ARM_JOINTS] - gt_kp[:, ARM_JOINTS], axis=-1).mean()
+    assert s.arm_mean_cm == pytest.approx(mirror) and s.mean_cm == pytest.approx(mirror)
+    # A front/back flip (the body turned 180° about the vertical through the torso centre) shows as a swap.
+    turned = gt_kp.copy()
+    turned[..., :2] = 2 * gt_kp[:, :1, :2] - gt_kp[..., :2]
+    assert summarise_errors(frame_errors(table(range(5), turned), gt)).n_facing_right == 0
+
+
+def test_facing_counts_only_scored_frames_and_arm_errors_by_hand():
+    gt_kp = np.repeat(FRONT[None], 4, axis=0)
+    est_kp = by_hand_estimate(4)
+    est_kp[1] = left_right_swapped(est_kp[1])
+    est_kp[3] = np.nan  # missing: neither right nor wrong
+    e = frame_errors(table(range(4), est_kp), table(range(4), gt_kp, estimate=False), joints="arms")
+    assert e.facing_right.tolist() == [True, False, True, False]
+    s = summarise_errors(e)
+    assert (s.n_facing_right, s.n_scored, s.n_missing) == (2, 3, 1) and s.facing_right_fraction == pytest.approx(2 / 3)
+    labelled, exchanged = arm_errors_cm(est_kp[0], gt_kp[0])
+    assert labelled == pytest.approx(10.0)
+    # Exchanged, each estimated arm joint is compared with the other side's truth: 0.4 m apart in y, moved as above.
+    other = FRONT[list(SWAPPED_ARM_JOINTS)] + ARM_MOVES[[3, 4, 5, 0, 1, 2]]
+    assert exchanged == pytest.approx(100 * np.linalg.norm(other - FRONT[list(ARM_JOINTS)], axis=1).mean())
+
+
+def test_arms_accepts_ground_truth_without_torso_and_head_centres():
+    gt_kp = np.repeat(FRONT[None], 3, axis=0)
+    gt_kp[:, :2] = np.nan  # torso and head centres not given
+    gt = table(range(3), gt_kp, estimate=False)
+    est = table(range(3), by_hand_estimate(3))
+    np.testing.assert_allclose(frame_errors(est, gt, joints="arms").error_cm, 10.0)
+    with pytest.raises(MvposeError, match=r"give only some of the keypoint columns .*give all 24 values"):
+        frame_errors(est, gt)
+    half_arm = by_hand_estimate(3)
+    half_arm[1, 4] = np.nan
+    with pytest.raises(MvposeError, match=r"frame\(s\) 1 give only some .*l_shoulder.*give all 18 values"):
+        frame_errors(table(range(3), half_arm, person=[0] * 3), gt, joints="arms")
+
+
+def test_hypothesis_errors_and_best_of_top_k_on_the_arm_joints(tmp_path):
+    model = load_body_model()
+    rng = np.random.default_rng(13)
+    gt_pose, gt_root = random_poses(rng, 2)
+    gt = groundtruth_of(model, gt_pose, gt_root)
+    write_pose_table(tmp_path / "gt.csv", gt)
+    hyps = {f: random_poses(rng, 4) for f in range(2)}
+    stages = {f: {"optimisation": random_poses(rng, 5)} for f in range(2)}
+    write_hypotheses(tmp_path / "h.h5", hyps, stages)
+
+    def arm_brute(pose, root, truth):
+        kp = keypoints(model, pose, root)
+        return np.array(
+            [100 * np.mean([np.linalg.norm(kp[h, k] - truth[k]) for k in range(2, 8)]) for h in range(len(kp))]
+        )
+
+    errs = hypothesis_errors_cm(tmp_path / "h.h5", gt, model=model, joints="arms")
+    for f in range(2):
+        np.testing.assert_allclose(errs[f], arm_brute(*hyps[f], gt.keypoints[f]), atol=1e-9)
+    curves, counts = best_of_top_k(tmp_path / "h.h5", tmp_path / "gt.csv", ks=(1, 2, 9), model=model, joints="arms")
+    assert counts == {"optimisation": 2}
+    for k in (1, 2, 9):
+        mins = [arm_brute(*stages[f]["optimisation"], gt.keypoints[f])[:k].min() for f in range(2)]
+        assert curves["optimisation"][k] == pytest.approx(np.mean(mins))
+    everything, _ = best_of_top_k(tmp_path / "h.h5", tmp_path / "gt.csv", ks=(1,), model=model)
+    first = [brute_force_error_cm(model, *stages[f]["optimisation"], gt.keypoints[f])[0] for f in range(2)]
+    assert everything["optimisation"][1] == pytest.approx(np.mean(first))
