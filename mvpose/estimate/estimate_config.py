@@ -45,6 +45,9 @@ class PreprocessConfig:
     #: Foreground regions smaller than min_region_px pixels (at a 640-px side) are dropped (the speckle texture
     #: and compression leave); the mask is dilated by dilate_px at the end (px at a 640-px side).
     min_region_px: int = field(default=0, metadata=meta(unit="px", min=0, max=100_000))
+    #: With noise_model: the mask's outer band (round(smooth_px) + 1 px) is background where the unblurred frame
+    #: shows the sharp plate there: the rim the blur adds round every silhouette is taken off.
+    trim_rim: bool = False
     dilate_px: int = field(default=1, metadata=meta(unit="px", min=0, max=50))
     #: Subject selection by mvpose.preprocess.blobs.SubjectTrack: the first pick near where the cameras look,
     #: then consistent in size, height and position; a frame without such a blob has no subject.
@@ -68,6 +71,7 @@ class PreprocessConfig:
             trusted_gain=self.trusted_gain,
             shadow_texture=self.shadow_texture,
             min_region_px=self.min_region_px,
+            trim_rim=self.trim_rim,
             dilate_px=self.dilate_px,
         )
 

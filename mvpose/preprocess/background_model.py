@@ -44,6 +44,7 @@ from mvpose.preprocess.robust_background import (
     noise_levels,
     normalise,
     smooth,
+    trim_blur_rim,
     trusted_sample,
 )
 from mvpose.preprocess.unseen_background import refine_unseen
@@ -108,6 +109,12 @@ class SegmentationConfig:
     #: that fewer than half of its cameras doubt, so a person the mixture takes for a shadow in one view survives,
     #: a floor shadow (doubted by every camera) does not.
     shadow_disputed: bool = False
+    #: With ``smooth_px`` > 0: the mask's pixels within round(smooth_px) + 1 px (at a 640-px longest side) of the
+    #: background that the unblurred frame shows as the sharp plate (largest channel difference below
+    #: ``rim_noise_factor`` times the pixel's noise, at least ``noise_reference``) are background: the rim the
+    #: blur adds round every silhouette (:func:`~mvpose.preprocess.robust_background.trim_blur_rim`).
+    trim_rim: bool = False
+    rim_noise_factor: float = 4.0
 
 
 def _disc(radius_px: float) -> np.ndarray | None:
@@ -179,6 +186,7 @@ class BackgroundModel:
         self._min_region = round(cfg.min_region_px * k * k)
         self._min_region_near = round(cfg.min_region_keep_near_px * k)
         self._texture_window = max(3, round(7 * k)) | 1
+        self._rim_reach = round((round(cfg.smooth_px) + 1) * k) if cfg.trim_rim and cfg.smooth_px > 0 else 0
         if texture_plate is not None and texture_plate.shape != (h, w, 3):
             raise SequenceError(f"camera {camera.name}: the texture plate must be {w}x{h}, got {texture_plate.shape}")
         #: The sharp plate the shadow texture test compares with (the plate itself when none is given).
@@ -192,6 +200,12 @@ class BackgroundModel:
         self.deviation_scale = (
             deviation_scale(self.noise, cfg.noise_reference) if cfg.noise_model and self.noise is not None else None
         )
+        #: Grey levels below which a rim pixel's unblurred difference from the sharp plate is the background's.
+        self._rim_threshold: np.ndarray | float = cfg.rim_noise_factor * cfg.noise_reference
+        if self.noise is not None:
+            self._rim_threshold = cfg.rim_noise_factor * np.maximum(
+                np.nan_to_num(self.noise, nan=0.0), cfg.noise_reference
+            )
         #: Gain-sample pixels the mixture labelled background in the last frame (None: before the first frame).
         self._trusted: np.ndarray | None = None
         self._in_spans: np.ndarray | None = None
@@ -313,6 +327,8 @@ class BackgroundModel:
             mask = drop_small_regions(mask, self._min_region, self._min_region_near)
         if self._close is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._close)
+        if self._rim_reach > 0 and small is not raw:
+            mask = trim_blur_rim(mask, raw, self.texture_plate, self.last_gain, self._rim_reach, self._rim_threshold)
         if self.unseen is not None and self.config.refine_unseen:
             mask = refine_unseen(
                 small,

@@ -28,6 +28,10 @@ for bit), each switched by a :class:`~mvpose.preprocess.background_model.Segment
 - **Shadows keep the texture** (``shadow_texture``): what the mixture calls a shadow but does not keep the
   background's texture is foreground (:func:`false_shadows`): clothes the colour of the floor.
 - **Speckle** (``min_region_px``): small foreground regions are dropped (:func:`drop_small_regions`).
+- **The blur's rim** (``trim_rim``): the blur of ``smooth_px`` mixes the subject's colour into the background
+  pixels beside it, and the mixture labels them foreground (or shadow, which the texture test may then call
+  foreground): every silhouette grows by one or two pixels all round.  Pixels of the mask's outer band that
+  the unblurred frame shows as the sharp plate are background again (:func:`trim_blur_rim`).
 """
 
 from __future__ import annotations
@@ -312,6 +316,42 @@ def false_shadows(
     with np.errstate(invalid="ignore", divide="ignore"):
         ncc = cov / np.sqrt(np.maximum(vf, 1e-6) * np.maximum(vb, 1e-6))
     out[y0:y1, x0:x1] = shadow[y0:y1, x0:x1] & support & textured & (ncc < min_correlation)
+    return out
+
+
+def trim_blur_rim(
+    mask: np.ndarray,
+    frame: np.ndarray,
+    plate: np.ndarray,
+    gain: np.ndarray,
+    reach_px: int,
+    threshold: np.ndarray | float,
+) -> np.ndarray:
+    """``mask`` (H, W) uint8 without the pixels of its outer band that the unblurred ``frame`` shows as ``plate``.
+
+    The band is the mask's pixels within ``reach_px`` of a background pixel (the reach of the blur of
+    ``smooth_px``); a band pixel whose largest channel difference between ``frame`` (H, W, 3) uint8, divided by
+    ``gain`` (3,), and the sharp ``plate`` (H, W, 3) uint8 is below ``threshold`` (grey levels; a scalar or
+    (H, W) per pixel) is set to 0.  Inside the band the mask is the blurred frame's labelling, so a subject
+    whose own pixels differ from the plate keeps its outline; only what the blur added is taken off.  The
+    interior is never touched: clothes the colour of the background keep their holes closed.
+    """
+    if reach_px < 1 or not mask.any():
+        return mask
+    on = mask != 0
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach_px + 1, 2 * reach_px + 1))
+    band = on & (cv2.erode(on.astype(np.uint8), k, borderType=cv2.BORDER_REPLICATE) == 0)
+    if not band.any():
+        return mask
+    ys, xs = np.nonzero(band)
+    f = frame[ys, xs].astype(np.float32) / np.asarray(gain, np.float32).reshape(1, 3)
+    d = np.abs(f - plate[ys, xs].astype(np.float32)).max(axis=1)
+    t = threshold[ys, xs] if np.ndim(threshold) else np.float32(threshold)
+    same = d < t
+    if not same.any():
+        return mask
+    out = mask.copy()
+    out[ys[same], xs[same]] = 0
     return out
 
 

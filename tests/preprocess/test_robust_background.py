@@ -228,3 +228,76 @@ def test_a_part_of_the_subject_cut_off_by_a_gap_is_kept_and_speckle_far_away_is_
     assert drop_small_regions(mask, 100, keep_near_px=100) is mask  # everything near a large region: unchanged
     model = BackgroundModel(_camera(), _textured_plate(), SegmentationConfig(plate_feeds=6, min_region_keep_near_px=24))
     assert model._min_region_near == round(24 * W / 640)
+
+
+def _striped_subject_scene():
+    """A 640 x 480 floor of fine grey texture and a subject on it: a torso of horizontal white and blue stripes
+    (4 px each, like the demo sequence's shirt) over flat grey trousers darker than the floor (shadow to MOG2)."""
+    w, h = 640, 480
+    rng = np.random.default_rng(11)
+    cells = rng.integers(130, 200, size=(h // 2, w // 2, 1)).repeat(3, axis=2)
+    plate = np.repeat(np.repeat(cells, 2, axis=0), 2, axis=1).astype(np.uint8)
+    frame = plate.copy()
+    subject = np.zeros((h, w), bool)
+    subject[150:250, 280:360] = True  # torso
+    subject[250:380, 290:350] = True  # trousers
+    rows = np.arange(150, 250)
+    stripes = np.where(((rows - 150) // 4)[:, None, None] % 2 == 0, (240, 240, 240), (170, 70, 40))
+    frame[150:250, 280:360] = stripes.astype(np.uint8)
+    frame[250:380, 290:350] = 115
+    noise = (frame.astype(np.float64) + rng.normal(0.0, 1.5, frame.shape)).clip(0, 255).astype(np.uint8)
+    K = np.array([[600.0, 0.0, (w - 1) / 2], [0.0, 600.0, (h - 1) / 2], [0.0, 0.0, 1.0]])
+    camera = PinholeCamera("cam", (w, h), K, np.zeros(5), np.eye(3), np.array([0.0, 0.0, 4.0]))
+    return camera, plate, noise, subject
+
+
+@pytest.mark.parametrize("trim", [False, True])
+def test_a_striped_subject_stays_one_solid_blob_under_the_robust_steps(trim):
+    """The robust steps together (blur, noise scaling, trusted gain, texture test, speckle removal) keep a striped
+    torso and flat trousers the mixture takes for shadow one solid region; with ``trim_rim`` the rim the blur adds
+    round the silhouette is taken off (the plain model's mask is 1 px wider than the subject, from its dilation)."""
+    import cv2
+
+    from mvpose.preprocess.robust_background import smooth
+
+    camera, plate, frame, subject = _striped_subject_scene()
+    cfg = SegmentationConfig(
+        plate_feeds=6,
+        noise_model=True,
+        smooth_px=1.5,
+        trusted_gain=True,
+        shadow_texture=True,
+        min_region_px=200,
+        trim_rim=trim,
+    )
+    model = BackgroundModel(camera, smooth(plate, 1.5), cfg, noise=np.full(subject.shape, 2.0), texture_plate=plate)
+    fg = model.foreground(frame, learn=False) == 255
+    inner = cv2.erode(subject.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    assert fg[inner].all()  # no hole, no stripe, inside the body
+    n, _ = cv2.connectedComponents(fg.astype(np.uint8), connectivity=8)
+    assert n == 2  # background and one region
+    distance = cv2.distanceTransform((~subject).astype(np.uint8), cv2.DIST_L2, 3)
+    assert fg[distance > 6].mean() < 1e-4  # nothing away from the subject
+    rim = fg[(distance > 1.5) & (distance <= 3.5)].mean()  # 2-3 px outside the subject
+    if trim:
+        assert rim < 0.05
+    else:
+        assert rim > 0.3  # the blur's rim: what trim_rim is for
+
+
+def test_the_blur_rim_is_trimmed_where_the_sharp_frame_shows_the_plate_and_the_interior_is_kept():
+    from mvpose.preprocess.robust_background import trim_blur_rim
+
+    plate = _textured_plate(5)
+    frame = plate.copy()
+    frame[40:80, 60:100] = 230  # the subject
+    frame[55:65, 75:85] = plate[55:65, 75:85]  # clothes the plate's colour, inside the body
+    mask = np.zeros((H, W), np.uint8)
+    mask[37:83, 57:103] = 255  # the subject grown by 3 px, as a blur makes it
+    out = trim_blur_rim(mask, frame, plate, np.ones(3), 3, 8.0)
+    expected = np.zeros((H, W), np.uint8)
+    expected[40:80, 60:100] = 255
+    np.testing.assert_array_equal(out, expected)  # the rim is off; the interior patch is kept
+    gained = _gained(frame, 1.2)
+    np.testing.assert_array_equal(trim_blur_rim(mask, gained, plate, np.full(3, 1.2), 3, 8.0), expected)
+    assert trim_blur_rim(mask, frame, plate, np.ones(3), 0, 8.0) is mask  # no reach: unchanged
