@@ -83,6 +83,27 @@ class PreprocessConfig:
             max_foreground_fraction=self.health_max_foreground_fraction, max_volume_m3=self.health_max_volume_m3
         )
 
+    def preprocessor(self, sequence, library_scale: float, *, use_plates: bool | None = None, n_threads: int = 1):
+        """The :class:`~mvpose.preprocess.foreground_features.Preprocessor` of ``sequence`` with these settings,
+        features at ``library_scale`` px/m: what ``mvpose estimate`` runs, and what ``mvpose render --stages``
+        runs again to draw it."""
+        from mvpose.preprocess.blobs import BlobCriteria
+        from mvpose.preprocess.foreground_features import Preprocessor
+
+        return Preprocessor.from_sequence(
+            sequence,
+            library_scale,
+            use_plates=use_plates,
+            segmentation=self.segmentation(),
+            frame_rate=sequence.frame_rate,
+            criteria=BlobCriteria.for_upper_body(self.h_torso_cm / 100.0),
+            voxel_size=self.voxel_size_m,
+            n_threads=n_threads,
+            upright=self.upright_views,
+            consistent_subject=self.consistent_subject,
+            health_limits=self.health_limits(),
+        )
+
 
 @dataclass(frozen=True)
 class MatchingConfig:

@@ -124,7 +124,6 @@ class SingleFramePipeline:
         from mvpose.library.exemplars import ExemplarRenderer
         from mvpose.library.leaf_distance_transforms import NoStoredLeafDTsWarning, stored_leaf_distance_transforms
         from mvpose.library.library_config import ExemplarConfig
-        from mvpose.preprocess.foreground_features import Preprocessor
         from mvpose.render.body_mesh import BodyMesh
         from mvpose.render.rim_vertices import ContourSampler
 
@@ -164,21 +163,8 @@ class SingleFramePipeline:
         self.sampler = ContourSampler.from_model(self.model, config.cascade.opt_contour_spacing_px / self.library_scale)
         # Eq. 9's rendering mesh, tessellated once (not per call).
         self.render_mesh = BodyMesh.from_model(self.model, *config.cascade.rdr_mesh_resolution)
-        from mvpose.preprocess.blobs import BlobCriteria
-
-        criteria = BlobCriteria.for_upper_body(config.preprocess.h_torso_cm / 100.0)
-        self.preprocessor = Preprocessor.from_sequence(
-            sequence,
-            self.library_scale,
-            use_plates=use_plates,
-            segmentation=config.preprocess.segmentation(),
-            frame_rate=sequence.frame_rate,
-            criteria=criteria,
-            voxel_size=config.preprocess.voxel_size_m,
-            n_threads=self.n_jobs,
-            upright=config.preprocess.upright_views,
-            consistent_subject=config.preprocess.consistent_subject,
-            health_limits=config.preprocess.health_limits(),
+        self.preprocessor = config.preprocess.preprocessor(
+            sequence, self.library_scale, use_plates=use_plates, n_threads=self.n_jobs
         )
         m = self.model
         # Root below the blob's top: head top above the torso centre in the generic body.

@@ -79,53 +79,27 @@ _DISPUTED = 128
 # -- settings ---------------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class StagePreprocessing:
-    """The §3.3 settings the pictures re-run the pre-processing with: those of ``mvpose estimate``'s
-    ``[preprocess]`` table (same names, same defaults)."""
+def run_preprocess_config(config: Mapping | None, source: str):
+    """The ``[preprocess]`` settings a run recorded, as :class:`~mvpose.estimate.estimate_config.PreprocessConfig`
+    (the pictures re-run the pre-processing exactly as ``mvpose estimate`` ran it).  Keys this version does not
+    know (a run of another version) are left out and missing ones keep their defaults; a known key with an
+    invalid value means a damaged ``run.json``."""
+    from mvpose.config.schema import from_table
+    from mvpose.errors import ConfigError
+    from mvpose.estimate.estimate_config import PreprocessConfig
 
-    h_torso_cm: float = 70.0
-    voxel_size_m: float = 0.04
-    processing_long_side_px: int = 640
-    refine_unseen: bool = True
-    upright_views: bool = False
-
-    @classmethod
-    def from_config(cls, config: Mapping | None, source: str) -> StagePreprocessing:
-        """The settings of a run's configuration (its ``preprocess`` table); missing keys keep the defaults,
-        other keys of the table are not needed here and are ignored."""
-        if config is None:
-            return cls()
-        if not isinstance(config, Mapping):
-            raise RenderError(f"{source}: the recorded configuration is not a table; rerun `mvpose estimate`")
-        table = config.get("preprocess", {})
-        if not isinstance(table, Mapping):
-            raise RenderError(f"{source}: preprocess is not a table in the recorded configuration")
-        values = {}
-        for name, kind in (
-            ("h_torso_cm", float),
-            ("voxel_size_m", float),
-            ("processing_long_side_px", int),
-            ("refine_unseen", bool),
-            ("upright_views", bool),
-        ):
-            if name not in table:
-                continue
-            value = table[name]
-            if kind is bool:
-                ok = isinstance(value, bool)
-            elif kind is int:
-                ok = isinstance(value, int) and not isinstance(value, bool) and value >= 16
-            else:
-                ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-                ok = ok and (value > 0 if name == "voxel_size_m" else value >= 0)
-            if not ok:
-                raise RenderError(
-                    f"{source}: preprocess.{name} = {value!r} is not a valid setting; the run's configuration "
-                    f"is damaged, rerun `mvpose estimate`"
-                )
-            values[name] = kind(value)
-        return cls(**values)
+    if config is None:
+        return PreprocessConfig()
+    if not isinstance(config, Mapping):
+        raise RenderError(f"{source}: the recorded configuration is not a table; rerun `mvpose estimate`")
+    table = config.get("preprocess", {})
+    if not isinstance(table, Mapping):
+        raise RenderError(f"{source}: preprocess is not a table in the recorded configuration")
+    known = {k: v for k, v in table.items() if k in PreprocessConfig.__dataclass_fields__}
+    try:
+        return from_table(PreprocessConfig, known, f"{source}: preprocess")
+    except ConfigError as exc:
+        raise RenderError(f"{exc}; the run's configuration is damaged, rerun `mvpose estimate`") from None
 
 
 @dataclass(frozen=True)
@@ -489,9 +463,6 @@ def render_stages(
     first drawn one included.
     """
     from mvpose.body.body_model import load_body_model
-    from mvpose.preprocess.background_model import SegmentationConfig
-    from mvpose.preprocess.blobs import BlobCriteria
-    from mvpose.preprocess.foreground_features import Preprocessor
     from mvpose.sequence.sequence_folder import open_sequence
     from mvpose.visualise.render_results import _check_estimated_on, _frame_range, _read_run
 
@@ -511,7 +482,7 @@ def render_stages(
     run = _read_run(results)
     settings, first_frame, names = _read_hypotheses(hyp_path)
     config = settings.get("config", run.get("config"))
-    prep = StagePreprocessing.from_config(config, str(hyp_path))
+    prep = run_preprocess_config(config, str(hyp_path))
     start_xy = settings.get("start_xy")
     if first_frame is None:
         first = run.get("frames", {}).get("first") if isinstance(run.get("frames"), dict) else None
@@ -530,16 +501,7 @@ def render_stages(
         drawn = list(range(selected.start, selected.stop, int(png_every)))
         keypoints = _stage_keypoints(hyp_path, names, drawn, model, int(n_hypotheses))
         processed_from = first_frame if 0 <= first_frame <= selected.start else 0
-        preprocessor = Preprocessor.from_sequence(
-            seq,
-            scale,
-            segmentation=SegmentationConfig(max_side=prep.processing_long_side_px, refine_unseen=prep.refine_unseen),
-            frame_rate=seq.frame_rate,
-            criteria=BlobCriteria.for_upper_body(prep.h_torso_cm / 100.0),
-            voxel_size=prep.voxel_size_m,
-            n_threads=int(n_threads),
-            upright=prep.upright_views,
-        )
+        preprocessor = prep.preprocessor(seq, scale, n_threads=int(n_threads))
         if start_xy is not None and processed_from == first_frame:
             xy = np.asarray(start_xy, dtype=np.float64).reshape(-1)
             if xy.shape == (2,) and np.isfinite(xy).all():

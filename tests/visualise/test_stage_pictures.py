@@ -23,8 +23,8 @@ from mvpose.visualise.stage_pictures import (
     PANELS,
     RANK_COLOURS,
     StageDrawer,
-    StagePreprocessing,
     render_stages,
+    run_preprocess_config,
 )
 
 SIM = {
@@ -189,7 +189,7 @@ def test_clear_errors(staged, tmp_path):
     with pytest.raises(RenderError, match="png_every"):
         render_stages(seq_dir, results, out_dir=tmp_path, png_every=0)
     broken = write_hypotheses(tmp_path / "broken", truth, seq_dir, {"config": {"preprocess": {"voxel_size_m": -1.0}}})
-    with pytest.raises(RenderError, match=r"preprocess\.voxel_size_m = -1\.0"):
+    with pytest.raises(RenderError, match=r"preprocess\.voxel_size_m: -1\.0 m is outside"):
         render_stages(seq_dir, broken, out_dir=tmp_path)
     gone = write_hypotheses(tmp_path / "gone", truth, seq_dir)
     run = json.loads((gone / "run.json").read_text())
@@ -200,16 +200,20 @@ def test_clear_errors(staged, tmp_path):
 
 
 def test_settings_follow_the_estimate_config():
+    """The pictures re-run the pre-processing with every [preprocess] setting the run recorded (the robust
+    steps included), as ``mvpose estimate`` ran it."""
     from mvpose.estimate.estimate_config import PreprocessConfig
     from mvpose.library.library_config import ExemplarConfig
 
-    theirs = PreprocessConfig()
-    ours = StagePreprocessing()
-    for name in ("h_torso_cm", "voxel_size_m", "processing_long_side_px", "refine_unseen", "upright_views"):
-        assert getattr(ours, name) == getattr(theirs, name), name
     fields = {f.name: f for f in ExemplarConfig.__dataclass_fields__.values()}
     assert fields["scale_px_per_m"].default == DEFAULT_LIBRARY_SCALE
-    table = {"preprocess": {"voxel_size_m": 0.05, "upright_views": True, "other_key": 1}, "cascade": {}}
-    assert StagePreprocessing.from_config(table, "x") == StagePreprocessing(voxel_size_m=0.05, upright_views=True)
+    assert run_preprocess_config(None, "x") == PreprocessConfig()
+    table = {
+        "preprocess": {"voxel_size_m": 0.05, "upright_views": True, "noise_model": True, "trim_rim": True, "gone": 1},
+        "cascade": {},
+    }
+    got = run_preprocess_config(table, "x")
+    assert got == PreprocessConfig(voxel_size_m=0.05, upright_views=True, noise_model=True, trim_rim=True)
+    assert got.segmentation().noise_model and got.segmentation().trim_rim
     with pytest.raises(RenderError, match="refine_unseen"):
-        StagePreprocessing.from_config({"preprocess": {"refine_unseen": 1}}, "x")
+        run_preprocess_config({"preprocess": {"refine_unseen": 1}}, "x")
