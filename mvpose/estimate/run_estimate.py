@@ -796,11 +796,12 @@ def _use_given_body(pipeline: SingleFramePipeline, folder: ResultsFolder, model,
             "fingerprint": model.fingerprint(), "dimensions": body_dimensions(model)}  # fmt: skip
 
 
-def _adapted_body(pipeline: SingleFramePipeline, folder: ResultsFolder, seq, library, config, n_jobs, progress) -> dict:
+def _adapted_body(pipeline: SingleFramePipeline, folder: ResultsFolder, seq, config, n_jobs, progress) -> dict:
     """``[body_adaptation]``: the body fitted to the subject (mvpose.estimate.body_adaptation), in use from now on.
 
     A folder that holds it already (a resumed run) reuses it; else a first pass with the library's body over the
-    calibration frames (a pipeline of its own, so the main pass pre-processes from the first frame as usual)
+    calibration frames (:meth:`SingleFramePipeline.fresh_pass`: the same opened library, a pre-processor of its own,
+    so the main pass pre-processes from the first frame as usual)
     gives the hypotheses the fit starts from.  The body goes to ``body.toml``, its figures to hypotheses.h5 (for
     a resume) and to run.json.
     """
@@ -829,7 +830,7 @@ def _adapted_body(pipeline: SingleFramePipeline, folder: ResultsFolder, seq, lib
             f"{folder.path} holds finished frames but no {BODY_TOML}, so the body they were estimated with is "
             "unknown; choose another --out"
         )
-    calibration = SingleFramePipeline(library, seq, config, n_jobs=n_jobs)
+    calibration = pipeline.fresh_pass(seq)
     prior = pipeline.preprocessor.prior_xy
     calibration.preprocessor.prior_xy = None if prior is None else np.array(prior, dtype=np.float64)
     indices = calibration_frame_indices(seq.frames, ba.frames, ba.stride)
@@ -933,7 +934,7 @@ def estimate_sequence(
             if given_body is not None:
                 body_record = _use_given_body(pipeline, folder, given_body, body)
             elif config.body_adaptation.enabled:
-                body_record = _adapted_body(pipeline, folder, seq, library, config, n_jobs, body_progress)
+                body_record = _adapted_body(pipeline, folder, seq, config, n_jobs, body_progress)
             run = _CascadeRun(
                 seq, pipeline, config, transition, folder, library=library, source_h5=source_h5,
                 detections_from=detections_from, progress=progress, texture_figures=texture_figures,

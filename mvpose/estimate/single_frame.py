@@ -16,6 +16,7 @@ function from arrays to arrays.
 
 from __future__ import annotations
 
+import copy
 import json
 import time
 import warnings
@@ -180,6 +181,18 @@ class SingleFramePipeline:
         self.keypoint_cue = None
         self.last_keypoints = None
         self.last_cameras_in_view: list[int] = []
+
+    def fresh_pass(self, sequence) -> SingleFramePipeline:
+        """A pipeline for another pass over ``sequence`` from its first frame: the same opened library, tree,
+        matcher, leaf-DT cache, meshes and settings (nothing read again), a pre-processor of its own (its
+        background models and tracking prior start afresh) and no 2D keypoint cue (silhouettes only)."""
+        other = copy.copy(self)
+        other.preprocessor = self.config.preprocess.preprocessor(sequence, self.library_scale, n_threads=self.n_jobs)
+        other.keypoint_cue = None
+        other.last_features = other.last_full_cameras = other.last_full_images = None
+        other.last_detections = other.last_keypoints = None
+        other.last_cameras_in_view = []
+        return other
 
     def use_body(self, model: BodyModel) -> None:
         """Estimate with ``model`` from now on: rendering verification (eq. 9), local optimisation (eq. 10), the 2D
