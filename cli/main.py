@@ -59,6 +59,11 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
         "train_command",
         "Learn the matching likelihoods, pose-selection PDFs and transition model from labelled sequences.",
     ),
+    "check-objective": (
+        "mvpose_cli.objective_command",
+        "check_objective_command",
+        "Tell a search failure from an objective failure: eq. 9 of the estimate vs the reference, per frame.",
+    ),
     "check-sequence": (
         "mvpose_cli.sequence_commands",
         "check_sequence",

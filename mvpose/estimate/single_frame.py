@@ -235,8 +235,6 @@ class SingleFramePipeline:
         :attr:`keypoint_cue` (:meth:`~mvpose.estimate.keypoint_cue.KeypointCue.frame`): their triangulated poses
         join the candidates and their term joins eq. 9's score; None: the paper's cascade.
         """
-        from mvpose.estimate.rendering_verification import verify_by_rendering
-
         cas = self.config.cascade
         self.last_features = None
         self.last_keypoints = None
@@ -302,15 +300,7 @@ class SingleFramePipeline:
         t = time.perf_counter()
         # Eq. 9 with this frame's features, texture hook and edge setting, for the candidates and again after
         # the local optimisation.
-        verify = partial(
-            verify_by_rendering,
-            self.model,
-            mesh=self.render_mesh,
-            texture=tex,
-            margin_px=None if cas.rdr_edge_margin_px < 0 else cas.rdr_edge_margin_px,
-            truncate_px=cas.rdr_chamfer_truncation_px if cas.rdr_chamfer_truncation_px > 0 else None,
-            n_threads=self.n_jobs,
-        )
+        verify = self.verifier(tex)
         rdr = verify(cand_pose, cand_root, None, sub, k_keep=cas.k_pos_ver_rdr)
         timings["rendering_verification"] = time.perf_counter() - t
         counts["rendering_verification"] = len(rdr.order)
@@ -446,22 +436,46 @@ class SingleFramePipeline:
         counts["exemplar_verification"] = len(ver)
         return np.asarray(ver.pose, np.float64).reshape(-1, 13), np.asarray(ver.root, np.float64).reshape(-1, 3)
 
+    def verifier(self, texture: Callable | None = None) -> Callable:
+        """Eq. 9 as this pipeline scores it: ``verify(poses, roots, None, features, k_keep=K)`` ->
+        :class:`~mvpose.estimate.rendering_verification.RenderVerification` with the run's mesh, edge margin,
+        chamfer cap and threads; ``texture(poses, roots) -> (N,)`` log-likelihood added (None: shape only)."""
+        from mvpose.estimate.rendering_verification import verify_by_rendering
+
+        cas = self.config.cascade
+        return partial(
+            verify_by_rendering,
+            self.model,
+            mesh=self.render_mesh,
+            texture=texture,
+            margin_px=None if cas.rdr_edge_margin_px < 0 else cas.rdr_edge_margin_px,
+            truncate_px=cas.rdr_chamfer_truncation_px if cas.rdr_chamfer_truncation_px > 0 else None,
+            n_threads=self.n_jobs,
+        )
+
     def optimise(self, pose: np.ndarray, root: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Local optimisation (§3.6.3) of poses (K, 13) / roots (K, 3) against the last processed frame."""
+        if self.last_features is None:
+            raise MvposeError("optimise: no frame with features has been processed")
+        return self.optimise_on(self.last_features, pose, root, self.last_keypoints)
+
+    def optimise_on(
+        self, sub, pose: np.ndarray, root: np.ndarray, keypoints: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Local optimisation (§3.6.3) of poses (K, 13) rad / roots (K, 3) m against the features ``sub`` (the
+        cameras in view, as :meth:`prepare` gives them); ``keypoints`` the frame's 2D detections for the
+        keypoint cue (None: silhouettes only)."""
         from mvpose.estimate.local_optimisation import optimise_candidates
 
-        sub = self.last_features
-        if sub is None:
-            raise MvposeError("optimise: no frame with features has been processed")
         pose = np.asarray(pose, np.float64).reshape(-1, 13)
         root = np.asarray(root, np.float64).reshape(-1, 3)
         cams = [cf.camera for cf in sub]
         dts = [_full_dt(cf) for cf in sub]
         cas = replace(self.config.cascade, k_pos_ver_rdr_opt=len(pose))
         kp = None
-        if self.keypoint_cue is not None and self.last_keypoints is not None:
+        if self.keypoint_cue is not None and keypoints is not None:
             kp = self.keypoint_cue.optimisation_targets(
-                self.model, self.last_keypoints, pose, root, cams, self.last_cameras_in_view
+                self.model, keypoints, pose, root, cams, self.last_cameras_in_view
             )
         results = optimise_candidates(
             self.model, pose, root, cams, dts, self.sampler, cas, n_threads=self.n_jobs, keypoints=kp
