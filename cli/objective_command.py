@@ -69,9 +69,9 @@ def check_objective_command(
     kinematics), refined by the local optimisation, and scored by eq. 9 beside
     the estimate, with the run's own settings (read from run.json). A frame's
     verdict is "search" when eq. 9 prefers the reference fit (the cascade did
-    not find it: a wider search helps) and "objective" when it prefers the
-    estimate (a wider search makes things worse: the features, the body or the
-    likelihood must change). Distances are the arm joints' mean (shoulders,
+    not propose it; a wider search may help, unless eq. 9 prefers yet another
+    wrong pose to both) and "objective" when it prefers the estimate (the
+    features, the body or the likelihood must change). Distances are the arm joints' mean (shoulders,
     elbows, wrists) to the reference, in cm.
 
     \b
