@@ -463,8 +463,8 @@ class SingleFramePipeline:
         self, sub, pose: np.ndarray, root: np.ndarray, keypoints: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
         """Local optimisation (§3.6.3) of poses (K, 13) rad / roots (K, 3) m against the features ``sub`` (the
-        cameras in view, as :meth:`prepare` gives them); ``keypoints`` the frame's 2D detections for the
-        keypoint cue (None: silhouettes only)."""
+        cameras in view, as :meth:`prepare` gives them); ``keypoints`` the 2D detections of the frame
+        :meth:`process` saw last, whose cameras in view they index, for the keypoint cue (None: silhouettes only)."""
         from mvpose.estimate.local_optimisation import optimise_candidates
 
         pose = np.asarray(pose, np.float64).reshape(-1, 13)
