@@ -41,6 +41,16 @@ PAPF_LABEL = "PAPF"
 DETECTION_STAGES = ("matching", "selection", "exemplar_verification")
 
 
+def _recorded_argv(argv: list[str]) -> list[str]:
+    """The arguments as the report records them: a ``--motion-bvh`` folder outside the repository is written
+    ``BVHDIR`` (the motion-capture takes sit beside a checkout, not in it; reports/README.md says which)."""
+    out = list(argv)
+    for i, arg in enumerate(out[:-1]):
+        if arg == "--motion-bvh" and not Path(out[i + 1]).resolve().is_relative_to(ROOT):
+            out[i + 1] = "BVHDIR"
+    return out
+
+
 def _log(msg: str) -> None:
     print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
@@ -259,7 +269,7 @@ def main() -> None:
         for label, mode in CONFIGS:
             pairs.append((runs / s.name / mode, s, label))
         pairs.append((runs / s.name / "papf", s, PAPF_LABEL))
-    command = "python benchmarks/paper_experiments.py " + " ".join(shlex.quote(x) for x in sys.argv[1:])
+    command = "python benchmarks/paper_experiments.py " + " ".join(shlex.quote(x) for x in _recorded_argv(sys.argv[1:]))
     report = evaluate(pairs, args.out, command_line=command)
     setup = (
         f"Setup: {len(seqs)} platform-12 sequences ({seqs[0].parent}), frames {a}:{b} of each, library "
