@@ -31,10 +31,9 @@ import numpy as np
 from mvpose.body.kinematics import keypoints as body_keypoints
 from mvpose.errors import MvposeError
 from mvpose.estimate.facing_twins import twin_poses
+from mvpose.evaluate.pose_errors import ARM_JOINTS, arm_errors_cm
 from mvpose.sequence.pose_table import PoseTable
 
-#: Arm keypoints of eq. 7's order (shoulders, elbows, wrists).
-ARM_JOINTS = (2, 3, 4, 5, 6, 7)
 #: IK weights of the reference keypoints: the arms, the torso centre weakly (its definition differs between
 #: skeletons: mid-hips and shoulders for triangulated detections), not the head centre (ears vs head).
 FIT_WEIGHTS = np.array([0.3, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0])
@@ -70,12 +69,6 @@ def _rows_by_frame(table: PoseTable, *, poses: bool) -> dict[int, int]:
         if ok and int(f) not in rows:
             rows[int(f)] = i
     return rows
-
-
-def _arm_cm(model, poses, roots, target) -> np.ndarray:
-    kp = body_keypoints(model, poses, roots)
-    arms = list(ARM_JOINTS)
-    return np.linalg.norm(kp[:, arms] - target[arms], axis=2).mean(axis=1) * 100.0
 
 
 def check_objective(
@@ -133,9 +126,9 @@ def check_objective(
         poses = np.concatenate([e_pose, f_pose, r_pose])
         roots = np.concatenate([e_root, f_root, r_root])
         score = verify(poses, roots, None, sub, k_keep=3).shape_log_likelihood
-        cm = _arm_cm(model, poses, roots, target)
+        cm, _ = arm_errors_cm(body_keypoints(model, poses, roots), target)
         out.append(ObjectiveCheckFrame(f, *(float(x) for x in cm), *(float(x) for x in score)))
     return out
 
 
-__all__ = ["ARM_JOINTS", "ObjectiveCheckFrame", "check_objective"]
+__all__ = ["ObjectiveCheckFrame", "check_objective"]
