@@ -7,11 +7,23 @@ library (exemplar) scale.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from mvpose.config.schema import from_table, meta, read_toml, to_table
 from mvpose.errors import ConfigError
+
+#: The robust pre-processing of docs/complex_environments.md: the [preprocess] values that hold up under gain
+#: drift, textured clutter, lossy video against lossless plates and bystanders (measured there).
+ROBUST_SETTINGS = {
+    "noise_model": True,
+    "clip_plates": True,
+    "trusted_gain": True,
+    "shadow_texture": True,
+    "consistent_subject": True,
+    "min_region_px": 200,
+    "trim_rim": True,
+}
 
 
 @dataclass(frozen=True)
@@ -56,6 +68,22 @@ class PreprocessConfig:
     #: more than this share of the image foreground in the median camera, or more than this carved volume.
     health_max_foreground_fraction: float = field(default=0.25, metadata=meta(min=0.0, max=1.0))
     health_max_volume_m3: float = field(default=4.0, metadata=meta(unit="m^3", min=0.0, max=1000.0))
+    #: With plates and every setting above at its plain value: the run's first robust_probe_frames frames are
+    #: pre-processed first, and when most of them are implausible (the health record above: a speckle over
+    #: textured or compressed footage, a gain step against the plates) the run uses the robust table
+    #: (ROBUST_SETTINGS) instead (mvpose.estimate.preprocess_choice); false keeps the plain settings whatever
+    #: the footage.
+    robust_fallback: bool = True
+    robust_probe_frames: int = field(default=3, metadata=meta(unit="frames", min=1, max=50))
+
+    def is_plain(self) -> bool:
+        """Every complex-environment setting (ROBUST_SETTINGS) at its plain, §3.3 value."""
+        plain = PreprocessConfig()
+        return all(getattr(self, k) == getattr(plain, k) for k in ROBUST_SETTINGS)
+
+    def robust(self) -> PreprocessConfig:
+        """These settings with the robust table of docs/complex_environments.md (ROBUST_SETTINGS) switched on."""
+        return replace(self, **ROBUST_SETTINGS)
 
     def segmentation(self):
         """The :class:`~mvpose.preprocess.background_model.SegmentationConfig` these settings give."""

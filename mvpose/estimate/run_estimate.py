@@ -699,6 +699,8 @@ class _CascadeRun:
             },
         }
         run["preprocess_health"] = _flagged_frames(folder.h5, [r.frame for r in ordered])
+        # Plain or robust pre-processing, and what the probe of the first frames found (preprocess_choice).
+        run["preprocess_choice"] = pipeline.preprocess_choice.to_record()
         if self.body is not None:
             run["body"] = self.body
         folder.write_run_json(run)
@@ -831,7 +833,7 @@ def _adapted_body(pipeline: SingleFramePipeline, folder: ResultsFolder, seq, con
             "unknown; choose another --out"
         )
     calibration = pipeline.fresh_pass(seq)
-    prior = pipeline.preprocessor.prior_xy
+    prior = pipeline.start_xy
     calibration.preprocessor.prior_xy = None if prior is None else np.array(prior, dtype=np.float64)
     indices = calibration_frame_indices(seq.frames, ba.frames, ba.stride)
     frames = collect_calibration_frames(calibration, seq, indices, ba.hypotheses, progress)
@@ -915,7 +917,7 @@ def estimate_sequence(
             xy = np.asarray(start_xy, dtype=np.float64).reshape(-1)
             if xy.shape != (2,) or not np.isfinite(xy).all():
                 raise MvposeError(f"start_xy must be two finite numbers (x, y) in metres, got {start_xy!r}")
-            pipeline.preprocessor.prior_xy = xy
+            pipeline.start_at(seq, xy)
             settings["start_xy"] = [float(v) for v in xy]
         transition = transition_model_for(pipeline.library, seq.frame_rate)
         identity = RunIdentity(
@@ -936,7 +938,7 @@ def estimate_sequence(
             elif config.body_adaptation.enabled:
                 body_record = _adapted_body(pipeline, folder, seq, config, n_jobs, body_progress)
             run = _CascadeRun(
-                seq, pipeline, config, transition, folder, library=library, source_h5=source_h5,
+                seq, pipeline, pipeline.config, transition, folder, library=library, source_h5=source_h5,
                 detections_from=detections_from, progress=progress, texture_figures=texture_figures,
                 checkpoint_seconds=checkpoint_seconds, n_jobs=n_jobs, start=start, body=body_record,
             )  # fmt: skip

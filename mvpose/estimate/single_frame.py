@@ -32,6 +32,7 @@ from mvpose.config.schema import to_table
 from mvpose.errors import MvposeError
 from mvpose.estimate.estimate_config import EstimateConfig
 from mvpose.estimate.facing_twins import other_facing, twin_poses
+from mvpose.estimate.preprocess_choice import RobustPreprocessWarning, choose_preprocessing
 
 #: Hypotheses kept per verification stage for the Fig. 10 measure.
 STAGE_KEEP = 100
@@ -164,9 +165,20 @@ class SingleFramePipeline:
         self.sampler = ContourSampler.from_model(self.model, config.cascade.opt_contour_spacing_px / self.library_scale)
         # Eq. 9's rendering mesh, tessellated once (not per call).
         self.render_mesh = BodyMesh.from_model(self.model, *config.cascade.rdr_mesh_resolution)
-        self.preprocessor = config.preprocess.preprocessor(
+        # The plain pre-processing, or the robust one where the first frames show the plain one defeated.
+        choice = choose_preprocessing(
+            config.preprocess, sequence, self.library_scale, use_plates=use_plates, n_threads=self.n_jobs
+        )
+        self.preprocess_choice = choice
+        if choice.switched:
+            warnings.warn(choice.message(), RobustPreprocessWarning, stacklevel=2)
+            self.config = config = replace(config, preprocess=choice.config)
+        self.preprocessor = choice.preprocessor or config.preprocess.preprocessor(
             sequence, self.library_scale, use_plates=use_plates, n_threads=self.n_jobs
         )
+        self._use_plates = use_plates
+        #: The floor position (2,) m given to :meth:`start_at` (None: the first person-like blob is followed).
+        self.start_xy: np.ndarray | None = None
         m = self.model
         # Root below the blob's top: head top above the torso centre in the generic body.
         self.head_top_above_root = float(m.joint_offsets[1, 2] + m.part_centres[2, 2] + m.sq_params[2, 2])
@@ -193,6 +205,16 @@ class SingleFramePipeline:
         other.last_detections = other.last_keypoints = None
         other.last_cameras_in_view = []
         return other
+
+    def start_at(self, sequence, xy) -> None:
+        """Follow the subject nearest the floor position ``xy`` (2,) m from the first frame on: the tracking prior
+        of pre-processing (a pre-processor that has done frames ahead is built afresh first, so they see it)."""
+        if self.preprocessor.frames_ahead:
+            self.preprocessor = self.config.preprocess.preprocessor(
+                sequence, self.library_scale, use_plates=self._use_plates, n_threads=self.n_jobs
+            )
+        self.start_xy = np.asarray(xy, dtype=np.float64).reshape(2)
+        self.preprocessor.prior_xy = self.start_xy.copy()
 
     def use_body(self, model: BodyModel) -> None:
         """Estimate with ``model`` from now on: rendering verification (eq. 9), local optimisation (eq. 10), the 2D

@@ -289,6 +289,8 @@ class Preprocessor:
         self.health_limits = health_limits or HealthLimits()
         #: Per camera the subject's reprojected voxels of the last frame (dilated): not learned as background.
         self.protect: list[np.ndarray] | None = None
+        #: Frames processed ahead (:meth:`process_ahead`), handed out by :meth:`process` when they come.
+        self._ahead: dict[int, FrameFeatures] = {}
 
     @classmethod
     def from_sequence(
@@ -310,8 +312,33 @@ class Preprocessor:
         kwargs.setdefault("frame_rate", seq.frame_rate)
         return cls(background, seq.cameras, library_scale, **kwargs)
 
+    @property
+    def frames_ahead(self) -> tuple[int, ...]:
+        """The frames :meth:`process_ahead` did that :meth:`process` has not handed out yet."""
+        return tuple(self._ahead)
+
+    def process_ahead(self, frames) -> list[FrameFeatures]:
+        """Pre-process ``frames`` ((frame, images) pairs, in order) now and keep their results: :meth:`process`
+        returns them, unchanged, when it is asked for those frames, so a run that starts with them gives what it
+        gives without this look ahead (mvpose.estimate.preprocess_choice probes a run's first frames so)."""
+        if self._ahead:
+            raise ValueError(f"frames {sorted(self._ahead)} were pre-processed ahead already and not handed out")
+        results = {}
+        for frame, images in frames:
+            results[int(frame)] = self.process(frame, images)
+        self._ahead = dict(results)
+        return list(results.values())
+
     def process(self, frame: int, images: list[np.ndarray]) -> FrameFeatures:
-        """Pre-process one frame set and update the tracking prior."""
+        """Pre-process one frame set and update the tracking prior (frames in order, each once; a frame
+        :meth:`process_ahead` did comes back as it was then, and must be asked for before any later frame)."""
+        if self._ahead:
+            ahead = self._ahead.pop(int(frame), None)
+            if ahead is None:
+                raise ValueError(
+                    f"frame {frame} asked for before frame(s) {sorted(self._ahead)} that were pre-processed ahead"
+                )
+            return ahead
         result = preprocess_frame(
             frame,
             images,

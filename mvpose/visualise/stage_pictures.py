@@ -483,6 +483,8 @@ def render_stages(
     settings, first_frame, names = _read_hypotheses(hyp_path)
     config = settings.get("config", run.get("config"))
     prep = run_preprocess_config(config, str(hyp_path))
+    if (run.get("preprocess_choice") or {}).get("switched_to_robust"):
+        prep = prep.robust()  # the run found the plain pre-processing defeated (mvpose.estimate.preprocess_choice)
     start_xy = settings.get("start_xy")
     if first_frame is None:
         first = run.get("frames", {}).get("first") if isinstance(run.get("frames"), dict) else None

@@ -12,28 +12,7 @@ from mvpose.preprocess.blobs import BlobCriteria
 from mvpose.preprocess.foreground_features import Preprocessor
 from mvpose.sequence.pose_table import read_pose_table
 from mvpose.sequence.sequence_folder import open_sequence
-from mvpose.simulate.sim_config import simulation_config_from_dict
 
-HARD = {
-    "seed": 11,
-    "frame_rate": 20.0,
-    "truth_masks": True,
-    "cameras": {"count": 3, "width": 320, "height": 240},
-    "effects": {
-        "distractor_people": 1,
-        "train": False,
-        "lighting_steps": 2,
-        "lighting_step_size": [0.1, 0.1],
-        "lighting_step_sign": "down",
-        "lighting_drift_amplitude": 0.12,
-        "clutter": 0.7,
-        "lossy_quality": 30,
-        "bystanders": 1,
-        "subject_body": "capsule",
-        "camouflage": 0.5,
-    },
-    "sequences": [{"name": "hard", "actor": 1, "outfit": 2, "duration_s": 0.5, "activities": ["wave_right"]}],
-}
 ROBUST = {
     "noise_model": True,
     "clip_plates": True,
@@ -41,14 +20,6 @@ ROBUST = {
     "shadow_texture": True,
     "consistent_subject": True,
 }
-
-
-@pytest.fixture(scope="module")
-def hard_sequence(tmp_path_factory):
-    from mvpose.simulate.simulator import simulate
-
-    (summary,) = simulate(simulation_config_from_dict(HARD, "hard-test.toml"), tmp_path_factory.mktemp("hard"))
-    return summary.path
 
 
 def _run(path, prep: PreprocessConfig):

@@ -1,0 +1,89 @@
+"""The plain pre-processing where it holds, the robust one where the first frames show it defeated."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from mvpose.estimate.estimate_config import ROBUST_SETTINGS, EstimateConfig, PreprocessConfig
+from mvpose.estimate.preprocess_choice import RobustPreprocessWarning, choose_preprocessing
+from mvpose.sequence.sequence_folder import open_sequence
+
+SCALE = 60.0
+
+
+def test_the_robust_table_is_the_documented_one():
+    plain = PreprocessConfig()
+    assert plain.is_plain() and plain.robust_fallback
+    robust = plain.robust()
+    assert not robust.is_plain()
+    assert all(getattr(robust, k) == v for k, v in ROBUST_SETTINGS.items())
+    assert robust.h_torso_cm == plain.h_torso_cm  # nothing else changes
+    assert not PreprocessConfig(min_region_px=50).is_plain()
+
+
+def test_clean_footage_keeps_the_plain_settings_and_gives_the_same_features(clean_sequence):
+    with open_sequence(clean_sequence) as seq:
+        choice = choose_preprocessing(PreprocessConfig(), seq, SCALE)
+        assert not choice.switched and choice.config == PreprocessConfig()
+        assert choice.probed_frames == (0, 1, 2) and choice.n_implausible == 0
+        primed = choice.preprocessor
+        assert primed is not None and primed.frames_ahead == (0, 1, 2)
+        fresh = PreprocessConfig().preprocessor(seq, SCALE)
+        for f, images in seq.iter_frames():
+            a, b = primed.process(f, images), fresh.process(f, images)
+            for ma, mb in zip(a.segmentation, b.segmentation, strict=True):
+                assert np.array_equal(ma, mb), f"frame {f}"
+            assert np.array_equal(a.subject.voxels, b.subject.voxels), f"frame {f}"
+        assert primed.frames_ahead == ()
+    record = choice.to_record()
+    assert record["settings"] == "plain" and not record["switched_to_robust"]
+    assert record["implausible_probe_frames"] == [] and choice.message() == ""
+
+
+def test_footage_that_defeats_the_plain_settings_switches_to_the_robust_ones(hard_sequence):
+    with open_sequence(hard_sequence) as seq:
+        choice = choose_preprocessing(PreprocessConfig(), seq, SCALE)
+    assert choice.switched and choice.preprocessor is None
+    assert choice.config == PreprocessConfig().robust()
+    assert choice.n_implausible >= 2
+    record = choice.to_record()
+    assert record["settings"] == "robust" and record["reasons"]
+    message = choice.message()
+    assert "robust_fallback = false" in message and "implausible" in message
+
+
+def test_no_probe_when_switched_off_already_robust_or_without_plates(hard_sequence):
+    with open_sequence(hard_sequence) as seq:
+        for config, use_plates in (
+            (PreprocessConfig(robust_fallback=False), None),
+            (PreprocessConfig(noise_model=True), None),
+            (PreprocessConfig(), False),
+        ):
+            choice = choose_preprocessing(config, seq, SCALE, use_plates=use_plates)
+            assert choice.probed_frames == () and not choice.switched and choice.config == config
+
+
+def test_frames_processed_ahead_must_come_first(clean_sequence):
+    with open_sequence(clean_sequence) as seq:
+        pre = PreprocessConfig().preprocessor(seq, SCALE)
+        pre.process_ahead((f, seq.read_frame(f)) for f in (0, 1))
+        with pytest.raises(ValueError, match="pre-processed ahead"):
+            pre.process(2, seq.read_frame(2))
+
+
+@pytest.mark.filterwarnings("ignore::mvpose.estimate.run_estimate.UntrainedLibraryWarning")
+def test_the_pipeline_switches_warns_and_the_run_records_it(hard_sequence, tiny_library_path, tmp_path):
+    from mvpose.estimate.run_estimate import estimate_sequence
+
+    config = EstimateConfig()
+    with pytest.warns(RobustPreprocessWarning, match="robust settings"):
+        estimate_sequence(
+            hard_sequence, tiny_library_path, tmp_path / "run", config=config, frames=(0, 3), checkpoint_seconds=None
+        )
+    run = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert run["preprocess_choice"]["switched_to_robust"]
+    assert run["config"]["preprocess"]["noise_model"] is True  # the settings the run used
+    assert run["preprocess_choice"]["probed_frames"] == [0, 1, 2]
