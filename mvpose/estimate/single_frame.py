@@ -177,6 +177,7 @@ class SingleFramePipeline:
             sequence, self.library_scale, use_plates=use_plates, n_threads=self.n_jobs
         )
         self._use_plates = use_plates
+        self._sequence = sequence
         #: The floor position (2,) m given to :meth:`start_at` (None: the first person-like blob is followed).
         self.start_xy: np.ndarray | None = None
         m = self.model
@@ -210,11 +211,14 @@ class SingleFramePipeline:
         """Follow the subject nearest the floor position ``xy`` (2,) m from the first frame on: the tracking prior
         of pre-processing (a pre-processor that has done frames ahead is built afresh first, so they see it)."""
         if self.preprocessor.frames_ahead:
-            self.preprocessor = self.config.preprocess.preprocessor(
-                sequence, self.library_scale, use_plates=self._use_plates, n_threads=self.n_jobs
-            )
+            self._preprocessor_afresh(sequence)
         self.start_xy = np.asarray(xy, dtype=np.float64).reshape(2)
         self.preprocessor.prior_xy = self.start_xy.copy()
+
+    def _preprocessor_afresh(self, sequence) -> None:
+        self.preprocessor = self.config.preprocess.preprocessor(
+            sequence, self.library_scale, use_plates=self._use_plates, n_threads=self.n_jobs
+        )
 
     def use_body(self, model: BodyModel) -> None:
         """Estimate with ``model`` from now on: rendering verification (eq. 9), local optimisation (eq. 10), the 2D
@@ -376,6 +380,10 @@ class SingleFramePipeline:
         timings: dict[str, float] = {}
         counts: dict[str, int] = {}
         t = time.perf_counter()
+        ahead = self.preprocessor.frames_ahead
+        if ahead and frame != ahead[0]:
+            # The probe's frames (preprocess_choice) are not where this pass starts: pre-process afresh from here.
+            self._preprocessor_afresh(self._sequence)
         ff = self.preprocessor.process(frame, images)
         timings["preprocess"] = time.perf_counter() - t
         usable = [c for c, cf in enumerate(ff.cameras) if cf is not None]

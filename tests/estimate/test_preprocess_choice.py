@@ -87,3 +87,16 @@ def test_the_pipeline_switches_warns_and_the_run_records_it(hard_sequence, tiny_
     assert run["preprocess_choice"]["switched_to_robust"]
     assert run["config"]["preprocess"]["noise_model"] is True  # the settings the run used
     assert run["preprocess_choice"]["probed_frames"] == [0, 1, 2]
+
+
+def test_a_pass_that_starts_later_preprocesses_afresh(clean_sequence, tiny_library_path):
+    from mvpose.estimate.single_frame import SingleFramePipeline
+
+    with open_sequence(clean_sequence) as seq:
+        pipeline = SingleFramePipeline(tiny_library_path, seq, EstimateConfig())
+        assert pipeline.preprocessor.frames_ahead == (0, 1, 2)
+        later = pipeline.prepare(5, seq.read_frame(5), detect=False)  # as `mvpose check-objective --frames` may
+        fresh = PreprocessConfig().preprocessor(seq, pipeline.library_scale).process(5, seq.read_frame(5))
+        assert pipeline.preprocessor.frames_ahead == ()
+        for ma, mb in zip(later.features.segmentation, fresh.segmentation, strict=True):
+            assert np.array_equal(ma, mb)
