@@ -219,6 +219,8 @@ class SingleFramePipeline:
         self.preprocessor = self.config.preprocess.preprocessor(
             sequence, self.library_scale, use_plates=self._use_plates, n_threads=self.n_jobs
         )
+        if self.start_xy is not None:
+            self.preprocessor.prior_xy = self.start_xy.copy()
 
     def use_body(self, model: BodyModel) -> None:
         """Estimate with ``model`` from now on: rendering verification (eq. 9), local optimisation (eq. 10), the 2D
