@@ -100,3 +100,15 @@ def test_a_pass_that_starts_later_preprocesses_afresh(clean_sequence, tiny_libra
         assert pipeline.preprocessor.frames_ahead == ()
         for ma, mb in zip(later.features.segmentation, fresh.segmentation, strict=True):
             assert np.array_equal(ma, mb)
+
+
+def test_a_start_position_reaches_every_frame(clean_sequence, tiny_library_path):
+    from mvpose.estimate.single_frame import SingleFramePipeline
+
+    with open_sequence(clean_sequence) as seq:
+        pipeline = SingleFramePipeline(tiny_library_path, seq, EstimateConfig())
+        pipeline.start_at(seq, (0.5, -0.25))
+        # The probe's frames were pre-processed without the prior: they are done again, with it.
+        assert pipeline.preprocessor.frames_ahead == ()
+        assert np.array_equal(pipeline.preprocessor.prior_xy, [0.5, -0.25])
+        assert np.array_equal(pipeline.start_xy, [0.5, -0.25])
