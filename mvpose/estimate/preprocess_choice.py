@@ -6,15 +6,16 @@ match its frames (lossy video against lossless plates, fine high-contrast textur
 third of every image foreground, the carved volume fills with noise and the chosen blob is not the subject;
 the robust table (:data:`~mvpose.estimate.estimate_config.ROBUST_SETTINGS`, docs/complex_environments.md)
 holds up there but costs a little on clean footage.  So a run with plates and the plain settings first
-pre-processes its first ``robust_probe_frames`` frames; when most of them are implausible by their health
-record (:mod:`mvpose.preprocess.frame_health`: foreground share, carved volume, blob count, subject size) the
-run uses the robust table instead.  Otherwise the probe's pre-processor carries on into the run with those
-frames already done (:meth:`~mvpose.preprocess.foreground_features.Preprocessor.process_ahead`), so a run on
-clean footage gives exactly what it gave without the probe, and pays nothing for it.
+pre-processes its first ``robust_probe_frames`` frames; when in most of them the segmentation is defeated by
+their health record (:mod:`mvpose.preprocess.frame_health`: foreground share, carved volume or blob count; the
+subject's size alone does not count) the run uses the robust table instead.  Otherwise the probe's
+pre-processor carries on into the run with those frames already done
+(:meth:`~mvpose.preprocess.foreground_features.Preprocessor.process_ahead`), so a run on clean footage gives
+exactly what it gave without the probe, and pays nothing for it.
 
-Without plates the background is learned from the clip (two-pass model), which compression and texture do
-not defeat in the same way: no probe.  Nor when any robust setting is already chosen, or with
-``robust_fallback = false``.
+Without plates the background is learned from the clip (two-pass model): its health records look plausible
+even where it fails, and the robust table does not rescue it there (docs/complex_environments.md), so there
+is no probe.  Nor when any robust setting is already chosen, or with ``robust_fallback = false``.
 """
 
 from __future__ import annotations
@@ -22,7 +23,10 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from mvpose.estimate.estimate_config import ROBUST_SETTINGS, PreprocessConfig
+from mvpose.preprocess.frame_health import FrameHealth, HealthLimits
 
 
 class RobustPreprocessWarning(UserWarning):
@@ -77,6 +81,18 @@ class PreprocessChoice:
         )
 
 
+def segmentation_defeated(health: FrameHealth, limits: HealthLimits) -> bool:
+    """Whether a frame's health record shows the segmentation itself defeated: too much of the image foreground
+    in the median camera, too much carved, too many blobs.  A subject blob of implausible size alone does not
+    count (a subject entering the view, or far away, carves little on clean footage too)."""
+    seen = [f for f in health.foreground_fraction if np.isfinite(f)]
+    return bool(
+        (seen and float(np.median(seen)) > limits.max_foreground_fraction)
+        or health.volume_m3 > limits.max_volume_m3
+        or health.n_blobs > limits.max_blobs
+    )
+
+
 def choose_preprocessing(
     config: PreprocessConfig,
     sequence,
@@ -104,7 +120,11 @@ def choose_preprocessing(
     t = time.perf_counter()
     plain = config.preprocessor(sequence, library_scale, use_plates=use_plates, n_threads=n_threads)
     results = plain.process_ahead((f, sequence.read_frame(f)) for f in frames)
-    implausible = tuple(tuple(ff.health.reasons) if ff.health is not None else () for ff in results)
+    limits = config.health_limits()
+    implausible = tuple(
+        tuple(ff.health.reasons) if ff.health is not None and segmentation_defeated(ff.health, limits) else ()
+        for ff in results
+    )
     seconds = time.perf_counter() - t
     n_bad = sum(1 for r in implausible if r)
     if 2 * n_bad > len(frames):

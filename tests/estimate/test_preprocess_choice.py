@@ -112,3 +112,16 @@ def test_a_start_position_reaches_every_frame(clean_sequence, tiny_library_path)
         assert pipeline.preprocessor.frames_ahead == ()
         assert np.array_equal(pipeline.preprocessor.prior_xy, [0.5, -0.25])
         assert np.array_equal(pipeline.start_xy, [0.5, -0.25])
+
+
+def test_only_a_defeated_segmentation_counts_not_the_subjects_size():
+    from mvpose.estimate.preprocess_choice import segmentation_defeated
+    from mvpose.preprocess.frame_health import FrameHealth, HealthLimits
+
+    lim = HealthLimits()
+    clean = FrameHealth((0.02, 0.03, float("nan")), 0.2, 1, 0.01, ("the subject's blob is 0.010 m³",))
+    assert not segmentation_defeated(clean, lim)  # a subject entering the view carves little
+    assert segmentation_defeated(FrameHealth((0.3, 0.31, 0.2), 0.5, 2, 0.2), lim)  # median camera 30 %
+    assert not segmentation_defeated(FrameHealth((0.9, 0.05, 0.04), 0.5, 2, 0.2), lim)  # one camera's view covered
+    assert segmentation_defeated(FrameHealth((0.05, 0.05, 0.05), 5.0, 2, 0.2), lim)
+    assert segmentation_defeated(FrameHealth((0.05, 0.05, 0.05), 0.5, 21, 0.2), lim)
