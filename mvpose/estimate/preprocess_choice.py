@@ -23,8 +23,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from mvpose.estimate.estimate_config import ROBUST_SETTINGS, PreprocessConfig
 from mvpose.preprocess.frame_health import FrameHealth, HealthLimits
 
@@ -85,12 +83,7 @@ def segmentation_defeated(health: FrameHealth, limits: HealthLimits) -> bool:
     """Whether a frame's health record shows the segmentation itself defeated: too much of the image foreground
     in the median camera, too much carved, too many blobs.  A subject blob of implausible size alone does not
     count (a subject entering the view, or far away, carves little on clean footage too)."""
-    seen = [f for f in health.foreground_fraction if np.isfinite(f)]
-    return bool(
-        (seen and float(np.median(seen)) > limits.max_foreground_fraction)
-        or health.volume_m3 > limits.max_volume_m3
-        or health.n_blobs > limits.max_blobs
-    )
+    return limits.segmentation_defeated(health.foreground_fraction, health.volume_m3, health.n_blobs)
 
 
 def choose_preprocessing(

@@ -173,13 +173,14 @@ class SingleFramePipeline:
         if choice.switched:
             warnings.warn(choice.message(), RobustPreprocessWarning, stacklevel=2)
             self.config = config = replace(config, preprocess=choice.config)
-        self.preprocessor = choice.preprocessor or config.preprocess.preprocessor(
-            sequence, self.library_scale, use_plates=use_plates, n_threads=self.n_jobs
-        )
         self._use_plates = use_plates
         self._sequence = sequence
         #: The floor position (2,) m given to :meth:`start_at` (None: the first person-like blob is followed).
         self.start_xy: np.ndarray | None = None
+        if choice.preprocessor is not None:
+            self.preprocessor = choice.preprocessor
+        else:
+            self._preprocessor_afresh(sequence)
         m = self.model
         # Root below the blob's top: head top above the torso centre in the generic body.
         self.head_top_above_root = float(m.joint_offsets[1, 2] + m.part_centres[2, 2] + m.sq_params[2, 2])

@@ -33,6 +33,21 @@ class HealthLimits:
     max_blobs: int = 20
     subject_mass_m3: tuple[float, float] = (0.02, 1.5)
 
+    def median_foreground(self, fractions) -> float | None:
+        """The median over the cameras with a signal of the foreground shares ``fractions`` (None: no camera)."""
+        seen = [f for f in fractions if np.isfinite(f)]
+        return float(np.median(seen)) if seen else None
+
+    def segmentation_defeated(self, fractions, volume_m3: float, n_blobs: int) -> bool:
+        """Whether the segmentation itself is beyond these limits: the median camera's foreground share, the
+        carved volume or the blob count (the subject blob's size is not the segmentation's)."""
+        median = self.median_foreground(fractions)
+        return bool(
+            (median is not None and median > self.max_foreground_fraction)
+            or volume_m3 > self.max_volume_m3
+            or n_blobs > self.max_blobs
+        )
+
 
 @dataclass(frozen=True)
 class FrameHealth:
@@ -81,11 +96,11 @@ def frame_health(
     fractions = tuple(float("nan") if m is None else float(np.count_nonzero(m)) / m.size for m in segmentation)
     volume = float(np.count_nonzero(occupancy)) * voxel_size**3
     reasons = []
-    seen = [f for f in fractions if np.isfinite(f)]
-    if seen and float(np.median(seen)) > lim.max_foreground_fraction:
+    median = lim.median_foreground(fractions)
+    if median is not None and median > lim.max_foreground_fraction:
         each = ", ".join(f"{n} {100 * f:.0f} %" for n, f in zip(names, fractions, strict=True) if np.isfinite(f))
         reasons.append(
-            f"{100 * float(np.median(seen)):.0f} % of the image is foreground in the median camera ({each}; at most "
+            f"{100 * median:.0f} % of the image is foreground in the median camera ({each}; at most "
             f"{100 * lim.max_foreground_fraction:.0f} % is plausible)"
         )
     if volume > lim.max_volume_m3:
