@@ -180,6 +180,16 @@ class CascadeConfig:
     #: detections joins rendering verification, and the best candidate of the other facing is optimised as
     #: well, so that each frame scores both facings on equal terms.  0: the paper's cascade.
     facing_twins: int = field(default=0, metadata=meta(min=0, max=100_000))
+    #: Arm search (mvpose.estimate.arm_search): each arm of this many best candidates of each facing after the
+    #: local optimisation is searched densely against the silhouettes, torso and head held, off the library's
+    #: grid; the new arms join the candidates, ranked by eq. 9.  0: the paper's cascade.
+    arm_search_hypotheses: int = field(default=0, metadata=meta(min=0, max=1000))
+    #: Proposals per arm and hypothesis (the best and its distinct runners-up).
+    arm_search_keep: int = field(default=3, metadata=meta(min=1, max=100))
+    #: The best of the arm search's proposals by eq. 9 that are refined by the local optimisation (§3.6.3).
+    arm_search_optimise: int = field(default=2, metadata=meta(min=0, max=1000))
+    #: Each distance of the arm search's silhouette cost is capped at this many px (library scale).
+    arm_search_cap_px: float = field(default=5.0, metadata=meta(unit="px", min=0.1, max=1000.0))
     #: Image → rendered half of eq. 9's chamfer: -1 counts every foreground edge pixel of the subject;
     #: a margin ≥ 0 (px, library scale) only those that close to each rendering's bounding box.
     rdr_edge_margin_px: int = field(default=-1, metadata=meta(unit="px", min=-1, max=10_000))

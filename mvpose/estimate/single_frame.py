@@ -30,13 +30,22 @@ from mvpose.body.body_model import BodyModel, load_body_model
 from mvpose.body.kinematics import keypoints as body_keypoints
 from mvpose.config.schema import to_table
 from mvpose.errors import MvposeError
+from mvpose.estimate.arm_search import ArmSearch
 from mvpose.estimate.estimate_config import EstimateConfig
 from mvpose.estimate.facing_twins import other_facing, twin_poses
 from mvpose.estimate.preprocess_choice import RobustPreprocessWarning, choose_preprocessing
 
 #: Hypotheses kept per verification stage for the Fig. 10 measure.
 STAGE_KEEP = 100
-STAGES = ("preprocess", "matching", "selection", "exemplar_verification", "rendering_verification", "optimisation")
+STAGES = (
+    "preprocess",
+    "matching",
+    "selection",
+    "exemplar_verification",
+    "rendering_verification",
+    "optimisation",
+    "arm_search",
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -236,6 +245,17 @@ class SingleFramePipeline:
         self.sampler = ContourSampler.from_model(model, cas.opt_contour_spacing_px / self.library_scale)
         self.render_mesh = BodyMesh.from_model(model, *cas.rdr_mesh_resolution)
 
+    @property
+    def arm_search(self) -> ArmSearch:
+        """The arm search (:mod:`mvpose.estimate.arm_search`) of the current body model and settings."""
+        cached = getattr(self, "_arm_search", None)
+        if cached is None or cached.model is not self.model:
+            cas = self.config.cascade
+            cached = ArmSearch(self.model, self.render_mesh, cap_px=cas.arm_search_cap_px, keep=cas.arm_search_keep,
+                               n_threads=self.n_jobs)  # fmt: skip
+            self._arm_search = cached
+        return cached
+
     def _empty(self, frame: int, timings: dict, counts: dict) -> FrameResult:
         return FrameResult(frame, False, np.zeros((0, 13)), np.zeros((0, 3)), np.zeros(0), counts, timings)
 
@@ -335,9 +355,9 @@ class SingleFramePipeline:
         counts["rendering_verification"] = len(rdr.order)
         stages["rendering_verification"] = (rdr.pose[:STAGE_KEEP], rdr.root[:STAGE_KEEP])
 
-        t = time.perf_counter()
         pose, root, score = rdr.pose, rdr.root, rdr.score
         source = cand_source[rdr.order]
+        t = time.perf_counter()
         optimised = np.zeros(len(score), dtype=bool)
         k_opt = min(cas.k_pos_ver_rdr_opt, len(score))
         sel = np.arange(k_opt)
@@ -362,6 +382,38 @@ class SingleFramePipeline:
         timings["optimisation"] = time.perf_counter() - t
         counts["optimisation"] = int(sel.size)
         stages["optimisation"] = (pose[:STAGE_KEEP], root[:STAGE_KEEP])
+
+        n_arm = min(int(cas.arm_search_hypotheses), len(score))
+        if n_arm > 0:
+            t = time.perf_counter()
+            # The best candidates of each facing get new arms: the search's free arms fit a body turned round
+            # about as well as the right one, so searching one facing only would hand it the frame.
+            away = other_facing(pose[0], pose)
+            parents = np.concatenate([np.flatnonzero(~away)[:n_arm], np.flatnonzero(away)[:n_arm]])
+            prop = self.arm_search.propose(sub, pose[parents], root[parents])
+            arm = verify(prop.pose, prop.root, None, sub, k_keep=len(prop.pose))
+            n_ref = min(int(cas.arm_search_optimise), len(arm.score))
+            a_pose, a_root, a_score = arm.pose, arm.root, arm.score
+            a_opt = np.zeros(len(a_score), dtype=bool)
+            if n_ref > 0:
+                o_pose, o_root = self.optimise(a_pose[:n_ref], a_root[:n_ref])
+                again = verify(o_pose, o_root, None, sub, k_keep=n_ref)
+                a_pose = np.concatenate([again.pose, a_pose[n_ref:]])
+                a_root = np.concatenate([again.root, a_root[n_ref:]])
+                a_score = np.concatenate([again.score, a_score[n_ref:]])
+                a_opt[:n_ref] = True
+            a_source = source[parents[prop.parent[arm.order]]]
+            pose = np.concatenate([pose, a_pose])
+            root = np.concatenate([root, a_root])
+            score = np.concatenate([score, a_score])
+            source = np.concatenate([source, a_source])
+            optimised = np.concatenate([optimised, a_opt])
+            order = np.argsort(-score, kind="stable")[: max(cas.k_pos_ver_rdr, 1)]
+            pose, root, score = pose[order], root[order], score[order]
+            source, optimised = source[order], optimised[order]
+            timings["arm_search"] = time.perf_counter() - t
+            counts["arm_search"] = len(prop.pose)
+            stages["arm_search"] = (pose[:STAGE_KEEP], root[:STAGE_KEEP])
         return FrameResult(frame, True, pose, root, score, counts, timings, stages, source, optimised)
 
     def prepare(

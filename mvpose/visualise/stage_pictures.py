@@ -53,6 +53,7 @@ HYPOTHESIS_STAGES: tuple[tuple[str, str], ...] = (
     ("exemplar_verification", "exemplar verification"),
     ("rendering_verification", "rendering verification"),
     ("optimisation", "local optimisation"),
+    ("arm_search", "arm search"),
 )
 #: Column labels, left to right.
 PANELS: tuple[str, ...] = ("foreground", "subject mask", "carved blobs", *(label for _, label in HYPOTHESIS_STAGES))
@@ -316,7 +317,8 @@ class StageDrawer:
                 if skeletons is None:
                     panels.append(self._hypotheses(base, c, mask, None, "not estimated"))
                 else:
-                    panels.append(self._hypotheses(base, c, mask, skeletons.get(name), "none kept"))
+                    why = "none kept" if name in skeletons else "not run"
+                    panels.append(self._hypotheses(base, c, mask, skeletons.get(name), why))
             y = self.header + self.label_band + c * self.height
             for p, panel in enumerate(panels):
                 if p == 0:

@@ -368,3 +368,27 @@ def test_a_run_opens_the_library_once(setup, tmp_path, monkeypatch):
     assert report.n_frames == 2
     assert opens == [trained.resolve()]
     assert len(h5_opens) == 1
+
+
+def test_arm_search_joins_the_cascade_and_keeps_the_estimate(setup, tmp_path):
+    """With ``[cascade] arm_search_hypotheses`` the arm search's candidates join eq. 9's ranking: it is timed and
+    counted, its stage is stored for ``mvpose render --stages``, and on this raise-both-arms clip the estimate
+    is no worse than the paper's cascade alone."""
+    root, lib, seq, config, _ = setup
+    cas = dataclasses.replace(config.cascade, arm_search_hypotheses=2)
+    out = tmp_path / "arm"
+    estimate_sequence(seq, lib, out, config=dataclasses.replace(config, cascade=cas))
+    run = json.loads((out / "run.json").read_text())
+    assert run["config"]["cascade"]["arm_search_hypotheses"] == 2
+    assert run["counts_mean_by_stage"]["arm_search"] > 0
+    assert run["seconds_per_frame_mean_by_stage"]["arm_search"] > 0
+    plain = json.loads((root / "out" / "run.json").read_text())
+    assert plain["counts_mean_by_stage"]["arm_search"] == 0
+    with h5py.File(out / "hypotheses.h5") as h5:
+        assert all("stage_arm_search" in h5["frames"][name] for name in h5["frames"])
+    gt = read_pose_table(seq / "groundtruth.csv")
+    err = {}
+    for name, folder in (("plain", root / "out"), ("arm", out)):
+        est = read_pose_table(folder / "poses_single_frame.csv")
+        err[name] = float(np.mean(np.linalg.norm(est.keypoints[:, 2:] - gt.keypoints[:, 2:], axis=2)) * 100)
+    assert err["arm"] <= err["plain"] + 1.0, err
