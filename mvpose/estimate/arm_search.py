@@ -67,7 +67,7 @@ COARSE_STEP_DEG = (30.0, 30.0, 50.0, 37.5)
 REFINE_SEEDS = 4
 REFINE_LEVELS = 3
 #: Candidates scored per thread job.
-CHUNK = 512
+CHUNK = 160
 
 
 def coarse_arm_grid(step_deg=COARSE_STEP_DEG) -> np.ndarray:
@@ -196,7 +196,10 @@ class ArmSearch:
 
     def _project(self, cams, poses, roots, side) -> tuple[np.ndarray, np.ndarray]:
         """(N, C, 4, 2) ROI pixels of shoulder, elbow, wrist, hand tip and (N, C, 3) capsule radii (px)."""
-        kp = body_keypoints(self.model, poses, roots)
+        m = self.model
+        kp = np.empty((len(poses), 8, 3))
+        _k.keypoints_serial(np.ascontiguousarray(poses), np.ascontiguousarray(roots), m.part_centres,
+                            m.joint_offsets, m.limb_lengths, kp)  # fmt: skip
         s, e, w = ARM_KEYPOINTS[side]
         fore = kp[:, w] - kp[:, e]
         fore /= np.maximum(np.linalg.norm(fore, axis=1, keepdims=True), 1e-9)

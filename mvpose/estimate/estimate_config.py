@@ -228,9 +228,10 @@ class TemporalConfig:
     #: Factor on the observation log-likelihood (eq. 9) in the trellis of eq. 16.  Eq. 9's shape term is
     #: -Σ_c O_c / σ with O_c a per-camera *mean* over ~200 contour pixels, so its spread over a frame's
     #: hypotheses is ~1 nat, against ~100 nats for the seven transition densities of eq. 17: the
-    #: trajectories would ignore the images.  Counting the contour's distances as ~20 independent
-    #: observations (neighbouring pixels are correlated) balances them; see docs/temporal.md.
-    observation_weight: float = field(default=20.0, metadata=meta(min=0.0, max=1e6))
+    #: trajectories would ignore the images.  Counting the contour's distances as ~60 independent
+    #: observations (neighbouring pixels are correlated) balances them; at 20 the trajectories lagged
+    #: behind fast arms on footage with four cameras (docs/temporal.md).
+    observation_weight: float = field(default=60.0, metadata=meta(min=0.0, max=1e6))
     #: Predictions per frame as a fraction of K_PosVerRdr (the paper: ½, "half as many predictions as detections").
     prediction_fraction: float = field(default=0.5, metadata=meta(min=0.0, max=10.0))
     #: Constant-acceleration Kalman filter of the joint tracks (§3.7; the paper gives no values): std of the

@@ -167,11 +167,13 @@ def test_best_of_top_k_per_stage_like_fig10(setup):
 
     root, _, seq, _, _ = setup
     errs = best_of_top_k_errors(root / "out" / "hypotheses.h5", seq / "groundtruth.csv", ks=(1, 10, 50))
-    assert set(errs) == {"exemplar_verification", "rendering_verification", "optimisation"}
+    # fast.toml runs the arm search after the optimisation.
+    assert set(errs) == {"exemplar_verification", "rendering_verification", "optimisation", "arm_search"}
     for stage, per_k in errs.items():
         assert per_k[1] >= per_k[10] >= per_k[50] > 0, (stage, per_k)
-    # Verification and optimisation improve the best of the top 10.
+    # Verification, optimisation and the arm search improve the best of the top 10.
     assert errs["optimisation"][10] <= errs["exemplar_verification"][10] + 1.0
+    assert errs["arm_search"][10] <= errs["optimisation"][10] + 1.0
 
 
 def test_estimate_command_runs_the_papf_baseline_and_checks_its_options(setup, tmp_path):
@@ -371,24 +373,25 @@ def test_a_run_opens_the_library_once(setup, tmp_path, monkeypatch):
 
 
 def test_arm_search_joins_the_cascade_and_keeps_the_estimate(setup, tmp_path):
-    """With ``[cascade] arm_search_hypotheses`` the arm search's candidates join eq. 9's ranking: it is timed and
-    counted, its stage is stored for ``mvpose render --stages``, and on this raise-both-arms clip the estimate
-    is no worse than the paper's cascade alone."""
+    """With ``[cascade] arm_search_hypotheses`` (fast.toml: 2) the arm search's candidates join eq. 9's ranking:
+    it is timed and counted, its stage is stored for ``mvpose render --stages``, and on this raise-both-arms
+    clip the estimate is no worse than the paper's cascade alone (``arm_search_hypotheses = 0``)."""
     root, lib, seq, config, _ = setup
-    cas = dataclasses.replace(config.cascade, arm_search_hypotheses=2)
-    out = tmp_path / "arm"
-    estimate_sequence(seq, lib, out, config=dataclasses.replace(config, cascade=cas))
-    run = json.loads((out / "run.json").read_text())
+    assert config.cascade.arm_search_hypotheses == 2
+    run = json.loads((root / "out" / "run.json").read_text())
     assert run["config"]["cascade"]["arm_search_hypotheses"] == 2
     assert run["counts_mean_by_stage"]["arm_search"] > 0
     assert run["seconds_per_frame_mean_by_stage"]["arm_search"] > 0
-    plain = json.loads((root / "out" / "run.json").read_text())
-    assert plain["counts_mean_by_stage"]["arm_search"] == 0
-    with h5py.File(out / "hypotheses.h5") as h5:
+    with h5py.File(root / "out" / "hypotheses.h5") as h5:
         assert all("stage_arm_search" in h5["frames"][name] for name in h5["frames"])
+    cas = dataclasses.replace(config.cascade, arm_search_hypotheses=0)
+    off = tmp_path / "plain"
+    estimate_sequence(seq, lib, off, config=dataclasses.replace(config, cascade=cas))
+    plain = json.loads((off / "run.json").read_text())
+    assert plain["counts_mean_by_stage"]["arm_search"] == 0
     gt = read_pose_table(seq / "groundtruth.csv")
     err = {}
-    for name, folder in (("plain", root / "out"), ("arm", out)):
+    for name, folder in (("plain", off), ("arm", root / "out")):
         est = read_pose_table(folder / "poses_single_frame.csv")
         err[name] = float(np.mean(np.linalg.norm(est.keypoints[:, 2:] - gt.keypoints[:, 2:], axis=2)) * 100)
     assert err["arm"] <= err["plain"] + 1.0, err
