@@ -7,8 +7,8 @@
 #   cores) and reused by later runs. It is not trained: the models `mvpose train` learns from simulated
 #   footage fit this trial worse than the untrained defaults (docs/facing.md).
 #   LIBRARY=FILE picks another library (e.g. a tiny one: seconds to build, worse poses);
-#   CONFIG=FILE the estimate preset (default: configs/estimate/fast.toml with 2D detections, balanced.toml with
-#   silhouettes alone, where the paper's larger K values halve the arm joints' distance to the detections).
+#   CONFIG=FILE the estimate preset (default: configs/estimate/fast.toml, whose arm search follows the trial's
+#   raised and spread arms as well as balanced.toml's larger search does, at a third of its time).
 #   KEYPOINTS2D=DIR per-camera 2D detections (OpenPose JSON layout) used as an extra cue and checked against
 #   (default: SEQDIR/keypoints2d-blazepose or SEQDIR/keypoints2d when one exists).
 #   DETECT=1 (make real-detect): without detections, detect them first with `mvpose detect-keypoints` (MediaPipe
@@ -54,11 +54,7 @@ if [ -z "$keypoints" ] && [ "${DETECT:-0}" = 1 ]; then
 fi
 cue=()
 [ -n "$keypoints" ] && cue=(--keypoints2d "$keypoints")
-# With detections the fast preset is enough; with silhouettes alone the balanced preset's larger search pays.
-config="${CONFIG:-}"
-if [ -z "$config" ]; then
-    if [ -n "$keypoints" ]; then config="$here/configs/estimate/fast.toml"; else config="$here/configs/estimate/balanced.toml"; fi
-fi
+config="${CONFIG:-$here/configs/estimate/fast.toml}"
 echo "estimating with $config${keypoints:+ and the 2D detections in $keypoints}"
 "$bin/mvpose" estimate --seq "$seq" --library "$library" --out "$out/estimate" --config "$config" "${cue[@]}"
 [ -n "$keypoints" ] && "$bin/mvpose" eval --keypoints2d "$keypoints" --seq "$seq" --pred "$out/estimate" \

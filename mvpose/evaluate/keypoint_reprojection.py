@@ -242,7 +242,8 @@ class ReprojectionSummary:
     """Pooled numbers of one camera (or of all, ``camera = "all"``).
 
     ``frames`` compared (at least one scored joint); ``joints`` scored; ``mean_px``, ``median_px`` over
-    the scored joints; ``mean_fraction`` mean over frames of the mean distance / image height; ``pck``
+    the scored joints; ``mean_fraction`` mean over frames of the mean distance / image height;
+    ``median_fraction`` median over the scored joints of distance / the subject's height in that image; ``pck``
     fraction -> share of scored joints within it; ``lr_frames`` frames with a left/right decision,
     ``lr_agreement`` the share of them that agree; ``joint_mean_px`` per arm joint.
     """
@@ -253,13 +254,15 @@ class ReprojectionSummary:
     mean_px: float
     median_px: float
     mean_fraction: float
+    median_fraction: float
     pck: dict[float, float]
     lr_frames: int
     lr_agreement: float
     joint_mean_px: dict[str, float]
 
     def to_dict(self) -> dict:
-        d = {k: getattr(self, k) for k in ("camera", "frames", "joints", "mean_px", "median_px", "mean_fraction")}
+        names = ("camera", "frames", "joints", "mean_px", "median_px", "mean_fraction", "median_fraction")
+        d = {k: getattr(self, k) for k in names}
         d["pck"] = {f"{100 * k:g}%": v for k, v in self.pck.items()}
         d.update(lr_frames=self.lr_frames, lr_agreement=self.lr_agreement, joint_mean_px=self.joint_mean_px)
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
@@ -272,6 +275,8 @@ def summarise(r: KeypointReprojection, camera: int | None) -> ReprojectionSummar
     scored = np.isfinite(dist)
     d = dist[scored]
     frac = r.mean_fraction[sl]
+    # Each joint's distance as a fraction of its camera-frame's subject height (the goal's measure).
+    joint_frac = (dist / r.height_px[sl][..., None])[scored]
     pck = {}
     for f in PCK_FRACTIONS:
         hit = (dist < f * r.height_px[sl][..., None]) & scored
@@ -288,6 +293,7 @@ def summarise(r: KeypointReprojection, camera: int | None) -> ReprojectionSummar
         mean_px=float(d.mean()) if d.size else math.nan,
         median_px=float(np.median(d)) if d.size else math.nan,
         mean_fraction=_share(frac),
+        median_fraction=float(np.median(joint_frac)) if joint_frac.size else math.nan,
         pck=pck,
         lr_frames=int(np.isfinite(agrees).sum()),
         lr_agreement=_share(agrees),
@@ -335,13 +341,14 @@ class ReprojectionReport:
     def text_lines(self) -> list[str]:
         """The report as aligned plain-text lines (per camera, then all cameras)."""
         p5, p10 = (f"PCK@{100 * f:g}%" for f in PCK_FRACTIONS)
-        head = ("camera", "frames", "joints", "mean px", "median px", "mean/height", p5, p10, "L/R agree")
+        head = ("camera", "frames", "joints", "mean px", "median px", "mean/height", "median/height", p5, p10,
+                "L/R agree")  # fmt: skip
         rows = [head]
         for s in self.summaries:
             lr = f"{_pct(s.lr_agreement)} of {s.lr_frames}"
             pck = [_pct(s.pck[f]) for f in PCK_FRACTIONS]
             rows.append((s.camera, str(s.frames), str(s.joints), _f(s.mean_px, 1), _f(s.median_px, 1),
-                         _pct(s.mean_fraction), *pck, lr))  # fmt: skip
+                         _pct(s.mean_fraction), _pct(s.median_fraction), *pck, lr))  # fmt: skip
         widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
         lines = [
             f"{self.label}: estimate {self.pred} against 2D detections (arm joints, confidence >= "

@@ -78,6 +78,10 @@ def test_distances_and_pck_on_a_known_case():
     s = summarise(r, 1)
     assert s.joints == 6 * len(kp) - 1 and s.pck[0.05] == pytest.approx(1 - 2 / s.joints)
     assert s.joint_mean_px["l_wrist"] == pytest.approx(0.07 * h / len(kp))
+    # All but two of the camera's joints are exact, so the median fraction of the height is 0.
+    assert s.median_fraction == pytest.approx(0.0, abs=1e-9)
+    frac = (r.distance_px[1] / r.height_px[1][:, None])[r.scored[1]]
+    assert s.median_fraction == pytest.approx(float(np.median(frac)))
     assert summarise(r, None).camera == "all" and summarise(r, None).joints == 4 * 6 * len(kp) - 1
 
 
