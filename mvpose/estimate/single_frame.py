@@ -37,6 +37,9 @@ from mvpose.estimate.preprocess_choice import RobustPreprocessWarning, choose_pr
 
 #: Hypotheses kept per verification stage for the Fig. 10 measure.
 STAGE_KEEP = 100
+#: How far (log-likelihood) below the leading facing's best the arm search's proposals of the other facing are
+#: capped (:meth:`SingleFramePipeline.process`).
+FACING_MARGIN = 1e-3
 STAGES = (
     "preprocess",
     "matching",
@@ -403,6 +406,12 @@ class SingleFramePipeline:
                 a_score = np.concatenate([again.score, a_score[n_ref:]])
                 a_opt[:n_ref] = True
             a_source = source[parents[prop.parent[arm.order]]]
+            # The search proposes arms, not a facing: with free arms a body turned round explains the
+            # silhouettes about as well, so its proposals may not lift the other facing above the best of the
+            # facing the cascade chose (both stay in the trellis, where the motion and texture decide).
+            a_away = other_facing(pose[0], a_pose)
+            lead_best = max(float(score[0]), float(np.max(a_score[~a_away], initial=-np.inf)))
+            a_score = np.where(a_away, np.minimum(a_score, lead_best - FACING_MARGIN), a_score)
             pose = np.concatenate([pose, a_pose])
             root = np.concatenate([root, a_root])
             score = np.concatenate([score, a_score])

@@ -12,6 +12,7 @@ from mvpose.body.body_model import load_body_model
 from mvpose.body.kinematics import keypoints
 from mvpose.errors import MvposeError
 from mvpose.estimate.estimate_config import load_estimate_config
+from mvpose.estimate.facing_twins import other_facing
 from mvpose.estimate.run_estimate import estimate_sequence
 from mvpose.export.c3d_export import read_c3d
 from mvpose.sequence.pose_table import read_pose_table
@@ -384,6 +385,11 @@ def test_arm_search_joins_the_cascade_and_keeps_the_estimate(setup, tmp_path):
     assert run["seconds_per_frame_mean_by_stage"]["arm_search"] > 0
     with h5py.File(root / "out" / "hypotheses.h5") as h5:
         assert all("stage_arm_search" in h5["frames"][name] for name in h5["frames"])
+        # The search proposes arms, not a facing: the best candidate after it faces as the optimisation's best.
+        for name in h5["frames"]:
+            g = h5["frames"][name]
+            lead, after = g["stage_optimisation"]["pose"][0], g["stage_arm_search"]["pose"][0]
+            assert not other_facing(lead, after[None])[0], name
     cas = dataclasses.replace(config.cascade, arm_search_hypotheses=0)
     off = tmp_path / "plain"
     estimate_sequence(seq, lib, off, config=dataclasses.replace(config, cascade=cas))
