@@ -44,9 +44,10 @@ LABELLED_FOLDER = LabelledFolder()
     "--gt",
     "gt_dir",
     type=click.Path(path_type=Path),
-    metavar="SEQDIR",
+    metavar="SEQDIR|CSV",
     default=None,
-    help="Sequence folder with groundtruth.csv that the --pred folders are scored against.",
+    help="Sequence folder with groundtruth.csv that the --pred folders are scored against, or a reference pose "
+    "table (.csv) such as the poses.csv of `mvpose triangulate-keypoints` on footage without ground truth.",
 )
 @click.option(
     "--case",
@@ -172,6 +173,7 @@ def eval_command(
     Examples:
       mvpose eval --pred out/est --gt out/sim/smoke
       mvpose eval --gt rigcheck --pred out/rc --joints arms    # arm joints only, and the facing
+      mvpose eval --gt out/tri/poses.csv --pred out/real --joints arms    # against triangulated detections
       mvpose eval --gt sim/seq02 --pred full=out/full/seq02 --pred shape-det=out/det/seq02 --out report
       mvpose eval --case sim/seq01 full=out/full/seq01 --case sim/seq02 full=out/full/seq02 --out report
       mvpose eval --cases cases.toml --out report
@@ -184,6 +186,8 @@ def eval_command(
     if keypoints_dir is not None:
         if not preds or (seq_dir or gt_dir) is None:
             raise click.UsageError("--keypoints2d needs --pred [LABEL=]OUTDIR and --seq SEQDIR (or --gt SEQDIR)")
+        if seq_dir is None and gt_dir.is_file():
+            raise click.UsageError("--gt names a pose table, not a sequence: give --seq SEQDIR for --keypoints2d")
         if gt_dir is None and (cases or cases_file is not None):
             raise click.UsageError("--pred without --gt is compared with --keypoints2d only; give --case/--cases apart")
         from mvpose_cli.keypoints_command import echo_keypoint_reprojection

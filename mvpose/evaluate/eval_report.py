@@ -111,7 +111,7 @@ class CaseResult:
     def estimated_on(self) -> str | None:
         """The sequence run.json names when it is not ``case.seq_dir`` (results scored against another sequence?)."""
         named = self.times.sequence if self.times else None
-        if named and Path(named).resolve() != self.case.seq_dir.resolve():
+        if named and not self.case.seq_dir.is_file() and Path(named).resolve() != self.case.seq_dir.resolve():
             return named
         return None
 
@@ -236,6 +236,12 @@ def _results_folder(pred: Path) -> Path:
 
 
 def _groundtruth_file(seq_dir: Path) -> Path:
+    # A reference pose table may stand in for a sequence folder, e.g. the poses.csv of `mvpose
+    # triangulate-keypoints` on footage without ground truth.
+    if seq_dir.is_file():
+        if seq_dir.suffix.lower() != ".csv":
+            raise MvposeError(f"{seq_dir} is neither a sequence folder nor a .csv pose table to score against")
+        return seq_dir
     if not seq_dir.is_dir():
         raise MvposeError(f"sequence folder {seq_dir} does not exist")
     gt = seq_dir / "groundtruth.csv"
@@ -335,7 +341,7 @@ def _sequence_names(cases: list[EvalCase]) -> dict[Path, str]:
         key = c.seq_dir.resolve()
         if key in names:
             continue
-        base = key.name or "sequence"
+        base = (key.parent.name if key.is_file() else key.name) or "sequence"
         name, i = base, 2
         while name in taken:
             name, i = f"{base}-{i}", i + 1

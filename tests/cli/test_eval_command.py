@@ -135,3 +135,18 @@ def test_joints_arms_scores_the_arm_joints(pair):
     arm = (CM + 1.0) * (np.arange(3, 9) / 4.5).mean()
     assert "mean±std cm (arms)" in header
     assert f"{arm.mean():.2f} ± {arm.std():.2f}" in row and row.endswith(" 6/6")
+
+
+def test_gt_may_be_a_reference_pose_table(pair, tmp_path):
+    # A reference table (e.g. triangulated detections) scores like the sequence folder holding it.
+    folder = run("--pred", pair / "det", "--gt", pair / "seq", "--joints", "arms")
+    table = run("--pred", pair / "det", "--gt", pair / "seq" / "groundtruth.csv", "--joints", "arms")
+    assert table.exit_code == 0, table.output
+    assert table.stdout.splitlines()[1] == folder.stdout.splitlines()[1]
+    assert "note:" not in table.stdout
+    other = tmp_path / "reference.txt"
+    other.write_text("x")
+    wrong = run("--pred", pair / "det", "--gt", other)
+    assert wrong.exit_code == 1 and "neither a sequence folder nor a .csv pose table" in wrong.output
+    k2d = run("--pred", pair / "det", "--gt", pair / "seq" / "groundtruth.csv", "--keypoints2d", tmp_path)
+    assert k2d.exit_code == 2 and "give --seq SEQDIR for --keypoints2d" in k2d.output
