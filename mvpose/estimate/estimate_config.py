@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from mvpose.body.body_model import PART_NAMES
 from mvpose.config.schema import from_table, meta, read_toml, to_table
 from mvpose.errors import ConfigError
 
@@ -259,6 +260,10 @@ class TextureConfig:
     initial_variance: float = field(default=0.01, metadata=meta(min=1e-8, max=10.0))
     #: log p_T = -weight · d_texture (eq. 20) added to the shape log-likelihood of eq. 9.
     weight: float = field(default=1.0, metadata=meta(min=0.0, max=1e4))
+    #: The parts whose texture eq. 9's p_T compares (all parts are learned).  The paper compares all; the
+    #: default leaves out the arms, whose texture is learned from estimates with the arms in the wrong place
+    #: where they were wrong and then holds them there (docs/texture.md).
+    likelihood_parts: tuple[str, ...] = field(default=("torso", "neck", "head"), metadata=meta(choices=PART_NAMES))
 
 
 @dataclass(frozen=True)

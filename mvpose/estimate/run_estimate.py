@@ -363,6 +363,7 @@ class _Temporal:
                 alpha=xc.alpha,
                 initial_variance=xc.initial_variance,
                 weight=xc.weight,
+                likelihood_parts=xc.likelihood_parts,
             )
         self.frames_tracked = 0
         self.acquisitions = 0

@@ -41,6 +41,15 @@ hiding a part is never rewarded; None leaves such parts out.
 For speed the likelihood compares the texels of every ``likelihood_stride``-th
 row and column of each map (default 2: a quarter of the texels, 624 of 2496,
 still 16 per hand); :meth:`update` always acquires every texel.
+
+``likelihood_parts`` (default: all, as in the paper) names the parts the
+likelihood compares; the others are still acquired and learned.  The
+estimate's configuration compares the torso, neck and head only
+(``[texture] likelihood_parts``): the model learns each frame's texture from
+that frame's estimate, so an arm the estimate put in the wrong place is learned
+from the wrong pixels, and the arm texels then favour arms in that wrong place
+(measured on the rig-check sequence, docs/texture.md); the torso's and head's
+texture is what tells front from back.
 """
 
 from __future__ import annotations
@@ -82,6 +91,16 @@ FORMAT_VERSION = 1
 PART_REDUCTIONS = ("mean", "sum")
 
 
+def _stored_parts(model, arrays: Mapping[str, np.ndarray]) -> tuple[str, ...] | None:
+    """The likelihood parts of stored arrays (None: all, for arrays written before they were stored)."""
+    if "likelihood_parts" not in arrays:
+        return None
+    mask = np.asarray(arrays["likelihood_parts"]).astype(bool)
+    if mask.shape != (len(model.part_names),):
+        raise MvposeError(f"stored likelihood_parts have shape {mask.shape}, expected ({len(model.part_names)},)")
+    return tuple(n for n, m in zip(model.part_names, mask, strict=True) if m)
+
+
 def _positive(name: str, value, *, allow_zero: bool = False) -> float:
     try:
         v = float(value)
@@ -115,6 +134,7 @@ class TextureModel:
         missing_part_distance: float | None = DEFAULT_MISSING_PART_DISTANCE,
         max_texel_distance: float | None = None,
         luminance_stride: int = DEFAULT_LUMINANCE_STRIDE,
+        likelihood_parts: Sequence[str] | None = None,
     ) -> None:
         check_layout(layout, model)
         a = _positive("alpha", alpha)
@@ -128,6 +148,14 @@ class TextureModel:
             raise MvposeError(f"texture model: luminance_stride must be a whole number >= 1, got {luminance_stride!r}")
         self.model = model
         self.layout = layout
+        names = tuple(model.part_names)
+        chosen = names if likelihood_parts is None else tuple(likelihood_parts)
+        unknown = sorted(set(chosen) - set(names))
+        if unknown or not chosen:
+            raise MvposeError(f"texture model: likelihood_parts must name some of the body's parts {names}; "
+                              f"got {list(chosen)}")  # fmt: skip
+        #: (P,) bool: the parts whose texels the likelihood compares (all are acquired and learned).
+        self.likelihood_mask = np.array([n in chosen for n in names], dtype=np.bool_)
         self.alpha = a
         self.initial_variance = _positive("initial_variance", initial_variance)
         self.weight = _positive("weight", weight, allow_zero=True)
@@ -183,7 +211,12 @@ class TextureModel:
         if int(value) != value or int(value) < 1:
             raise MvposeError(f"texture model: likelihood_stride must be a whole number >= 1, got {value!r}")
         self._likelihood_stride = int(value)
-        self._likelihood_texels = self.layout.subset(self._likelihood_stride)
+        self._update_likelihood_texels()
+
+    def _update_likelihood_texels(self) -> None:
+        texels = self.layout.subset(self._likelihood_stride)
+        mask = getattr(self, "likelihood_mask", None)
+        self._likelihood_texels = texels if mask is None else texels[mask[self.layout.part[texels]]]
 
     @property
     def has_model(self) -> bool:
@@ -361,6 +394,7 @@ class TextureModel:
             "missing_part_distance": np.array(missing),
             "max_texel_distance": np.array(cap),
             "luminance_stride": np.array(self.luminance_stride, dtype=np.int64),
+            "likelihood_parts": self.likelihood_mask.astype(np.uint8),
         }
 
     @classmethod
@@ -403,6 +437,7 @@ class TextureModel:
             missing_part_distance=None if math.isnan(missing) else missing,
             max_texel_distance=None if math.isnan(cap) else cap,
             luminance_stride=scalar("luminance_stride", int),
+            likelihood_parts=_stored_parts(model, arrays),
         )
         t = out.layout.n_texels
         for key, shape, dtype in (

@@ -201,6 +201,7 @@ def test_to_arrays_round_trip_through_hdf5(tmp_path, model, scene):
     for name in ("alpha", "initial_variance", "weight", "min_variance", "min_cos", "likelihood_stride"):
         assert getattr(back, name) == getattr(tm, name)
     assert back.missing_part_distance == tm.missing_part_distance and back.max_texel_distance is None
+    np.testing.assert_array_equal(back.likelihood_mask, tm.likelihood_mask)
     assert back.display_luminance == tm.display_luminance
     with pytest.raises(MvposeError, match="lack 'mean'"):
         TextureModel.from_arrays(model, {k: v for k, v in arrays.items() if k != "mean"})
@@ -222,3 +223,32 @@ def test_custom_resolutions_and_parameter_errors(model):
         tm.likelihood_stride = 0
     with pytest.raises(MvposeError, match="one pose"):
         tm.update([], [], np.zeros((2, 13)), np.zeros((2, 3)))
+
+
+def test_likelihood_parts_leave_the_other_parts_out(model, scene):
+    """With ``likelihood_parts`` the torso, neck and head only, moving the arms changes log p_T only where they
+    hide the torso from a camera, turning the torso as before; the choice survives storage."""
+    cams, images, tm = scene
+    core = tm.copy()
+    core.likelihood_mask = np.array([n in ("torso", "neck", "head") for n in model.part_names])
+    core._update_likelihood_texels()
+    assert np.all(np.isin(core.layout.part[core._likelihood_texels], [0, 1, 2]))
+    true = np.radians(POSE_ASYM_DEG)
+    arm, turned = true.copy(), true.copy()
+    arm[6] -= math.radians(40)  # left arm lowered
+    arm[10] += math.radians(30)  # right arm raised
+    turned[2] += math.radians(35)
+    poses, roots = np.stack([true, arm, turned]), np.tile(ROOT, (3, 1))
+    every, only = tm.log_likelihood(images, cams, poses, roots), core.log_likelihood(images, cams, poses, roots)
+    assert every[0] > every[1] + 0.1  # all parts: the moved arms cost
+    assert abs(only[1] - only[0]) < 0.2 * (every[0] - every[1])  # torso, neck and head only: hardly
+    assert only[0] > only[2] + 0.1
+    built = TextureModel.from_model(model, likelihood_parts=("torso", "head"))
+    assert built.likelihood_mask.tolist() == [n in ("torso", "head") for n in model.part_names]
+    back = TextureModel.from_arrays(model, built.to_arrays())
+    np.testing.assert_array_equal(back.likelihood_mask, built.likelihood_mask)
+    old = {k: v for k, v in built.to_arrays().items() if k != "likelihood_parts"}
+    assert TextureModel.from_arrays(model, old).likelihood_mask.all()  # stored before the choice: all parts
+    for bad in (("torso", "tail"), ()):
+        with pytest.raises(MvposeError, match="likelihood_parts"):
+            TextureModel.from_model(model, likelihood_parts=bad)
