@@ -260,10 +260,11 @@ class TextureConfig:
     initial_variance: float = field(default=0.01, metadata=meta(min=1e-8, max=10.0))
     #: log p_T = -weight · d_texture (eq. 20) added to the shape log-likelihood of eq. 9.
     weight: float = field(default=1.0, metadata=meta(min=0.0, max=1e4))
-    #: The parts whose texture eq. 9's p_T compares (all parts are learned).  The paper compares all; the
-    #: default leaves out the arms, whose texture is learned from estimates with the arms in the wrong place
-    #: where they were wrong and then holds them there (docs/texture.md).
-    likelihood_parts: tuple[str, ...] = field(default=("torso", "neck", "head"), metadata=meta(choices=PART_NAMES))
+    #: The parts whose texture eq. 9's p_T compares (all parts are learned); by default all, as in the paper.
+    #: fast.toml, whose arm search re-searches the arms every frame, compares the torso, neck and head only:
+    #: arm texels learned from estimates with an arm in the wrong place hold it there against the search
+    #: (docs/texture.md).  Without the arm search the arm texels help.
+    likelihood_parts: tuple[str, ...] = field(default=PART_NAMES, metadata=meta(choices=PART_NAMES))
 
 
 @dataclass(frozen=True)

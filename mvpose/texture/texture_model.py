@@ -43,13 +43,13 @@ row and column of each map (default 2: a quarter of the texels, 624 of 2496,
 still 16 per hand); :meth:`update` always acquires every texel.
 
 ``likelihood_parts`` (default: all, as in the paper) names the parts the
-likelihood compares; the others are still acquired and learned.  The
-estimate's configuration compares the torso, neck and head only
-(``[texture] likelihood_parts``): the model learns each frame's texture from
-that frame's estimate, so an arm the estimate put in the wrong place is learned
-from the wrong pixels, and the arm texels then favour arms in that wrong place
-(measured on the rig-check sequence, docs/texture.md); the torso's and head's
-texture is what tells front from back.
+likelihood compares; the others are still acquired and learned.  With the arm
+search the fast preset compares the torso, neck and head only (``[texture]
+likelihood_parts``): the model learns each frame's texture from that frame's
+estimate, so an arm the estimate put in the wrong place is learned from the
+wrong pixels, and the arm texels then favour arms in that wrong place over the
+search's better ones (docs/texture.md); the torso's and head's texture is what
+tells front from back.
 """
 
 from __future__ import annotations
