@@ -290,6 +290,14 @@ def keypoints_batch(poses, roots, centres, joint_offsets, limb_lengths, keypoint
 
 
 @njit(cache=True, nogil=True)
+def keypoints_serial(poses, roots, centres, joint_offsets, limb_lengths, keypoints):
+    """:func:`keypoints_batch` on the calling thread, for small batches, where a parallel kernel's start costs
+    more than it saves (the arm search's)."""
+    for k in range(poses.shape[0]):
+        keypoints_into(poses[k], roots[k], centres, joint_offsets, limb_lengths, keypoints[k])
+
+
+@njit(cache=True, nogil=True)
 def point_jacobian_into(p, part, axes, pivots, dof_part_mask, J_out):
     """Fill J_out (3,16) = d p / d(pi, x) for a world point p rigidly attached to ``part``.
 

@@ -7,8 +7,6 @@ import math
 import numpy as np
 from numba import njit
 
-from mvpose.body._kinematics_kernels import keypoints_into
-
 
 @njit(cache=True, nogil=True)
 def point_segment_distance(px, py, ax, ay, bx, by):
@@ -110,11 +108,3 @@ def other_arm_distance(residual, residual_start, joints, radii, out):
     for c in range(n_cam):
         for r in range(residual_start[c], residual_start[c + 1]):
             out[r] = capsule_distance(residual[r, 0], residual[r, 1], joints, radii, 0, c)
-
-
-@njit(cache=True, nogil=True)
-def keypoints_serial(poses, roots, centres, joint_offsets, limb_lengths, keypoints):
-    """The keypoints (N, 8, 3) of N poses on the calling thread (the search's batches are small: a parallel
-    kernel's start costs more than it saves)."""
-    for k in range(poses.shape[0]):
-        keypoints_into(poses[k], roots[k], centres, joint_offsets, limb_lengths, keypoints[k])

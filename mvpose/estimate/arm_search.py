@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from mvpose.body import _kinematics_kernels as _kin
 from mvpose.body.body_model import BodyModel
 from mvpose.body.kinematics import keypoints as body_keypoints
 from mvpose.estimate import _arm_search_kernels as _k
@@ -198,8 +199,8 @@ class ArmSearch:
         """(N, C, 4, 2) ROI pixels of shoulder, elbow, wrist, hand tip and (N, C, 3) capsule radii (px)."""
         m = self.model
         kp = np.empty((len(poses), 8, 3))
-        _k.keypoints_serial(np.ascontiguousarray(poses), np.ascontiguousarray(roots), m.part_centres,
-                            m.joint_offsets, m.limb_lengths, kp)  # fmt: skip
+        _kin.keypoints_serial(np.ascontiguousarray(poses), np.ascontiguousarray(roots), m.part_centres,
+                              m.joint_offsets, m.limb_lengths, kp)  # fmt: skip
         s, e, w = ARM_KEYPOINTS[side]
         fore = kp[:, w] - kp[:, e]
         fore /= np.maximum(np.linalg.norm(fore, axis=1, keepdims=True), 1e-9)

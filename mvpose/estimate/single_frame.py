@@ -259,6 +259,18 @@ class SingleFramePipeline:
             self._arm_search = cached
         return cached
 
+    def _optimise_some(self, sel, pose, root, score, source, verify, sub):
+        """Candidates ``sel`` refined by the local optimisation (§3.6.3) and scored by eq. 9 again, first and
+        ranked among themselves, the others after them as they were; with the flags of the refined ones."""
+        opt_pose, opt_root = self.optimise(pose[sel], root[sel])
+        again = verify(opt_pose, opt_root, None, sub, k_keep=sel.size)
+        rest = np.setdiff1d(np.arange(len(score)), sel)
+        optimised = np.zeros(len(score), dtype=bool)
+        optimised[: sel.size] = True
+        return (np.concatenate([again.pose, pose[rest]]), np.concatenate([again.root, root[rest]]),
+                np.concatenate([again.score, score[rest]]), np.concatenate([source[sel][again.order], source[rest]]),
+                optimised)  # fmt: skip
+
     def _empty(self, frame: int, timings: dict, counts: dict) -> FrameResult:
         return FrameResult(frame, False, np.zeros((0, 13)), np.zeros((0, 3)), np.zeros(0), counts, timings)
 
@@ -370,15 +382,7 @@ class SingleFramePipeline:
             if away.size and away[0] >= k_opt:
                 sel = np.append(sel, away[0])
         if sel.size > 0:
-            opt_pose, opt_root = self.optimise(pose[sel], root[sel])
-            again = verify(opt_pose, opt_root, None, sub, k_keep=sel.size)
-            rest = np.setdiff1d(np.arange(len(score)), sel)
-            pose = np.concatenate([again.pose, pose[rest]])
-            root = np.concatenate([again.root, root[rest]])
-            score = np.concatenate([again.score, score[rest]])
-            source = np.concatenate([source[sel][again.order], source[rest]])
-            optimised = np.zeros(len(score), dtype=bool)
-            optimised[: sel.size] = True
+            pose, root, score, source, optimised = self._optimise_some(sel, pose, root, score, source, verify, sub)
             order = np.argsort(-score, kind="stable")
             pose, root, score = pose[order], root[order], score[order]
             source, optimised = source[order], optimised[order]
@@ -397,15 +401,12 @@ class SingleFramePipeline:
             arm = verify(prop.pose, prop.root, None, sub, k_keep=len(prop.pose))
             n_ref = min(int(cas.arm_search_optimise), len(arm.score))
             a_pose, a_root, a_score = arm.pose, arm.root, arm.score
+            a_source = source[parents[prop.parent[arm.order]]]
             a_opt = np.zeros(len(a_score), dtype=bool)
             if n_ref > 0:
-                o_pose, o_root = self.optimise(a_pose[:n_ref], a_root[:n_ref])
-                again = verify(o_pose, o_root, None, sub, k_keep=n_ref)
-                a_pose = np.concatenate([again.pose, a_pose[n_ref:]])
-                a_root = np.concatenate([again.root, a_root[n_ref:]])
-                a_score = np.concatenate([again.score, a_score[n_ref:]])
-                a_opt[:n_ref] = True
-            a_source = source[parents[prop.parent[arm.order]]]
+                a_pose, a_root, a_score, a_source, a_opt = self._optimise_some(
+                    np.arange(n_ref), a_pose, a_root, a_score, a_source, verify, sub
+                )
             # The search proposes arms, not a facing: with free arms a body turned round explains the
             # silhouettes about as well, so its proposals may not lift the other facing above the best of the
             # facing the cascade chose (both stay in the trellis, where the motion and texture decide).

@@ -215,8 +215,7 @@ class TextureModel:
 
     def _update_likelihood_texels(self) -> None:
         texels = self.layout.subset(self._likelihood_stride)
-        mask = getattr(self, "likelihood_mask", None)
-        self._likelihood_texels = texels if mask is None else texels[mask[self.layout.part[texels]]]
+        self._likelihood_texels = texels[self.likelihood_mask[self.layout.part[texels]]]
 
     @property
     def has_model(self) -> bool:
