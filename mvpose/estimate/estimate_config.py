@@ -235,6 +235,11 @@ class TemporalConfig:
     observation_weight: float = field(default=60.0, metadata=meta(min=0.0, max=1e6))
     #: Predictions per frame as a fraction of K_PosVerRdr (the paper: ½, "half as many predictions as detections").
     prediction_fraction: float = field(default=0.5, metadata=meta(min=0.0, max=10.0))
+    #: The best this many hypotheses of each frame (by eq. 9) join the next frame's predictions as they are, so
+    #: that a good detection the trajectories do not pass through can start a trajectory of its own: without
+    #: it, a run that started on a wrong pose keeps it while better detections come and go (docs/temporal.md,
+    #: "Carried hypotheses").  0: the paper's predictions only.
+    carry_forward: int = field(default=0, metadata=meta(min=0, max=10_000))
     #: Constant-acceleration Kalman filter of the joint tracks (§3.7; the paper gives no values): std of the
     #: white-noise jerk (m/s³) and of each measured coordinate (cm).
     kalman_jerk_sigma: float = field(default=30.0, metadata=meta(unit="m/s^3", min=0.0, max=1e5))

@@ -367,6 +367,8 @@ class _Temporal:
             )
         self.frames_tracked = 0
         self.acquisitions = 0
+        #: The last frame pushed (its best hypotheses are carried into the next frame's predictions).
+        self.last_result: FrameResult | None = None
         #: (frame, mean maps) after the 1st, 6th, 36th, 236th acquisition (Fig. 8 shows frames 15, 20, 50, 250).
         self.snapshots: list[tuple[int, dict]] = []
 
@@ -383,11 +385,23 @@ class _Temporal:
         self.snapshots = list(snapshots)
 
     def predictions(self, frame: int):
-        if self.mode == "shape-detections" or self.n_predictions <= 0 or self.tracker.length == 0:
+        """The next frame's predictions (§3.7) and, with ``[temporal] carry_forward``, the last frame's best
+        hypotheses as they are; None: none."""
+        if self.mode == "shape-detections" or self.tracker.length == 0:
             return None
-        rng = np.random.default_rng([self.config.temporal.seed, int(frame)])
-        pred = self.tracker.predict(self.pipeline.model, self.n_predictions, rng, self.kalman)
-        return None if pred is None else (pred.pose, pred.root)
+        parts = []
+        if self.n_predictions > 0:
+            rng = np.random.default_rng([self.config.temporal.seed, int(frame)])
+            pred = self.tracker.predict(self.pipeline.model, self.n_predictions, rng, self.kalman)
+            if pred is not None:
+                parts.append((np.asarray(pred.pose, np.float64), np.asarray(pred.root, np.float64)))
+        n_carry = self.config.temporal.carry_forward
+        last = self.last_result
+        if n_carry > 0 and last is not None and last.found and len(last.score):
+            parts.append((np.asarray(last.pose[:n_carry], np.float64), np.asarray(last.root[:n_carry], np.float64)))
+        if not parts:
+            return None
+        return np.concatenate([p for p, _ in parts]), np.concatenate([r for _, r in parts])
 
     def texture_hook(self):
         if self.texture is None or not self.texture.has_model:
@@ -397,6 +411,7 @@ class _Temporal:
     def push(self, r: FrameResult):
         from mvpose.temporal.trajectory_tracker import TrellisFrame
 
+        self.last_result = r
         if not r.found or len(r.score) == 0:
             self.tracker.push(None, frame=r.frame)
             return None, None

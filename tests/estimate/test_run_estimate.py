@@ -401,3 +401,38 @@ def test_arm_search_joins_the_cascade_and_keeps_the_estimate(setup, tmp_path):
         est = read_pose_table(folder / "poses_single_frame.csv")
         err[name] = float(np.mean(np.linalg.norm(est.keypoints[:, 2:] - gt.keypoints[:, 2:], axis=2)) * 100)
     assert err["arm"] <= err["plain"] + 1.0, err
+
+
+def test_carried_hypotheses_join_the_next_frames_predictions(setup, tmp_path, monkeypatch):
+    """``[temporal] carry_forward``: the best N hypotheses of each frame (detections and predictions), as they
+    are, follow the next frame's Kalman/IK predictions; a resumed run carries what an uninterrupted one does."""
+    from mvpose.estimate.single_frame import SingleFramePipeline
+
+    _, lib, seq, config, _ = setup
+    quick = dataclasses.replace(config, cascade=dataclasses.replace(config.cascade, k_pos_ver_rdr_opt=1))
+    cfg = dataclasses.replace(quick, temporal=dataclasses.replace(quick.temporal, carry_forward=3))
+    seen: dict[int, tuple] = {}
+    results: dict[int, tuple] = {}
+    real = SingleFramePipeline.process
+
+    def spy(self, frame, images, **kw):
+        seen[frame] = kw.get("predictions")
+        r = real(self, frame, images, **kw)
+        results[frame] = (r.pose.copy(), r.root.copy(), int((r.source == 1).sum()))
+        return r
+
+    monkeypatch.setattr(SingleFramePipeline, "process", spy)
+    estimate_sequence(seq, lib, tmp_path / "carry", config=cfg, frames=(0, 4))
+    n_pred = round(cfg.temporal.prediction_fraction * cfg.cascade.k_pos_ver_rdr)
+    assert seen[0] is None
+    for f in (1, 2, 3):
+        pose, root = seen[f]
+        assert len(pose) == n_pred + 3
+        np.testing.assert_array_equal(pose[-3:], results[f - 1][0][:3])
+        np.testing.assert_array_equal(root[-3:], results[f - 1][1][:3])
+    # Interrupted after frame 1 and resumed: frame 2 gets the same carried hypotheses.
+    first = seen[2]
+    seen.clear()
+    estimate_sequence(seq, lib, tmp_path / "resumed", config=cfg, frames=(0, 2))
+    estimate_sequence(seq, lib, tmp_path / "resumed", config=cfg, frames=(0, 4), resume=True)
+    np.testing.assert_array_equal(seen[2][0], first[0])
