@@ -53,7 +53,8 @@ def test_results_folder_and_accuracy(setup):
     # The exports carry the same keypoints as poses.csv.
     np.testing.assert_allclose(read_c3d(out / "poses.c3d").marker("RWrist"), est.keypoints[:, 7], atol=1e-6)
     assert len(est) == report.n_frames == 6 and report.n_found == 6
-    assert set(est.source.tolist()) == {"detection"}
+    # Frame 0 has nothing to predict from; later frames may take a prediction or a carried hypothesis.
+    assert est.source[0] == "detection" and set(est.source.tolist()) <= {"detection", "prediction"}
     model = load_body_model()
     top10 = []
     with h5py.File(out / "hypotheses.h5") as h5:
