@@ -389,19 +389,19 @@ class _Temporal:
         hypotheses as they are; None: none."""
         if self.mode == "shape-detections" or self.tracker.length == 0:
             return None
-        parts = []
+        poses, roots = [], []
         if self.n_predictions > 0:
             rng = np.random.default_rng([self.config.temporal.seed, int(frame)])
             pred = self.tracker.predict(self.pipeline.model, self.n_predictions, rng, self.kalman)
             if pred is not None:
-                parts.append((np.asarray(pred.pose, np.float64), np.asarray(pred.root, np.float64)))
+                poses.append(pred.pose)
+                roots.append(pred.root)
         n_carry = self.config.temporal.carry_forward
         last = self.last_result
         if n_carry > 0 and last is not None and last.found and len(last.score):
-            parts.append((np.asarray(last.pose[:n_carry], np.float64), np.asarray(last.root[:n_carry], np.float64)))
-        if not parts:
-            return None
-        return np.concatenate([p for p, _ in parts]), np.concatenate([r for _, r in parts])
+            poses.append(last.pose[:n_carry])
+            roots.append(last.root[:n_carry])
+        return (np.concatenate(poses), np.concatenate(roots)) if poses else None
 
     def texture_hook(self):
         if self.texture is None or not self.texture.has_model:
