@@ -249,7 +249,9 @@ def estimate_command(
                     start_xy=start_xy,
                     keypoints2d=keypoints2d,
                     body=body_path,
-                    body_progress=lambda i, n: bar("body adaptation: calibration frames", i, n),
+                    body_progress=lambda step, i, n: bar(
+                        f"body adaptation: {step}", i, n, "evaluations" if step == "fit" else None
+                    ),
                 )
     finally:
         bar.close()
@@ -263,6 +265,9 @@ def estimate_command(
     body = getattr(report, "body", None)
     if body and body.get("source") == "adapted":
         scales = ", ".join(f"{k} {v:.3f}" for k, v in body["scales"].items())
+        dropped = {k: v for k, v in body.get("fitted_scales", {}).items() if abs(v - body["scales"][k]) > 1e-9}
+        if dropped:
+            scales += "; fitted but not applied: " + ", ".join(f"{k} {v:.3f}" for k, v in dropped.items())
         click.echo(
             f"  body adapted to the subject ({scales}): eq. 9 chamfer of {len(body['calibration_frames'])} "
             f"calibration frames {body['chamfer_start_px']:.3f} -> {body['chamfer_end_px']:.3f} px, "

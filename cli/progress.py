@@ -30,14 +30,18 @@ class StepProgress:
         self.interval_s = float(interval_s)
         self.bar = None
         self.step = None
+        self.step_unit = unit
         self.done = 0
         self.t0 = 0.0
         self.last_line = 0.0
 
-    def __call__(self, step: str, done: int, total: int) -> None:
+    def __call__(self, step: str, done: int, total: int, unit: str | None = None) -> None:
+        """Report ``done`` of ``total`` for ``step``; ``unit`` names what is counted in this step (else the
+        progress's own unit)."""
         if step != self.step:
             self.close()
             self.step = step
+            self.step_unit = unit or self.unit
             self.done = 0
             self.t0 = self.last_line = time.monotonic()
             if self.tty:
@@ -47,7 +51,7 @@ class StepProgress:
                     show_eta=True,
                     show_pos=True,
                     file=self.stream,
-                    item_show_func=None if self.unit is None else (lambda rate: rate),
+                    item_show_func=None if self.step_unit is None else (lambda rate: rate),
                 )
                 self.bar.__enter__()
             else:
@@ -72,9 +76,9 @@ class StepProgress:
 
     def _rate(self, done: int, elapsed: float) -> str | None:
         """``"2.5 frames/s"`` (the unit's rate since the step began), or None without a unit or time."""
-        if self.unit is None or done <= 0 or elapsed <= 0:
+        if self.step_unit is None or done <= 0 or elapsed <= 0:
             return None
-        return f"{done / elapsed:.3g} {self.unit}/s"
+        return f"{done / elapsed:.3g} {self.step_unit}/s"
 
     def close(self) -> None:
         if self.bar is not None:

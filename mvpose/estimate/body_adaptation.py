@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -207,18 +207,53 @@ def collect_calibration_frames(pipeline, seq, indices: Sequence[int], k: int, pr
     return out
 
 
+def tracked_calibration_frames(pipeline, seq, indices: Sequence[int], table, progress=None) -> list[CalibrationFrame]:
+    """Calibration frames whose hypotheses come from a tracked first pass (``first_pass = "tracked"``).
+
+    ``table`` : the :class:`~mvpose.sequence.pose_table.PoseTable` of a run of the whole system with the body
+    the fit starts from over ``seq``'s first frame up to the last of ``indices`` (its best trajectory, §3.7).
+    Each frame of ``indices`` that the table holds and whose subject pre-processing finds gets two hypotheses:
+    the trajectory's pose and its front/back twin (:func:`~mvpose.estimate.facing_twins.twin_poses`; the fit must
+    not decide the shape from one facing alone, and the arm search of the objective gives the twin arms of its
+    own).  ``pipeline`` (a fresh pass) pre-processes every frame up to the last, in order, for the features
+    (the background models carry over, so they are the first pass's own); ``progress(i, n)`` after each frame.
+    """
+    from mvpose.estimate.facing_twins import twin_poses
+
+    row = {int(f): i for i, f in enumerate(np.asarray(table.frame))}
+    wanted = sorted({int(f) for f in indices if int(f) in row})
+    if not wanted:
+        return []
+    first, last = int(seq.frames.start), wanted[-1]
+    out = []
+    for i, (f, images) in enumerate(seq.iter_frames(first, last + 1)):
+        pre = pipeline.prepare(f, images, detect=False)
+        if f in wanted and pre.features_in_view:
+            pose = np.asarray(table.pose[row[f]], np.float64).reshape(1, 13)
+            root = np.asarray(table.root[row[f]], np.float64).reshape(1, 3)
+            if np.isfinite(pose).all() and np.isfinite(root).all():
+                out.append(CalibrationFrame(f, list(pre.features_in_view), np.concatenate([pose, twin_poses(pose)]),
+                                            np.concatenate([root, root])))  # fmt: skip
+        if progress is not None:
+            progress(i + 1, last + 1 - first)
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class BodyFit:
     """The outcome of :func:`fit_body`.
 
-    model : the adapted body; scales : its factors; chamfer_start_px / chamfer_end_px : E (module docstring,
-    px at the library scale) of the generic body (factors 1, clipped into the bounds) and of the adapted one;
-    per_frame_start_px / per_frame_end_px : (F,) each frame's term of E; frames : the calibration frames;
+    model : the adapted body; scales : its factors (``fitted_scales`` with the factors the settings do not
+    ``apply`` set to 1); fitted_scales : the factors the search found; chamfer_start_px / chamfer_end_px : E
+    (module docstring, px at the library scale) of the generic body (factors 1, clipped into the bounds) and of
+    the adapted one; per_frame_start_px / per_frame_end_px : (F,) each frame's term of E; frames : the
+    calibration frames;
     n_evaluations : evaluations of E; seconds : wall time; trace : (scales tuple, E) of every evaluation in order.
     """
 
     model: BodyModel
     scales: BodyScales
+    fitted_scales: BodyScales
     chamfer_start_px: float
     chamfer_end_px: float
     per_frame_start_px: np.ndarray
@@ -232,6 +267,7 @@ class BodyFit:
         """JSON-able figures of the fit (run.json's ``body``)."""
         return {
             "scales": {p: float(v) for p, v in zip(PARAMETERS, self.scales.as_tuple(), strict=True)},
+            "fitted_scales": {p: float(v) for p, v in zip(PARAMETERS, self.fitted_scales.as_tuple(), strict=True)},
             "dimensions": body_dimensions(self.model),
             "chamfer_start_px": float(self.chamfer_start_px),
             "chamfer_end_px": float(self.chamfer_end_px),
@@ -253,7 +289,10 @@ def _verify_options(cascade) -> dict:
 class _Objective:
     """E(s) of the module docstring over prepared calibration frames, with a cache of evaluated factors."""
 
-    def __init__(self, generic: BodyModel, frames: Sequence[CalibrationFrame], cascade, library_scale, n_threads):
+    def __init__(
+        self, generic: BodyModel, frames: Sequence[CalibrationFrame], cascade, library_scale, n_threads,
+        arm_search: bool = False,
+    ):  # fmt: skip
         from mvpose.estimate.single_frame import _full_dt
 
         self.generic = generic
@@ -266,8 +305,11 @@ class _Objective:
         self.grids: dict = {}  # the surface grid of each part met so far (ContourSampler.from_params)
         self.trace: list[tuple[tuple[float, ...], float]] = []
         self.options = _verify_options(cascade)
+        self.arm_search = bool(arm_search)
+        self.progress: Callable[[int], None] | None = None
 
     def per_frame(self, values: tuple[float, ...]) -> tuple[float, np.ndarray]:
+        from mvpose.estimate.arm_search import ArmSearch
         from mvpose.estimate.local_optimisation import optimise_candidates
         from mvpose.estimate.rendering_verification import verify_by_rendering
         from mvpose.render.body_mesh import BodyMesh
@@ -279,12 +321,34 @@ class _Objective:
         body = scaled_body(self.generic, BodyScales.from_tuple(key))
         mesh = BodyMesh.from_model(body, *self.cascade.rdr_mesh_resolution)
         sampler = ContourSampler.from_params(body.sq_params, self.spacing_m, self.grids)
+        search = None
+        if self.arm_search:
+            cas = self.cascade
+            search = ArmSearch(body, mesh, cap_px=cas.arm_search_cap_px, keep=cas.arm_search_keep,
+                               n_threads=self.n_threads)  # fmt: skip
         terms = np.empty(len(self.frames))
         for i, (fr, (cams, dts)) in enumerate(zip(self.frames, self.views, strict=True)):
             cas = replace(self.cascade, k_pos_ver_rdr_opt=len(fr.pose))
             res = optimise_candidates(body, fr.pose, fr.root, cams, dts, sampler, cas, n_threads=self.n_threads)
             pose = np.array([r.pose for r in res]).reshape(-1, 13)
             root = np.array([r.root for r in res]).reshape(-1, 3)
+            if search is not None:
+                # Arms placed for this body (torso and head held); the best of them by eq. 9 refined as the
+                # cascade refines them (arm_search_optimise), all scored with the optimised hypotheses.
+                prop = search.propose(fr.features, pose, root)
+                n_ref = min(int(self.cascade.arm_search_optimise), len(prop.pose))
+                if n_ref > 0:
+                    arm = verify_by_rendering(
+                        body, prop.pose, prop.root, None, fr.features, k_keep=n_ref, mesh=mesh,
+                        n_threads=self.n_threads, **self.options,
+                    )  # fmt: skip
+                    refined = optimise_candidates(
+                        body, arm.pose, arm.root, cams, dts, sampler, replace(cas, k_pos_ver_rdr_opt=n_ref),
+                        n_threads=self.n_threads,
+                    )  # fmt: skip
+                    pose = np.concatenate([pose, np.array([r.pose for r in refined]).reshape(-1, 13)])
+                    root = np.concatenate([root, np.array([r.root for r in refined]).reshape(-1, 3)])
+                pose, root = np.concatenate([pose, prop.pose]), np.concatenate([root, prop.root])
             rdr = verify_by_rendering(
                 body, pose, root, None, fr.features, k_keep=1, mesh=mesh, n_threads=self.n_threads, **self.options
             )
@@ -292,6 +356,8 @@ class _Objective:
         value = float(terms.mean())
         self.cache[key] = (value, terms)
         self.trace.append((key, value))
+        if self.progress is not None:
+            self.progress(len(self.trace))
         return value, terms
 
     def __call__(self, values: tuple[float, ...]) -> float:
@@ -315,6 +381,27 @@ def _golden(f, lo: float, hi: float, tol: float) -> None:
             fd = f(d)
 
 
+def _golden_evaluations(width: float, tol: float) -> int:
+    """Evaluations :func:`_golden` makes on a bracket of ``width`` down to ``tol`` (two, then one per step)."""
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    return 2 + max(0, math.ceil(math.log(tol / width) / math.log(g))) if width > tol else 2
+
+
+def expected_evaluations(settings: BodyAdaptationConfig) -> int:
+    """At most how many evaluations of E :func:`fit_body` makes with ``settings`` (no cache hits assumed):
+    the start, then per sweep each searched factor's grid and golden-section refinement, and the pattern move."""
+    n = 1
+    widths = [hi - lo for lo, hi in settings.bounds().values()]
+    for _ in range(int(settings.sweeps)):
+        for w in widths:
+            if w > 0:
+                step = w / (int(settings.grid_points) - 1)
+                n += int(settings.grid_points) + _golden_evaluations(2.0 * step, float(settings.tolerance))
+        n += 1
+        widths = [w / 2.0 for w in widths]
+    return n
+
+
 def fit_body(
     generic: BodyModel,
     frames: Sequence[CalibrationFrame],
@@ -324,6 +411,7 @@ def fit_body(
     settings: BodyAdaptationConfig | None = None,
     n_threads: int = 1,
     name: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> BodyFit:
     """Fit :class:`BodyScales` of ``generic`` to ``frames`` by the bounded derivative-free search of the module
     docstring and return the adapted body with the fit's figures.
@@ -334,6 +422,8 @@ def fit_body(
     ``settings`` : the search's bounds, sweeps, grid and tolerance (None: the defaults of
     :class:`~mvpose.estimate.estimate_config.BodyAdaptationConfig`).
     ``n_threads`` : threads for the optimisation and the renders (the result does not depend on it).
+    ``progress(i, n)`` : after each evaluation of E, with ``n`` :func:`expected_evaluations` (cached points
+    make the true count lower; the last call is ``(n, n)``).
     """
     t0 = time.perf_counter()
     settings = settings or BodyAdaptationConfig()
@@ -343,7 +433,15 @@ def fit_body(
             "body adaptation: no calibration frame has both features and hypotheses (the subject was not found in "
             "them); choose other calibration frames ([body_adaptation] frames / stride) or turn it off"
         )
-    objective = _Objective(generic, frames, cascade, library_scale, n_threads)
+    if settings.arm_search and int(cascade.arm_search_hypotheses) < 1:
+        raise MvposeError(
+            "body adaptation: [body_adaptation] arm_search = true needs the arm search ([cascade] "
+            "arm_search_hypotheses >= 1); set one of them"
+        )
+    objective = _Objective(generic, frames, cascade, library_scale, n_threads, arm_search=settings.arm_search)
+    expected = expected_evaluations(settings)
+    if progress is not None:
+        objective.progress = lambda n: progress(min(n, expected - 1), expected)
     bounds = [settings.bounds()[p] for p in PARAMETERS]
     if any(lo > hi for lo, hi in bounds):
         raise ValueError(f"body adaptation bounds must be (lowest, highest) with lowest <= highest, got {bounds}")
@@ -379,11 +477,17 @@ def fit_body(
             for (lo, h), b, c in zip(brackets, bounds, current, strict=True)
         ]
     best_key, (best_value, best_terms) = min(objective.cache.items(), key=lambda kv: kv[1][0])
-    scales = BodyScales.from_tuple(best_key)
+    if progress is not None:
+        progress(expected, expected)
+    fitted = BodyScales.from_tuple(best_key)
+    # The factors the main pass does not keep go back to the generic body's.
+    kept = [v if p in settings.apply else 1.0 for p, v in zip(PARAMETERS, best_key, strict=True)]
+    scales = BodyScales.from_tuple(kept)
     model = scaled_body(generic, scales, name or f"{generic.name}-adapted")
     return BodyFit(
         model=model,
         scales=scales,
+        fitted_scales=fitted,
         chamfer_start_px=start_value,
         chamfer_end_px=best_value,
         per_frame_start_px=start_terms,
@@ -403,7 +507,9 @@ __all__ = [
     "body_dimensions",
     "body_toml_text",
     "calibration_hypotheses",
+    "expected_evaluations",
     "fit_body",
     "scaled_body",
+    "tracked_calibration_frames",
     "write_body_toml",
 ]

@@ -321,6 +321,24 @@ class BodyAdaptationConfig:
     shoulder_width: tuple[float, float] = field(default=(1.0, 1.0), metadata=_SCALE_BOUNDS)
     arm_length: tuple[float, float] = field(default=(1.0, 1.0), metadata=_SCALE_BOUNDS)
     girth: tuple[float, float] = field(default=(1.0, 1.0), metadata=_SCALE_BOUNDS)
+    #: Each candidate body's hypotheses also get the arm search (mvpose.estimate.arm_search) before they are
+    #: scored, so E(s) compares every body with arms placed for it, not with the generic body's arms refined
+    #: locally (which favour the generic body, or one with longer arms).  It needs
+    #: ``[cascade] arm_search_hypotheses`` > 0 and makes each evaluation of E about ten times slower.
+    arm_search: bool = False
+    #: Where the fit's hypotheses come from.  ``tracked``: this run's system with the generic body over the
+    #: frames up to the last calibration frame (a results folder of its own, ``OUT/body_first_pass``), each
+    #: calibration frame's trajectory pose and its front/back twin; ``single-frame``: the single-frame cascade's
+    #: best ``hypotheses`` poses (and the best of the other facing), cheaper but on real footage often turned
+    #: round or with the arms elsewhere, which the fit then explains with a wrong body.
+    first_pass: str = field(default="single-frame", metadata=meta(choices=("tracked", "single-frame")))
+    #: The factors the main pass estimates with; the others go back to 1 after the fit.  ``torso_length`` may
+    #: be fitted only to explain the hips and thighs in the silhouettes (so the arms are not fitted to them)
+    #: and left out here.
+    apply: tuple[str, ...] = field(
+        default=("torso_length", "torso_size", "shoulder_width", "arm_length", "girth"),
+        metadata=meta(choices=("torso_length", "torso_size", "shoulder_width", "arm_length", "girth")),
+    )
 
     def bounds(self) -> dict[str, tuple[float, float]]:
         """The bounds of each factor of :class:`~mvpose.estimate.body_adaptation.BodyScales`."""

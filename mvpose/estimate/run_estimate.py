@@ -48,7 +48,7 @@ import platform
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -814,7 +814,20 @@ def _use_given_body(pipeline: SingleFramePipeline, folder: ResultsFolder, model,
             "fingerprint": model.fingerprint(), "dimensions": body_dimensions(model)}  # fmt: skip
 
 
-def _adapted_body(pipeline: SingleFramePipeline, folder: ResultsFolder, seq, config, n_jobs, progress) -> dict:
+#: Subfolder of the results folder with the tracked first pass of the body adaptation (``first_pass = "tracked"``).
+FIRST_PASS_DIR = "body_first_pass"
+
+
+def _adapted_body(
+    pipeline: SingleFramePipeline,
+    folder: ResultsFolder,
+    seq,
+    config,
+    n_jobs,
+    progress,
+    fit_progress=None,
+    run_first_pass: Callable[[int], Path] | None = None,
+) -> dict:
     """``[body_adaptation]``: the body fitted to the subject (mvpose.estimate.body_adaptation), in use from now on.
 
     A folder that holds it already (a resumed run) reuses it; else a first pass with the library's body over the
@@ -828,8 +841,10 @@ def _adapted_body(pipeline: SingleFramePipeline, folder: ResultsFolder, seq, con
         calibration_frame_indices,
         collect_calibration_frames,
         fit_body,
+        tracked_calibration_frames,
         write_body_toml,
     )
+    from mvpose.sequence.pose_table import read_pose_table
 
     ba = config.body_adaptation
     path = folder.path / BODY_TOML
@@ -848,14 +863,22 @@ def _adapted_body(pipeline: SingleFramePipeline, folder: ResultsFolder, seq, con
             f"{folder.path} holds finished frames but no {BODY_TOML}, so the body they were estimated with is "
             "unknown; choose another --out"
         )
+    indices = calibration_frame_indices(seq.frames, ba.frames, ba.stride)
+    table = None
+    if ba.first_pass == "tracked":
+        if run_first_pass is None:  # pragma: no cover - estimate_sequence always passes it
+            raise ValueError("first_pass = 'tracked' needs run_first_pass")
+        table = read_pose_table(run_first_pass(indices[-1] + 1))
     calibration = pipeline.fresh_pass(seq)
     prior = pipeline.start_xy
     calibration.preprocessor.prior_xy = None if prior is None else np.array(prior, dtype=np.float64)
-    indices = calibration_frame_indices(seq.frames, ba.frames, ba.stride)
-    frames = collect_calibration_frames(calibration, seq, indices, ba.hypotheses, progress)
+    if table is not None:
+        frames = tracked_calibration_frames(calibration, seq, indices, table, progress)
+    else:
+        frames = collect_calibration_frames(calibration, seq, indices, ba.hypotheses, progress)
     fit = fit_body(
         pipeline.library_model, frames, config.cascade, library_scale=pipeline.library_scale, settings=ba,
-        n_threads=n_jobs,
+        n_threads=n_jobs, progress=fit_progress,
     )  # fmt: skip
     del calibration
     record = {"source": "adapted", **fit.to_record(), "fingerprint": fit.model.fingerprint()}
@@ -888,7 +911,7 @@ def estimate_sequence(
     keypoints2d: str | Path | None = None,
     checkpoint_seconds: float | None = CHECKPOINT_SECONDS,
     body: str | Path | None = None,
-    body_progress: Callable[[int, int], None] | None = None,
+    body_progress: Callable[[str, int, int], None] | None = None,
 ) -> EstimateReport:
     """Run the whole system (``config.mode``, Table 1) over ``frames`` of ``seq_dir``; write the results folder.
 
@@ -908,7 +931,9 @@ def estimate_sequence(
     ``body``: a body TOML (:func:`~mvpose.body.body_model.load_body_model`) to estimate with instead of the
     generic body (rendering verification, local optimisation, texture, output keypoints; the library keeps its
     own body for the detections).  ``config.body_adaptation.enabled`` instead fits the body to the subject
-    first (:func:`_adapted_body`, docs/body_adaptation.md); ``body_progress(i, n)`` reports that first pass.
+    first (:func:`_adapted_body`, docs/body_adaptation.md); ``body_progress(step, i, n)`` reports it: ``step``
+    ``"first pass"`` (the frames of a tracked first pass), ``"calibration frames"`` (the frames pre-processed for
+    the fit), ``"fit"`` (evaluations of the fit's objective, of at most ``n``).
     Either way the body is written to ``out_dir/body.toml`` and described in run.json (``body``).
     An interrupt (KeyboardInterrupt) writes the pose files of the finished frames and raises
     :class:`~mvpose.export.errors.RunInterrupted`; a failed write raises :class:`~mvpose.errors.OutputWriteError`.
@@ -952,7 +977,26 @@ def estimate_sequence(
             if given_body is not None:
                 body_record = _use_given_body(pipeline, folder, given_body, body)
             elif config.body_adaptation.enabled:
-                body_record = _adapted_body(pipeline, folder, seq, config, n_jobs, body_progress)
+
+                def first_pass(stop: int) -> Path:
+                    # The same run with the generic body over the frames up to ``stop``, in a folder of its own.
+                    sub = out / FIRST_PASS_DIR
+                    plain = replace(config, body_adaptation=replace(config.body_adaptation, enabled=False))
+                    report = None if body_progress is None else (lambda i, n, _r: body_progress("first pass", i, n))
+                    estimate_sequence(
+                        seq_dir, library, sub, config=plain, frames=(seq.frames.start, stop),
+                        resume=ResultsFolder.has_finished_frames(sub), n_jobs=n_jobs,
+                        progress=report,
+                        start_xy=start_xy, keypoints2d=keypoints2d, checkpoint_seconds=checkpoint_seconds,
+                    )  # fmt: skip
+                    return sub / "poses.csv"
+
+                def step(name):
+                    return None if body_progress is None else (lambda i, n: body_progress(name, i, n))
+
+                body_record = _adapted_body(
+                    pipeline, folder, seq, config, n_jobs, step("calibration frames"), step("fit"), first_pass
+                )
             run = _CascadeRun(
                 seq, pipeline, pipeline.config, transition, folder, library=library, source_h5=source_h5,
                 detections_from=detections_from, progress=progress, texture_figures=texture_figures,

@@ -7,6 +7,7 @@ import dataclasses
 import json
 import shutil
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -110,11 +111,14 @@ def _rig():
 
 
 def _frames(body, poses, roots, cams):
+    """Per frame the features of each camera: edges and DT (eq. 9) and the mask (the arm search)."""
     mesh = BodyMesh.from_model(body, 16, 24)
     frames = []
     for f, (p, r) in enumerate(zip(poses, roots, strict=True)):
         T = forward_kinematics(body, p[None], r[None]).part_transforms[0]
-        feats = [edge_features_from_mask(c, render_silhouette(mesh, T, c, mask_only=True).mask) for c in cams]
+        masks = [render_silhouette(mesh, T, c, mask_only=True).mask.copy() for c in cams]
+        feats = [SimpleNamespace(**vars(edge_features_from_mask(c, m)), mask=m)
+                 for c, m in zip(cams, masks, strict=True)]  # fmt: skip
         frames.append((f, feats))
     return frames
 
@@ -167,6 +171,48 @@ def test_fit_recovers_a_scaled_body_from_the_generic_start():
     fit = ba.fit_body(GENERIC, generic_frames, cascade, library_scale=60.0, settings=settings, n_threads=2)
     assert fit.scales.shoulder_width == pytest.approx(1.0, abs=0.06)
     assert fit.scales.arm_length == pytest.approx(1.0, abs=0.05)
+
+
+def test_the_arm_search_lets_the_fit_find_the_body_from_hypotheses_with_the_arms_wrong():
+    """The first pass's arms are often far from the subject's (the rig-check: hanging where they are raised); the
+    local optimisation alone cannot carry them there, so E then rewards the body that best fits those wrong
+    arms.  With ``arm_search`` each candidate body gets arms placed for it and the fit finds the subject's body;
+    ``apply`` keeps the fitted factors it names and sets the others back to 1."""
+    truth = ba.BodyScales(shoulder_width=0.7, arm_length=0.8)
+    subject = ba.scaled_body(GENERIC, truth)
+    pose, root = _poses()
+    cams = _rig()
+    wrong = pose.copy()
+    wrong[:, 5:13] = 0.0  # arms hanging straight
+    wrong[:, [6, 10]] = np.radians(10.0)
+    frames = [
+        ba.CalibrationFrame(f, feats, wrong[f][None], root[f][None]) for f, feats in _frames(subject, pose, root, cams)
+    ]
+    settings = BodyAdaptationConfig(
+        torso_length=(1.0, 1.0), shoulder_width=(0.5, 1.3), arm_length=(0.7, 1.3), sweeps=2, grid_points=5,
+        tolerance=0.03, arm_search=True, apply=("arm_length",),
+    )  # fmt: skip
+    cascade = CascadeConfig(opt_max_iterations=40, arm_search_hypotheses=1)
+    calls = []
+    fit = ba.fit_body(GENERIC, frames, cascade, library_scale=60.0, settings=settings, n_threads=2,
+                      progress=lambda i, n: calls.append((i, n)))  # fmt: skip
+    assert fit.fitted_scales.shoulder_width == pytest.approx(0.7, abs=0.06)
+    assert fit.fitted_scales.arm_length == pytest.approx(0.8, abs=0.05)
+    # Only arm_length is applied: the model is the generic body with that factor alone.
+    assert fit.scales == ba.BodyScales(arm_length=fit.fitted_scales.arm_length)
+    assert ba.body_dimensions(fit.model) == ba.body_dimensions(ba.scaled_body(GENERIC, fit.scales))
+    assert fit.to_record()["fitted_scales"]["shoulder_width"] == fit.fitted_scales.shoulder_width
+    # Progress after every evaluation, never past the bound, ending at it.
+    n = ba.expected_evaluations(settings)
+    assert fit.n_evaluations <= n and calls[-1] == (n, n)
+    assert [i for i, _ in calls[:-1]] == list(range(1, fit.n_evaluations + 1))
+    # Without the arm search the same frames lead the fit astray.
+    without = dataclasses.replace(settings, arm_search=False)
+    plain = ba.fit_body(GENERIC, frames, cascade, library_scale=60.0, settings=without, n_threads=2)
+    off = abs(plain.fitted_scales.shoulder_width - 0.7) + abs(plain.fitted_scales.arm_length - 0.8)
+    assert off > 0.15
+    with pytest.raises(MvposeError, match="arm_search_hypotheses"):
+        ba.fit_body(GENERIC, frames, CascadeConfig(arm_search_hypotheses=0), library_scale=60.0, settings=settings)
 
 
 def test_fit_without_usable_frames_says_so():
@@ -225,8 +271,9 @@ def adapted(tmp_path_factory, tiny_library_path):
     (seq,) = simulate(simulation_config_from_dict(SIM, "body.toml"), root / "sim")
     calls = []
     report = estimate_sequence(
-        seq.path, lib, root / "ref", config=_adapting_config(), n_jobs=2, body_progress=lambda i, n: calls.append(n)
-    )
+        seq.path, lib, root / "ref", config=_adapting_config(), n_jobs=2,
+        body_progress=lambda step, i, n: calls.append((step, n)),
+    )  # fmt: skip
     return root, lib, seq.path, report, calls
 
 
@@ -238,7 +285,9 @@ def test_an_adapting_run_stores_its_body_and_estimates_with_it(adapted):
     assert run["body"]["source"] == "adapted" and run["body"] == report.body
     assert run["body"]["fingerprint"] == body.fingerprint()
     assert run["body"]["calibration_frames"] == [0, 2]
-    assert calls and calls[-1] == 3  # the first pass pre-processed frames 0..2
+    passes = [n for step, n in calls if step == "calibration frames"]
+    assert passes and passes[-1] == 3  # the first pass pre-processed frames 0..2
+    assert calls[-1][0] == "fit"  # then the fit reported its evaluations
     assert run["config"]["body_adaptation"]["enabled"] is True
     scales = run["body"]["scales"]
     assert (scales["torso_size"], scales["shoulder_width"], scales["girth"]) == (1.0, 1.0, 1.0)
@@ -267,6 +316,37 @@ def test_a_resumed_run_reuses_the_stored_body(adapted, tmp_path, monkeypatch):
     (out / "body.toml").write_text(ba.body_toml_text(GENERIC))
     with pytest.raises(MvposeError, match="not the body this run fitted"):
         estimate_sequence(seq, lib, out, config=_adapting_config(), n_jobs=2, resume=True)
+
+
+def test_a_tracked_first_pass_gives_the_fit_its_trajectory_poses(adapted, tmp_path):
+    """``first_pass = "tracked"``: the run with the generic body over the frames up to the last calibration frame
+    goes to OUT/body_first_pass, and each calibration frame's hypotheses are its trajectory pose and the twin."""
+    from mvpose.estimate.facing_twins import twin_poses
+    from mvpose.estimate.run_estimate import FIRST_PASS_DIR, estimate_sequence
+    from mvpose.estimate.single_frame import SingleFramePipeline
+    from mvpose.sequence.sequence_folder import open_sequence
+
+    _, lib, seq, _, _ = adapted
+    config = _adapting_config()
+    tracked = dataclasses.replace(config.body_adaptation, first_pass="tracked")
+    config = dataclasses.replace(config, body_adaptation=tracked)
+    calls = []
+    out = tmp_path / "tracked"
+    report = estimate_sequence(seq, lib, out, config=config, n_jobs=2, body_progress=lambda *a: calls.append(a))
+    first = read_pose_table(out / FIRST_PASS_DIR / "poses.csv")
+    assert list(first.frame) == [0, 1, 2]  # up to the last calibration frame (0 and 2)
+    assert json.loads((out / FIRST_PASS_DIR / "run.json").read_text())["config"]["body_adaptation"]["enabled"] is False
+    assert [s for s, _, _ in calls if s == "first pass"] and calls[-1][0] == "fit"
+    assert report.body["calibration_frames"] == [0, 2]
+    # The calibration frames hold the first pass's poses and their twins.
+    with open_sequence(seq) as s:
+        pipe = SingleFramePipeline(lib, s, config, n_jobs=1)
+        frames = ba.tracked_calibration_frames(pipe.fresh_pass(s), s, [0, 2], first)
+    assert [f.frame for f in frames] == [0, 2]
+    for f in frames:
+        np.testing.assert_array_equal(f.pose[0], first.pose[first.frame == f.frame][0])
+        np.testing.assert_array_equal(f.pose[1], twin_poses(f.pose[:1])[0])
+        assert len(f.features) >= 2
 
 
 def test_estimate_with_a_given_body(adapted, tmp_path):
