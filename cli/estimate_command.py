@@ -263,16 +263,28 @@ def estimate_command(
         f"frame -> {report.out_dir}"
     )
     body = getattr(report, "body", None)
+    if body and body.get("source") == "generic":
+        click.echo(f"  body adaptation kept the generic body: {body['reason']}")
     if body and body.get("source") == "adapted":
         scales = ", ".join(f"{k} {v:.3f}" for k, v in body["scales"].items())
         dropped = {k: v for k, v in body.get("fitted_scales", {}).items() if abs(v - body["scales"][k]) > 1e-9}
         if dropped:
             scales += "; fitted but not applied: " + ", ".join(f"{k} {v:.3f}" for k, v in dropped.items())
-        click.echo(
-            f"  body adapted to the subject ({scales}): eq. 9 chamfer of {len(body['calibration_frames'])} "
-            f"calibration frames {body['chamfer_start_px']:.3f} -> {body['chamfer_end_px']:.3f} px, "
-            f"{body['seconds']:.1f} s; {report.out_dir}/body.toml"
-        )
+        sig = body.get("significance") or {}
+        if sig and not sig.get("kept", True):
+            fitted = ", ".join(f"{k} {v:.3f}" for k, v in body.get("fitted_scales", {}).items())
+            t = "inf" if sig.get("t") is None else f"{sig['t']:.2f}"
+            click.echo(
+                f"  body adaptation kept the generic body: the fitted one ({fitted}) explained "
+                f"{sig['frames_better']} of {sig['frames']} calibration frames better, by {sig['mean_gain_px']:.3f} "
+                f"px on average, not significantly (t = {t} < {sig['critical']:.2f}); {body['seconds']:.1f} s"
+            )
+        else:
+            click.echo(
+                f"  body adapted to the subject ({scales}): eq. 9 chamfer of {len(body['calibration_frames'])} "
+                f"calibration frames {body['chamfer_start_px']:.3f} -> {body['chamfer_end_px']:.3f} px, "
+                f"{body['seconds']:.1f} s; {report.out_dir}/body.toml"
+            )
     flagged = getattr(report, "flagged_frames", ())
     if flagged:
         shown = ", ".join(str(f) for f in flagged[:10]) + (" ..." if len(flagged) > 10 else "")

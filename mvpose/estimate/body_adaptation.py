@@ -207,6 +207,23 @@ def collect_calibration_frames(pipeline, seq, indices: Sequence[int], k: int, pr
     return out
 
 
+def raised_arm_frames(table, n_frames: int, raised_wrist_m: float = 0.0) -> list[int]:
+    """The calibration frames of a tracked first pass: ``n_frames`` of ``table``'s frames (a
+    :class:`~mvpose.sequence.pose_table.PoseTable`), evenly spread over those whose higher wrist is at least
+    ``raised_wrist_m`` (m, world z) above the torso centre; all of them when there are fewer."""
+    kp = np.asarray(table.keypoints, dtype=np.float64)
+    frames = np.asarray(table.frame).astype(int)
+    if not len(frames):
+        return []
+    # Keypoint order of eq. 7: torso centre 0, left wrist 4, right wrist 7.
+    raise_m = np.maximum(kp[:, 4, 2], kp[:, 7, 2]) - kp[:, 0, 2]
+    ok = np.flatnonzero(np.isfinite(raise_m) & (raise_m >= float(raised_wrist_m)))
+    if ok.size <= int(n_frames):
+        return [int(frames[i]) for i in ok]
+    pick = np.unique(np.round(np.linspace(0, ok.size - 1, int(n_frames))).astype(int))
+    return [int(frames[ok[i]]) for i in pick]
+
+
 def tracked_calibration_frames(pipeline, seq, indices: Sequence[int], table, progress=None) -> list[CalibrationFrame]:
     """Calibration frames whose hypotheses come from a tracked first pass (``first_pass = "tracked"``).
 
@@ -244,16 +261,18 @@ class BodyFit:
     """The outcome of :func:`fit_body`.
 
     model : the adapted body; scales : its factors (``fitted_scales`` with the factors the settings do not
-    ``apply`` set to 1); fitted_scales : the factors the search found; chamfer_start_px / chamfer_end_px : E
-    (module docstring, px at the library scale) of the generic body (factors 1, clipped into the bounds) and of
-    the adapted one; per_frame_start_px / per_frame_end_px : (F,) each frame's term of E; frames : the
-    calibration frames;
+    ``apply`` set to 1, all of them 1 when the gain was not significant); fitted_scales : the factors the search
+    found; significance : :func:`gain_significance` of the per-frame gain over the generic body;
+    chamfer_start_px / chamfer_end_px : E (module docstring, px at the library scale) of the generic body
+    (factors 1, clipped into the bounds) and of the fitted one; per_frame_start_px / per_frame_end_px : (F,) each
+    frame's term of E; frames : the calibration frames;
     n_evaluations : evaluations of E; seconds : wall time; trace : (scales tuple, E) of every evaluation in order.
     """
 
     model: BodyModel
     scales: BodyScales
     fitted_scales: BodyScales
+    significance: dict
     chamfer_start_px: float
     chamfer_end_px: float
     per_frame_start_px: np.ndarray
@@ -268,6 +287,7 @@ class BodyFit:
         return {
             "scales": {p: float(v) for p, v in zip(PARAMETERS, self.scales.as_tuple(), strict=True)},
             "fitted_scales": {p: float(v) for p, v in zip(PARAMETERS, self.fitted_scales.as_tuple(), strict=True)},
+            "significance": dict(self.significance),
             "dimensions": body_dimensions(self.model),
             "chamfer_start_px": float(self.chamfer_start_px),
             "chamfer_end_px": float(self.chamfer_end_px),
@@ -381,6 +401,32 @@ def _golden(f, lo: float, hi: float, tol: float) -> None:
             fd = f(d)
 
 
+def gain_significance(gains, confidence: float) -> dict:
+    """Whether per-frame gains in E (px, > 0: the adapted body explains the frame better) are significant: a
+    one-sided paired t-test at ``confidence`` (0 keeps any fit whose mean gain is not negative).
+
+    Returns ``kept`` (bool), ``mean_gain_px``, ``t`` (the statistic; inf when every gain is the same positive
+    value), ``critical`` (Student's t quantile with n − 1 degrees of freedom), ``frames`` (n) and
+    ``frames_better`` (gains > 0).
+    """
+    from scipy import stats
+
+    g = np.asarray(gains, dtype=np.float64).reshape(-1)
+    g = g[np.isfinite(g)]
+    n = int(g.size)
+    mean = float(g.mean()) if n else 0.0
+    sd = float(g.std(ddof=1)) if n > 1 else 0.0
+    if n > 1 and sd > 0:
+        t = mean / (sd / math.sqrt(n))
+    else:
+        t = math.inf if mean > 0 else (0.0 if mean == 0 else -math.inf)
+    critical = float(stats.t.ppf(confidence, n - 1)) if n > 1 and confidence > 0 else 0.0
+    kept = mean >= 0 and (confidence <= 0 or (n > 1 and t >= critical))
+    return {"kept": bool(kept), "mean_gain_px": mean, "t": float(t) if math.isfinite(t) else None,
+            "critical": critical, "frames": n,
+            "frames_better": int((g > 0).sum())}  # fmt: skip
+
+
 def _golden_evaluations(width: float, tol: float) -> int:
     """Evaluations :func:`_golden` makes on a bracket of ``width`` down to ``tol`` (two, then one per step)."""
     g = (math.sqrt(5.0) - 1.0) / 2.0
@@ -389,7 +435,8 @@ def _golden_evaluations(width: float, tol: float) -> int:
 
 def expected_evaluations(settings: BodyAdaptationConfig) -> int:
     """At most how many evaluations of E :func:`fit_body` makes with ``settings`` (no cache hits assumed):
-    the start, then per sweep each searched factor's grid and golden-section refinement, and the pattern move."""
+    the start, then per sweep each searched factor's grid and golden-section refinement, and the pattern move, and
+    last the generic body the significance test compares with."""
     n = 1
     widths = [hi - lo for lo, hi in settings.bounds().values()]
     for _ in range(int(settings.sweeps)):
@@ -399,7 +446,7 @@ def expected_evaluations(settings: BodyAdaptationConfig) -> int:
                 n += int(settings.grid_points) + _golden_evaluations(2.0 * step, float(settings.tolerance))
         n += 1
         widths = [w / 2.0 for w in widths]
-    return n
+    return n + 1  # the generic body the fit is tested against
 
 
 def fit_body(
@@ -477,17 +524,25 @@ def fit_body(
             for (lo, h), b, c in zip(brackets, bounds, current, strict=True)
         ]
     best_key, (best_value, best_terms) = min(objective.cache.items(), key=lambda kv: kv[1][0])
-    if progress is not None:
-        progress(expected, expected)
     fitted = BodyScales.from_tuple(best_key)
     # The factors the main pass does not keep go back to the generic body's.
     kept = [v if p in settings.apply else 1.0 for p, v in zip(PARAMETERS, best_key, strict=True)]
+    # The generic body with the fitted factors the main pass leaves out: what the kept factors must beat.
+    reference = tuple(1.0 if p in settings.apply else v for p, v in zip(PARAMETERS, best_key, strict=True))
+    reference = tuple(min(max(v, lo), hi) for v, (lo, hi) in zip(reference, bounds, strict=True))
+    reference_terms = objective.per_frame(reference)[1]
+    significance = gain_significance(reference_terms - best_terms, settings.confidence)
+    if progress is not None:
+        progress(expected, expected)
+    if not significance["kept"]:
+        kept = [1.0] * len(PARAMETERS)
     scales = BodyScales.from_tuple(kept)
     model = scaled_body(generic, scales, name or f"{generic.name}-adapted")
     return BodyFit(
         model=model,
         scales=scales,
         fitted_scales=fitted,
+        significance=significance,
         chamfer_start_px=start_value,
         chamfer_end_px=best_value,
         per_frame_start_px=start_terms,
@@ -509,6 +564,8 @@ __all__ = [
     "calibration_hypotheses",
     "expected_evaluations",
     "fit_body",
+    "gain_significance",
+    "raised_arm_frames",
     "scaled_body",
     "tracked_calibration_frames",
     "write_body_toml",

@@ -331,6 +331,19 @@ class BodyAdaptationConfig:
     #: calibration frame's trajectory pose and its front/back twin; ``single-frame``: the single-frame cascade's
     #: best ``hypotheses`` poses (and the best of the other facing), cheaper but on real footage often turned
     #: round or with the arms elsewhere, which the fit then explains with a wrong body.
+    #: The adapted body replaces the generic one only when it explains the calibration frames significantly
+    #: better: a one-sided paired t-test of the per-frame gain in E over the generic body (the factors not in
+    #: ``apply`` at their fitted values for both) at this confidence.  Segmentation that bloats the silhouettes
+    #: or legs the fit mistakes for arms make a few frames prefer a larger body; a body that differs from the
+    #: generic one shows in most frames.  0 keeps any fit.
+    confidence: float = field(default=0.95, metadata=meta(min=0.0, max=0.9999))
+    #: With a tracked first pass the calibration frames are ``frames`` of its frames, evenly spread, among those
+    #: where a wrist is at least this far above the torso centre (m, world up): an arm away from the body shows
+    #: its length and where it leaves the torso against the background, while a hanging arm lies against the
+    #: torso and the thighs, and there a longer arm is rewarded for covering foreground that is no arm.
+    raised_wrist_m: float = field(default=0.0, metadata=meta(unit="m", min=-2.0, max=2.0))
+    #: Fewer such frames than this: no fit, the generic body is kept.
+    min_frames: int = field(default=3, metadata=meta(min=1, max=10_000))
     first_pass: str = field(default="single-frame", metadata=meta(choices=("tracked", "single-frame")))
     #: The factors the main pass estimates with; the others go back to 1 after the fit.  ``torso_length`` may
     #: be fitted only to explain the hips and thighs in the silhouettes (so the arms are not fitted to them)

@@ -841,6 +841,7 @@ def _adapted_body(
         calibration_frame_indices,
         collect_calibration_frames,
         fit_body,
+        raised_arm_frames,
         tracked_calibration_frames,
         write_body_toml,
     )
@@ -869,6 +870,17 @@ def _adapted_body(
         if run_first_pass is None:  # pragma: no cover - estimate_sequence always passes it
             raise ValueError("first_pass = 'tracked' needs run_first_pass")
         table = read_pose_table(run_first_pass(indices[-1] + 1))
+        indices = raised_arm_frames(table, ba.frames, ba.raised_wrist_m)
+    if len(indices) < ba.min_frames:
+        # Too little to tell the subject's arms from the generic body's: estimate with the generic body.
+        record = {"source": "generic", "calibration_frames": [int(f) for f in indices],
+                  "reason": f"{len(indices)} frame(s) of the first pass with a wrist raised at least "
+                  f"{ba.raised_wrist_m:g} m above the torso centre; the fit needs {ba.min_frames}",
+                  "fingerprint": pipeline.library_model.fingerprint()}  # fmt: skip
+        write_body_toml(path, pipeline.library_model, "The generic body: " + record["reason"] + ".")
+        with folder.writing():
+            folder.h5.attrs[BODY_ATTR] = json.dumps(record, sort_keys=True)
+        return record
     calibration = pipeline.fresh_pass(seq)
     prior = pipeline.start_xy
     calibration.preprocessor.prior_xy = None if prior is None else np.array(prior, dtype=np.float64)

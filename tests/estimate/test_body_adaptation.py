@@ -153,9 +153,11 @@ def test_fit_recovers_a_scaled_body_from_the_generic_start():
         sweeps=2,
         grid_points=5,
         tolerance=0.03,
+        confidence=0.0,  # two frames cannot make a gain significant; the search is under test here
     )
     cascade = CascadeConfig(opt_max_iterations=40)
     fit = ba.fit_body(GENERIC, frames, cascade, library_scale=60.0, settings=settings, n_threads=2)
+    assert fit.significance["kept"] and fit.significance["frames_better"] == 2
     assert fit.scales.shoulder_width == pytest.approx(0.75, abs=0.05)
     assert fit.scales.arm_length == pytest.approx(0.85, abs=0.05)
     assert (fit.scales.torso_size, fit.scales.torso_length, fit.scales.girth) == (1.0, 1.0, 1.0)  # fixed
@@ -164,6 +166,12 @@ def test_fit_recovers_a_scaled_body_from_the_generic_start():
     assert fit.frames == (0, 1) and fit.per_frame_end_px.shape == (2,)
     record = fit.to_record()
     assert json.loads(json.dumps(record)) == record
+    # At 95 % confidence two frames are too few: the fit is reported, the generic body kept.
+    strict = ba.fit_body(GENERIC, frames, cascade, library_scale=60.0, settings=dataclasses.replace(settings,
+                         confidence=0.95), n_threads=2)  # fmt: skip
+    assert not strict.significance["kept"] and strict.scales == ba.BodyScales()
+    assert strict.fitted_scales == fit.fitted_scales
+    assert ba.body_dimensions(strict.model) == ba.body_dimensions(GENERIC)
     # The generic subject is left (nearly) generic.
     generic_frames = [
         ba.CalibrationFrame(f, feats, pose[f][None], root[f][None]) for f, feats in _frames(GENERIC, pose, root, cams)
@@ -190,7 +198,7 @@ def test_the_arm_search_lets_the_fit_find_the_body_from_hypotheses_with_the_arms
     ]
     settings = BodyAdaptationConfig(
         torso_length=(1.0, 1.0), shoulder_width=(0.5, 1.3), arm_length=(0.7, 1.3), sweeps=2, grid_points=5,
-        tolerance=0.03, arm_search=True, apply=("arm_length",),
+        tolerance=0.03, arm_search=True, apply=("arm_length",), confidence=0.0,
     )  # fmt: skip
     cascade = CascadeConfig(opt_max_iterations=40, arm_search_hypotheses=1)
     calls = []
@@ -249,7 +257,7 @@ SIM = {
 #: Only arm_length searched, coarsely: the run's wiring is under test here, not the search.
 ADAPT = {"enabled": True, "frames": 2, "stride": 2, "hypotheses": 1, "sweeps": 1, "grid_points": 3,
          "tolerance": 0.1, "torso_size": [1.0, 1.0], "torso_length": [1.0, 1.0], "shoulder_width": [1.0, 1.0],
-         "girth": [1.0, 1.0], "arm_length": [0.8, 1.2]}  # fmt: skip
+         "girth": [1.0, 1.0], "arm_length": [0.8, 1.2], "min_frames": 1}  # fmt: skip
 
 
 def _adapting_config():
@@ -328,7 +336,7 @@ def test_a_tracked_first_pass_gives_the_fit_its_trajectory_poses(adapted, tmp_pa
 
     _, lib, seq, _, _ = adapted
     config = _adapting_config()
-    tracked = dataclasses.replace(config.body_adaptation, first_pass="tracked")
+    tracked = dataclasses.replace(config.body_adaptation, first_pass="tracked", raised_wrist_m=-2.0)
     config = dataclasses.replace(config, body_adaptation=tracked)
     calls = []
     out = tmp_path / "tracked"
@@ -378,3 +386,19 @@ def test_estimate_with_a_given_body(adapted, tmp_path):
     )  # fmt: skip
     assert result.exit_code != 0 and "give one of them" in result.output
     assert not (tmp_path / "both").exists()
+
+
+def test_gain_significance_is_the_one_sided_paired_t_test():
+    from scipy import stats
+
+    rng = np.random.default_rng(3)
+    for gains in (rng.normal(0.1, 0.1, 8), rng.normal(0.02, 0.1, 5), rng.normal(-0.05, 0.1, 6)):
+        sig = ba.gain_significance(gains, 0.95)
+        test = stats.ttest_1samp(gains, 0.0, alternative="greater")
+        assert sig["t"] == pytest.approx(test.statistic)
+        assert sig["kept"] == (test.pvalue <= 0.05)
+        assert sig["frames"] == len(gains) and sig["frames_better"] == int((gains > 0).sum())
+        assert sig["mean_gain_px"] == pytest.approx(gains.mean())
+    assert ba.gain_significance([0.25] * 3, 0.95)["kept"] and ba.gain_significance([0.25] * 3, 0.95)["t"] is None
+    assert not ba.gain_significance([0.3], 0.95)["kept"]  # one frame cannot show significance
+    assert ba.gain_significance([0.3], 0.0)["kept"] and not ba.gain_significance([-0.3, 0.1], 0.0)["kept"]
