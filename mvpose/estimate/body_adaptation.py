@@ -480,11 +480,6 @@ def fit_body(
             "body adaptation: no calibration frame has both features and hypotheses (the subject was not found in "
             "them); choose other calibration frames ([body_adaptation] frames / stride) or turn it off"
         )
-    if settings.arm_search and int(cascade.arm_search_hypotheses) < 1:
-        raise MvposeError(
-            "body adaptation: [body_adaptation] arm_search = true needs the arm search ([cascade] "
-            "arm_search_hypotheses >= 1); set one of them"
-        )
     objective = _Objective(generic, frames, cascade, library_scale, n_threads, arm_search=settings.arm_search)
     expected = expected_evaluations(settings)
     if progress is not None:

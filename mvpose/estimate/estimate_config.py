@@ -298,34 +298,36 @@ _SCALE_BOUNDS = meta(doc="(lowest, highest) factor on the generic body; equal va
 class BodyAdaptationConfig:
     """Subject body-shape adaptation from silhouettes (:mod:`mvpose.estimate.body_adaptation`, docs/body_adaptation.md).
 
-    With ``enabled`` the run makes a first pass over ``frames`` calibration frames, ``stride`` frames apart from
-    the first frame of the run, with the generic body, fits the scale factors of the body to their eq. 9 chamfer
-    (the ``hypotheses`` best poses of each frame re-optimised with each candidate body), and estimates every frame
-    with the adapted body (the library keeps the generic one).  The search: ``sweeps`` over the factors, each a
+    With ``enabled`` the run makes a first pass with the generic body (``first_pass``), fits the scale factors of
+    the body to the eq. 9 chamfer of ``frames`` calibration frames (their hypotheses re-optimised, and given arms
+    by the arm search, with each candidate body), keeps the fit when its gain is significant, and estimates every
+    frame with the adapted body (the library keeps the generic one).  The search: ``sweeps`` over the factors, each a
     grid of ``grid_points`` over its bracket and a golden-section refinement to ``tolerance``; the bounds of each
     factor (1 is the generic body) are (lowest, highest).
     """
 
     enabled: bool = False
     frames: int = field(default=8, metadata=meta(min=1, max=10_000))
-    stride: int = field(default=5, metadata=meta(unit="frames", min=1, max=100_000))
+    #: The first pass covers ``frames`` x ``stride`` frames from the run's first (single-frame: every
+    #: ``stride``-th frame is a calibration frame).
+    stride: int = field(default=12, metadata=meta(unit="frames", min=1, max=100_000))
     hypotheses: int = field(default=3, metadata=meta(min=1, max=1000))
     sweeps: int = field(default=2, metadata=meta(min=1, max=20))
     grid_points: int = field(default=5, metadata=meta(min=3, max=101))
     tolerance: float = field(default=0.02, metadata=meta(min=0.001, max=0.5))
-    #: By default only torso_length is searched: on the rig-check and the real trial the other factors, fitted
-    #: from silhouettes, made the body larger than the subject (shoulders 0.45-0.53 m apart against 0.20 and
-    #: 0.35 m) and the real trial's poses worse (docs/body_adaptation.md).  Widen them to search them.
+    #: Bounds (lowest, highest) of each factor; equal values fix it.  torso_length explains the hips and thighs
+    #: during the fit (and is not applied, ``apply``); torso_size and girth are fixed (fitted from silhouettes
+    #: they grew the body to cover foreground that is no upper body, docs/body_adaptation.md).
     torso_length: tuple[float, float] = field(default=(0.8, 2.0), metadata=_SCALE_BOUNDS)
     torso_size: tuple[float, float] = field(default=(1.0, 1.0), metadata=_SCALE_BOUNDS)
-    shoulder_width: tuple[float, float] = field(default=(1.0, 1.0), metadata=_SCALE_BOUNDS)
-    arm_length: tuple[float, float] = field(default=(1.0, 1.0), metadata=_SCALE_BOUNDS)
+    shoulder_width: tuple[float, float] = field(default=(0.5, 1.3), metadata=_SCALE_BOUNDS)
+    arm_length: tuple[float, float] = field(default=(0.7, 1.3), metadata=_SCALE_BOUNDS)
     girth: tuple[float, float] = field(default=(1.0, 1.0), metadata=_SCALE_BOUNDS)
     #: Each candidate body's hypotheses also get the arm search (mvpose.estimate.arm_search) before they are
     #: scored, so E(s) compares every body with arms placed for it, not with the generic body's arms refined
-    #: locally (which favour the generic body, or one with longer arms).  It needs
-    #: ``[cascade] arm_search_hypotheses`` > 0 and makes each evaluation of E about ten times slower.
-    arm_search: bool = False
+    #: locally (which favour the generic body, or one with longer arms).  It uses the ``[cascade] arm_search_*``
+    #: settings (also when the main pass has no arm search) and makes each evaluation of E about ten times slower.
+    arm_search: bool = True
     #: Where the fit's hypotheses come from.  ``tracked``: this run's system with the generic body over the
     #: frames up to the last calibration frame (a results folder of its own, ``OUT/body_first_pass``), each
     #: calibration frame's trajectory pose and its front/back twin; ``single-frame``: the single-frame cascade's
@@ -344,12 +346,17 @@ class BodyAdaptationConfig:
     raised_wrist_m: float = field(default=0.0, metadata=meta(unit="m", min=-2.0, max=2.0))
     #: Fewer such frames than this: no fit, the generic body is kept.
     min_frames: int = field(default=3, metadata=meta(min=1, max=10_000))
-    first_pass: str = field(default="single-frame", metadata=meta(choices=("tracked", "single-frame")))
+    #: With a tracked first pass and an adapted body, the main pass takes each frame's facing from the first
+    #: pass: this many log-likelihood units (eq. 9) are taken from the hypotheses that face the other way than
+    #: the first pass's pose of that frame (frames the first pass did not reach are left alone).  The body's
+    #: dimensions change the arms; on the trial's rig they also tipped which way a whole run faced.  0: off.
+    facing_penalty: float = field(default=1.0, metadata=meta(min=0.0, max=1000.0))
+    first_pass: str = field(default="tracked", metadata=meta(choices=("tracked", "single-frame")))
     #: The factors the main pass estimates with; the others go back to 1 after the fit.  ``torso_length`` may
     #: be fitted only to explain the hips and thighs in the silhouettes (so the arms are not fitted to them)
     #: and left out here.
     apply: tuple[str, ...] = field(
-        default=("torso_length", "torso_size", "shoulder_width", "arm_length", "girth"),
+        default=("shoulder_width", "arm_length"),
         metadata=meta(choices=("torso_length", "torso_size", "shoulder_width", "arm_length", "girth")),
     )
 

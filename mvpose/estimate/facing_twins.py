@@ -46,4 +46,13 @@ def other_facing(reference, poses) -> np.ndarray:
     return f @ r < 0.0
 
 
-__all__ = ["facing_of", "other_facing", "twin_poses"]
+def penalise_other_facing(reference, poses, score, penalty: float) -> tuple[np.ndarray, np.ndarray]:
+    """Scores (N,) of ``poses`` (N, 13) with ``penalty`` (log-likelihood) taken from those facing away from the
+    ``reference`` pose (13,) (:func:`other_facing`), and the order (N,) that ranks them best first (stable)."""
+    s = np.asarray(score, dtype=np.float64).copy()
+    if len(s):
+        s[other_facing(reference, poses)] -= float(penalty)
+    return s, np.argsort(-s, kind="stable")
+
+
+__all__ = ["facing_of", "other_facing", "penalise_other_facing", "twin_poses"]

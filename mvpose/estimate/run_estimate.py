@@ -526,9 +526,14 @@ class _CascadeRun:
         n_jobs: int = 1,
         start: float | None = None,
         body: dict | None = None,
+        facing_reference: dict[int, np.ndarray] | None = None,
+        facing_penalty: float = 0.0,
     ):
         self.seq = seq
         self.body = body
+        # frame -> pose (13,) whose facing the frame's hypotheses keep (the body adaptation's first pass).
+        self.facing_reference = facing_reference or {}
+        self.facing_penalty = float(facing_penalty)
         self.pipeline = pipeline
         self.config = config
         self.transition = transition
@@ -612,6 +617,9 @@ class _CascadeRun:
             preds = temporal.predictions(f)
             t_pred = time.perf_counter() - t
             r = pipeline.process(f, images, predictions=preds, texture=temporal.texture_hook(), prepared=pre)
+            reference = self.facing_reference.get(f)
+            if reference is not None and self.facing_penalty > 0 and r.found and len(r.score):
+                r = _keep_facing(r, reference, self.facing_penalty)
             t = time.perf_counter()
             traj, node = temporal.push(r)
             r.timings["temporal_integration"] = time.perf_counter() - t
@@ -814,8 +822,32 @@ def _use_given_body(pipeline: SingleFramePipeline, folder: ResultsFolder, model,
             "fingerprint": model.fingerprint(), "dimensions": body_dimensions(model)}  # fmt: skip
 
 
+def _keep_facing(r: FrameResult, reference, penalty: float) -> FrameResult:
+    """``r`` with the hypotheses facing away from ``reference`` (13,) penalised by ``penalty`` and re-ranked."""
+    from mvpose.estimate.facing_twins import penalise_other_facing
+
+    score, order = penalise_other_facing(reference, r.pose, r.score, penalty)
+    return replace(r, pose=r.pose[order], root=r.root[order], score=score[order], source=r.source[order],
+                   optimised=r.optimised[order])  # fmt: skip
+
+
 #: Subfolder of the results folder with the tracked first pass of the body adaptation (``first_pass = "tracked"``).
 FIRST_PASS_DIR = "body_first_pass"
+
+
+def _facing_reference(out: Path, config: EstimateConfig, body: dict | None) -> tuple[dict | None, float]:
+    """The first pass's pose per frame (frame -> (13,) rad) and the penalty with which the main pass keeps its
+    facing (``[body_adaptation] facing_penalty``), when a tracked first pass adapted the body; else (None, 0)."""
+    from mvpose.sequence.pose_table import read_pose_table
+
+    ba = config.body_adaptation
+    table_path = out / FIRST_PASS_DIR / "poses.csv"
+    adapted = body is not None and body.get("source") == "adapted" and (body.get("significance") or {}).get("kept")
+    if not (ba.enabled and ba.first_pass == "tracked" and ba.facing_penalty > 0 and adapted and table_path.is_file()):
+        return None, 0.0
+    table = read_pose_table(table_path)
+    poses = {int(f): np.asarray(p, dtype=np.float64) for f, p in zip(table.frame, table.pose, strict=True)}
+    return {f: p for f, p in poses.items() if np.isfinite(p).all()}, float(ba.facing_penalty)
 
 
 def _adapted_body(
@@ -1009,9 +1041,11 @@ def estimate_sequence(
                 body_record = _adapted_body(
                     pipeline, folder, seq, config, n_jobs, step("calibration frames"), step("fit"), first_pass
                 )
+            reference, penalty = _facing_reference(out, config, body_record)
             run = _CascadeRun(
                 seq, pipeline, pipeline.config, transition, folder, library=library, source_h5=source_h5,
                 detections_from=detections_from, progress=progress, texture_figures=texture_figures,
                 checkpoint_seconds=checkpoint_seconds, n_jobs=n_jobs, start=start, body=body_record,
+                facing_reference=reference, facing_penalty=penalty,
             )  # fmt: skip
             return run.run()

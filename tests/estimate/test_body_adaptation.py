@@ -154,6 +154,7 @@ def test_fit_recovers_a_scaled_body_from_the_generic_start():
         grid_points=5,
         tolerance=0.03,
         confidence=0.0,  # two frames cannot make a gain significant; the search is under test here
+        arm_search=False,  # the hypotheses are near the truth; the arm-searched objective has a test of its own
     )
     cascade = CascadeConfig(opt_max_iterations=40)
     fit = ba.fit_body(GENERIC, frames, cascade, library_scale=60.0, settings=settings, n_threads=2)
@@ -219,8 +220,6 @@ def test_the_arm_search_lets_the_fit_find_the_body_from_hypotheses_with_the_arms
     plain = ba.fit_body(GENERIC, frames, cascade, library_scale=60.0, settings=without, n_threads=2)
     off = abs(plain.fitted_scales.shoulder_width - 0.7) + abs(plain.fitted_scales.arm_length - 0.8)
     assert off > 0.15
-    with pytest.raises(MvposeError, match="arm_search_hypotheses"):
-        ba.fit_body(GENERIC, frames, CascadeConfig(arm_search_hypotheses=0), library_scale=60.0, settings=settings)
 
 
 def test_fit_without_usable_frames_says_so():
@@ -236,7 +235,12 @@ def test_body_adaptation_config_is_off_by_default_and_validated():
     assert c.body_adaptation.enabled and c.body_adaptation.frames == 4
     assert c.body_adaptation.bounds()["girth"] == (1.0, 1.0)
     free = [p for p, (lo, hi) in BodyAdaptationConfig().bounds().items() if lo < hi]
-    assert free == ["torso_length"]  # the default searches the torso's length alone
+    assert free == ["torso_length", "shoulder_width", "arm_length"]
+    assert BodyAdaptationConfig().apply == ("shoulder_width", "arm_length")  # torso_length only explains the hips
+    with pytest.raises(ConfigError, match="apply"):
+        estimate_config_from_dict({"body_adaptation": {"apply": ["arms"]}}, "x.toml")
+    with pytest.raises(ConfigError, match="first_pass"):
+        estimate_config_from_dict({"body_adaptation": {"first_pass": "both"}}, "x.toml")
     with pytest.raises(ConfigError, match=r"body_adaptation.*frame"):
         estimate_config_from_dict({"body_adaptation": {"frame": 4}}, "x.toml")
     with pytest.raises(ConfigError, match="arm_length"):
@@ -257,7 +261,8 @@ SIM = {
 #: Only arm_length searched, coarsely: the run's wiring is under test here, not the search.
 ADAPT = {"enabled": True, "frames": 2, "stride": 2, "hypotheses": 1, "sweeps": 1, "grid_points": 3,
          "tolerance": 0.1, "torso_size": [1.0, 1.0], "torso_length": [1.0, 1.0], "shoulder_width": [1.0, 1.0],
-         "girth": [1.0, 1.0], "arm_length": [0.8, 1.2], "min_frames": 1}  # fmt: skip
+         "girth": [1.0, 1.0], "arm_length": [0.8, 1.2], "min_frames": 1, "first_pass": "single-frame",
+         "arm_search": False}  # fmt: skip
 
 
 def _adapting_config():
@@ -329,14 +334,15 @@ def test_a_resumed_run_reuses_the_stored_body(adapted, tmp_path, monkeypatch):
 def test_a_tracked_first_pass_gives_the_fit_its_trajectory_poses(adapted, tmp_path):
     """``first_pass = "tracked"``: the run with the generic body over the frames up to the last calibration frame
     goes to OUT/body_first_pass, and each calibration frame's hypotheses are its trajectory pose and the twin."""
-    from mvpose.estimate.facing_twins import twin_poses
+    from mvpose.estimate.facing_twins import other_facing, twin_poses
     from mvpose.estimate.run_estimate import FIRST_PASS_DIR, estimate_sequence
     from mvpose.estimate.single_frame import SingleFramePipeline
     from mvpose.sequence.sequence_folder import open_sequence
 
     _, lib, seq, _, _ = adapted
     config = _adapting_config()
-    tracked = dataclasses.replace(config.body_adaptation, first_pass="tracked", raised_wrist_m=-2.0)
+    tracked = dataclasses.replace(config.body_adaptation, first_pass="tracked", raised_wrist_m=-2.0,
+                                  confidence=0.0, facing_penalty=1000.0)  # fmt: skip
     config = dataclasses.replace(config, body_adaptation=tracked)
     calls = []
     out = tmp_path / "tracked"
@@ -346,6 +352,10 @@ def test_a_tracked_first_pass_gives_the_fit_its_trajectory_poses(adapted, tmp_pa
     assert json.loads((out / FIRST_PASS_DIR / "run.json").read_text())["config"]["body_adaptation"]["enabled"] is False
     assert [s for s, _, _ in calls if s == "first pass"] and calls[-1][0] == "fit"
     assert report.body["calibration_frames"] == [0, 2]
+    # The main pass (adapted body) keeps the first pass's facing in every frame the first pass reached.
+    main = read_pose_table(out / "poses.csv")
+    for f, p in zip(first.frame, first.pose, strict=True):
+        assert not other_facing(p, main.pose[main.frame == f])[0]
     # The calibration frames hold the first pass's poses and their twins.
     with open_sequence(seq) as s:
         pipe = SingleFramePipeline(lib, s, config, n_jobs=1)
@@ -402,3 +412,21 @@ def test_gain_significance_is_the_one_sided_paired_t_test():
     assert ba.gain_significance([0.25] * 3, 0.95)["kept"] and ba.gain_significance([0.25] * 3, 0.95)["t"] is None
     assert not ba.gain_significance([0.3], 0.95)["kept"]  # one frame cannot show significance
     assert ba.gain_significance([0.3], 0.0)["kept"] and not ba.gain_significance([-0.3, 0.1], 0.0)["kept"]
+
+
+def test_the_main_pass_keeps_the_first_pass_facing():
+    """_keep_facing: a turned hypothesis ranked first by eq. 9 drops below those facing as the first pass did."""
+    from mvpose.estimate.facing_twins import other_facing, twin_poses
+    from mvpose.estimate.run_estimate import _keep_facing
+    from mvpose.estimate.single_frame import FrameResult
+
+    pose, root = _poses()
+    turned = twin_poses(pose[:1])
+    poses = np.concatenate([turned, pose])
+    r = FrameResult(7, True, poses, np.repeat(root[:1], 3, 0), np.array([-1.0, -1.2, -1.5]),
+                    source=np.array([1, 0, 0], np.int8), optimised=np.array([True, False, True]))  # fmt: skip
+    kept = _keep_facing(r, pose[0], 1.0)
+    assert not other_facing(pose[0], kept.pose[:1])[0]
+    np.testing.assert_allclose(kept.score, [-1.2, -1.5, -2.0])
+    np.testing.assert_array_equal(kept.pose[2], turned[0])
+    assert list(kept.source) == [0, 0, 1] and list(kept.optimised) == [False, True, True]

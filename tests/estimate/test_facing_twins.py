@@ -5,7 +5,7 @@ import pytest
 
 from mvpose.body.body_model import load_body_model
 from mvpose.body.kinematics import keypoints
-from mvpose.estimate.facing_twins import other_facing, twin_poses
+from mvpose.estimate.facing_twins import other_facing, penalise_other_facing, twin_poses
 
 _SWAP = [0, 1, 5, 6, 7, 2, 3, 4]
 
@@ -29,3 +29,20 @@ def test_twin_keypoints_are_the_reflection_through_the_frontal_plane(seed):
                                poses[:, [0, 1, 3, 4, *range(5, 13)]], atol=1e-12)  # fmt: skip
     assert other_facing(poses[0], twin_poses(poses[:1]))[0]
     assert not other_facing(poses[0], poses[:1])[0]
+
+
+def test_penalise_other_facing_takes_the_penalty_from_the_turned_poses_and_reranks():
+    rng = np.random.default_rng(5)
+    poses = np.zeros((6, 13))
+    poses[:, [0, 1]] = np.pi / 2
+    poses[:, 2] = rng.uniform(-0.5, 0.5, 6)
+    poses[[1, 4], 2] += np.pi  # turned round
+    score = np.array([-1.0, -0.9, -1.2, -1.1, -0.5, -2.0])
+    out, order = penalise_other_facing(poses[0], poses, score, 1.0)
+    away = other_facing(poses[0], poses)
+    assert list(np.flatnonzero(away)) == [1, 4]
+    np.testing.assert_allclose(out, score - np.where(away, 1.0, 0.0))
+    assert list(order) == list(np.argsort(-out, kind="stable")) and order[0] == 0
+    same, order0 = penalise_other_facing(poses[0], poses, score, 0.0)
+    np.testing.assert_array_equal(same, score)
+    assert list(order0) == [4, 1, 0, 3, 2, 5]
