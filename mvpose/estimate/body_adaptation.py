@@ -190,21 +190,27 @@ def collect_calibration_frames(pipeline, seq, indices: Sequence[int], k: int, pr
     cascade, §3.3–3.6.3: no predictions, no texture).  Every frame up to the last is pre-processed, in order
     (the background models carry over); only ``indices`` run the cascade.  ``progress(i, n)`` after each frame.
     """
-    wanted = sorted({int(f) for f in indices})
-    if not wanted:
-        return []
-    first, last = int(seq.frames.start), wanted[-1]
     out = []
+    for f, images, pre in _prepared(pipeline, seq, {int(f) for f in indices}, progress):
+        r = pipeline.process(f, images, prepared=pre)
+        if r.found and len(r.score) and pipeline.last_features:
+            pose, root = calibration_hypotheses(r.pose, r.root, k)
+            out.append(CalibrationFrame(f, list(pipeline.last_features), pose, root))
+    return out
+
+
+def _prepared(pipeline, seq, wanted: set[int], progress=None):
+    """(frame, images, prepared) of the ``wanted`` frames, every frame from ``seq``'s first to the last wanted
+    one pre-processed by ``pipeline`` in order (no detections); ``progress(i, n)`` after each frame."""
+    if not wanted:
+        return
+    first, last = int(seq.frames.start), max(wanted)
     for i, (f, images) in enumerate(seq.iter_frames(first, last + 1)):
         pre = pipeline.prepare(f, images, detect=False)
         if f in wanted:
-            r = pipeline.process(f, images, prepared=pre)
-            if r.found and len(r.score) and pipeline.last_features:
-                pose, root = calibration_hypotheses(r.pose, r.root, k)
-                out.append(CalibrationFrame(f, list(pipeline.last_features), pose, root))
+            yield f, images, pre
         if progress is not None:
             progress(i + 1, last + 1 - first)
-    return out
 
 
 def raised_arm_frames(table, n_frames: int, raised_wrist_m: float = 0.0) -> list[int]:
@@ -238,21 +244,13 @@ def tracked_calibration_frames(pipeline, seq, indices: Sequence[int], table, pro
     from mvpose.estimate.facing_twins import twin_poses
 
     row = {int(f): i for i, f in enumerate(np.asarray(table.frame))}
-    wanted = sorted({int(f) for f in indices if int(f) in row})
-    if not wanted:
-        return []
-    first, last = int(seq.frames.start), wanted[-1]
     out = []
-    for i, (f, images) in enumerate(seq.iter_frames(first, last + 1)):
-        pre = pipeline.prepare(f, images, detect=False)
-        if f in wanted and pre.features_in_view:
-            pose = np.asarray(table.pose[row[f]], np.float64).reshape(1, 13)
-            root = np.asarray(table.root[row[f]], np.float64).reshape(1, 3)
-            if np.isfinite(pose).all() and np.isfinite(root).all():
-                out.append(CalibrationFrame(f, list(pre.features_in_view), np.concatenate([pose, twin_poses(pose)]),
-                                            np.concatenate([root, root])))  # fmt: skip
-        if progress is not None:
-            progress(i + 1, last + 1 - first)
+    for f, _images, pre in _prepared(pipeline, seq, {int(f) for f in indices if int(f) in row}, progress):
+        pose = np.asarray(table.pose[row[f]], np.float64).reshape(1, 13)
+        root = np.asarray(table.root[row[f]], np.float64).reshape(1, 3)
+        if pre.features_in_view and np.isfinite(pose).all() and np.isfinite(root).all():
+            out.append(CalibrationFrame(f, list(pre.features_in_view), np.concatenate([pose, twin_poses(pose)]),
+                                        np.concatenate([root, root])))  # fmt: skip
     return out
 
 
