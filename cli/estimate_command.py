@@ -266,10 +266,6 @@ def estimate_command(
     if body and body.get("source") == "generic":
         click.echo(f"  body adaptation kept the generic body: {body['reason']}")
     if body and body.get("source") == "adapted":
-        scales = ", ".join(f"{k} {v:.3f}" for k, v in body["scales"].items())
-        dropped = {k: v for k, v in body.get("fitted_scales", {}).items() if abs(v - body["scales"][k]) > 1e-9}
-        if dropped:
-            scales += "; fitted but not applied: " + ", ".join(f"{k} {v:.3f}" for k, v in dropped.items())
         sig = body.get("significance") or {}
         if sig and not sig.get("kept", True):
             fitted = ", ".join(f"{k} {v:.3f}" for k, v in body.get("fitted_scales", {}).items())
@@ -280,6 +276,10 @@ def estimate_command(
                 f"px on average, not significantly (t = {t} < {sig['critical']:.2f}); {body['seconds']:.1f} s"
             )
         else:
+            scales = ", ".join(f"{k} {v:.3f}" for k, v in body["scales"].items())
+            dropped = {k: v for k, v in body.get("fitted_scales", {}).items() if abs(v - body["scales"][k]) > 1e-9}
+            if dropped:
+                scales += "; fitted but not applied: " + ", ".join(f"{k} {v:.3f}" for k, v in dropped.items())
             click.echo(
                 f"  body adapted to the subject ({scales}): eq. 9 chamfer of {len(body['calibration_frames'])} "
                 f"calibration frames {body['chamfer_start_px']:.3f} -> {body['chamfer_end_px']:.3f} px, "

@@ -403,8 +403,8 @@ def gain_significance(gains, confidence: float) -> dict:
     """Whether per-frame gains in E (px, > 0: the adapted body explains the frame better) are significant: a
     one-sided paired t-test at ``confidence`` (0 keeps any fit whose mean gain is not negative).
 
-    Returns ``kept`` (bool), ``mean_gain_px``, ``t`` (the statistic; inf when every gain is the same positive
-    value), ``critical`` (Student's t quantile with n − 1 degrees of freedom), ``frames`` (n) and
+    Returns ``kept`` (bool), ``mean_gain_px``, ``t`` (the statistic; None when it is infinite: every gain the
+    same positive value), ``critical`` (Student's t quantile with n − 1 degrees of freedom), ``frames`` (n) and
     ``frames_better`` (gains > 0).
     """
     from scipy import stats

@@ -328,11 +328,6 @@ class BodyAdaptationConfig:
     #: locally (which favour the generic body, or one with longer arms).  It uses the ``[cascade] arm_search_*``
     #: settings (also when the main pass has no arm search) and makes each evaluation of E about ten times slower.
     arm_search: bool = True
-    #: Where the fit's hypotheses come from.  ``tracked``: this run's system with the generic body over the
-    #: frames up to the last calibration frame (a results folder of its own, ``OUT/body_first_pass``), each
-    #: calibration frame's trajectory pose and its front/back twin; ``single-frame``: the single-frame cascade's
-    #: best ``hypotheses`` poses (and the best of the other facing), cheaper but on real footage often turned
-    #: round or with the arms elsewhere, which the fit then explains with a wrong body.
     #: The adapted body replaces the generic one only when it explains the calibration frames significantly
     #: better: a one-sided paired t-test of the per-frame gain in E over the generic body (the factors not in
     #: ``apply`` at their fitted values for both) at this confidence.  Segmentation that bloats the silhouettes
@@ -351,6 +346,11 @@ class BodyAdaptationConfig:
     #: the first pass's pose of that frame (frames the first pass did not reach are left alone).  The body's
     #: dimensions change the arms; on the trial's rig they also tipped which way a whole run faced.  0: off.
     facing_penalty: float = field(default=1.0, metadata=meta(min=0.0, max=1000.0))
+    #: Where the fit's hypotheses come from.  ``tracked``: this run's system with the generic body over the
+    #: frames up to the last calibration frame (a results folder of its own, ``OUT/body_first_pass``), each
+    #: calibration frame's trajectory pose and its front/back twin; ``single-frame``: the single-frame cascade's
+    #: best ``hypotheses`` poses (and the best of the other facing), cheaper but on real footage often turned
+    #: round or with the arms elsewhere, which the fit then explains with a wrong body.
     first_pass: str = field(default="tracked", metadata=meta(choices=("tracked", "single-frame")))
     #: The factors the main pass estimates with; the others go back to 1 after the fit.  ``torso_length`` may
     #: be fitted only to explain the hips and thighs in the silhouettes (so the arms are not fitted to them)
