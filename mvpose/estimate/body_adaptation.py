@@ -32,8 +32,12 @@ The search (:func:`fit_body`) is derivative-free and bounded: E is piecewise smo
 optimisation's descent, the rim vertices and the rasterised edges all jump), so each sweep visits the factors
 in turn, evaluates a small grid over the factor's current bracket, and refines around the best grid point by
 golden-section search; each sweep ends with a pattern move (the sweep's step repeated once, Hooke–Jeeves),
-and later sweeps halve the brackets around the current best.  Evaluations are cached, and the best s ever
-evaluated is the result (never a worse body than the generic one when 1 lies in the bounds).
+and later sweeps halve the brackets around the current best.  Shoulder width and arm length are coupled (a
+wider shoulder and a shorter arm reach the same hand) and E has a valley along each of them, so the first
+sweep searches the two on a joint grid (:data:`COUPLED`): one factor at a time, the rig-check's fit stopped
+at shoulders 1.03 and arms 1.30 (E 1.44 px) where shoulders 0.72 and arms 0.70 gave 1.32 px.  Evaluations
+are cached, and the best s ever evaluated is the result (never a worse body than the generic one when 1 lies
+in the bounds).
 
 The exemplar library stays the generic body's (its tree of silhouettes is rendered from it); the adapted
 body is for eq. 9, eq. 10 and the output keypoints (:meth:`SingleFramePipeline.use_body`).
@@ -55,6 +59,8 @@ from mvpose.config.toml_writer import toml_text
 from mvpose.errors import MvposeError
 from mvpose.estimate.estimate_config import BodyAdaptationConfig
 
+#: Factors the first sweep of :func:`fit_body` searches together, on a joint grid (both must be free).
+COUPLED: tuple[str, str] = ("shoulder_width", "arm_length")
 #: The scale factors of :class:`BodyScales`, in the order the search visits them.
 PARAMETERS: tuple[str, ...] = ("torso_length", "torso_size", "shoulder_width", "arm_length", "girth")
 #: The parts whose cross-section ``girth`` scales (the head keeps its shape).
@@ -213,16 +219,20 @@ def _prepared(pipeline, seq, wanted: set[int], progress=None):
             progress(i + 1, last + 1 - first)
 
 
-def raised_arm_frames(table, n_frames: int, raised_wrist_m: float = 0.0) -> list[int]:
+def raised_arm_frames(table, n_frames: int, raised_wrist_m: float = 0.0, wrists: int = 2) -> list[int]:
     """The calibration frames of a tracked first pass: ``n_frames`` of ``table``'s frames (a
-    :class:`~mvpose.sequence.pose_table.PoseTable`), evenly spread over those whose higher wrist is at least
-    ``raised_wrist_m`` (m, world z) above the torso centre; all of them when there are fewer."""
+    :class:`~mvpose.sequence.pose_table.PoseTable`), evenly spread over those where ``wrists`` wrists (1: either,
+    2: both) are at least ``raised_wrist_m`` (m, world z) above the torso centre; all of them when there are
+    fewer."""
+    if wrists not in (1, 2):
+        raise ValueError(f"wrists must be 1 or 2, got {wrists!r}")
     kp = np.asarray(table.keypoints, dtype=np.float64)
     frames = np.asarray(table.frame).astype(int)
     if not len(frames):
         return []
     # Keypoint order of eq. 7: torso centre 0, left wrist 4, right wrist 7.
-    raise_m = np.maximum(kp[:, 4, 2], kp[:, 7, 2]) - kp[:, 0, 2]
+    both = np.stack([kp[:, 4, 2], kp[:, 7, 2]], axis=1)
+    raise_m = (both.max(axis=1) if wrists == 1 else both.min(axis=1)) - kp[:, 0, 2]
     ok = np.flatnonzero(np.isfinite(raise_m) & (raise_m >= float(raised_wrist_m)))
     if ok.size <= int(n_frames):
         return [int(frames[i]) for i in ok]
@@ -436,15 +446,26 @@ def expected_evaluations(settings: BodyAdaptationConfig) -> int:
     the start, then per sweep each searched factor's grid and golden-section refinement, and the pattern move, and
     last the generic body the significance test compares with."""
     n = 1
-    widths = [hi - lo for lo, hi in settings.bounds().values()]
-    for _ in range(int(settings.sweeps)):
-        for w in widths:
-            if w > 0:
-                step = w / (int(settings.grid_points) - 1)
-                n += int(settings.grid_points) + _golden_evaluations(2.0 * step, float(settings.tolerance))
+    bounds = settings.bounds()
+    widths = [bounds[p][1] - bounds[p][0] for p in PARAMETERS]
+    joint = _joint_pair(bounds)
+    m = int(settings.grid_points)
+    for sweep in range(int(settings.sweeps)):
+        for i, w in enumerate(widths):
+            if sweep == 0 and joint is not None and i in joint:
+                n += m * m if i == joint[0] else 0
+            elif w > 0:
+                n += m + _golden_evaluations(2.0 * w / (m - 1), float(settings.tolerance))
         n += 1
         widths = [w / 2.0 for w in widths]
     return n + 1  # the generic body the fit is tested against
+
+
+def _joint_pair(bounds: dict[str, tuple[float, float]]) -> tuple[int, int] | None:
+    """Indices in :data:`PARAMETERS` of the :data:`COUPLED` factors when both are free, else None."""
+    if all(bounds[p][1] > bounds[p][0] for p in COUPLED):
+        return PARAMETERS.index(COUPLED[0]), PARAMETERS.index(COUPLED[1])
+    return None
 
 
 def fit_body(
@@ -489,10 +510,22 @@ def fit_body(
     start = tuple(current)
     start_value, start_terms = objective.per_frame(start)
     brackets = list(bounds)
-    for _ in range(int(settings.sweeps)):
+    joint = _joint_pair(settings.bounds())
+    for sweep in range(int(settings.sweeps)):
         before = list(current)
         for i, (lo, hi) in enumerate(brackets):
             if hi - lo <= 0:
+                continue
+            if sweep == 0 and joint is not None and i in joint:
+                if i == joint[0]:
+                    # The coupled pair on a joint grid; the later sweeps refine each factor from its best point.
+                    a, b = joint
+                    for va in np.linspace(*brackets[a], int(settings.grid_points)):
+                        for vb in np.linspace(*brackets[b], int(settings.grid_points)):
+                            trial = list(current)
+                            trial[a], trial[b] = float(va), float(vb)
+                            objective(tuple(trial))
+                    current = list(min(objective.cache.items(), key=lambda kv: kv[1][0])[0])
                 continue
 
             def along(v: float, i=i, base=tuple(current)) -> float:

@@ -335,10 +335,14 @@ class BodyAdaptationConfig:
     #: generic one shows in most frames.  0 keeps any fit.
     confidence: float = field(default=0.95, metadata=meta(min=0.0, max=0.9999))
     #: With a tracked first pass the calibration frames are ``frames`` of its frames, evenly spread, among those
-    #: where a wrist is at least this far above the torso centre (m, world up): an arm away from the body shows
-    #: its length and where it leaves the torso against the background, while a hanging arm lies against the
-    #: torso and the thighs, and there a longer arm is rewarded for covering foreground that is no arm.
+    #: where the wrists are at least this far above the torso centre (m, world up): an arm away from the body
+    #: shows its length and where it leaves the torso against the background, while a hanging arm lies against
+    #: the torso and the thighs, and there a longer arm is rewarded for covering foreground that is no arm.
     raised_wrist_m: float = field(default=0.0, metadata=meta(unit="m", min=-2.0, max=2.0))
+    #: How many wrists must be that high: 2 (both) or 1 (either).  With one arm raised the other one hangs
+    #: against the hips and thighs, and the fit rewards it for reaching them: on the real trial (one arm raised
+    #: at a time) E was lowest with arms 1.08 times the generic length where the detections show about 0.9.
+    raised_wrists: int = field(default=2, metadata=meta(min=1, max=2))
     #: Fewer such frames than this: no fit, the generic body is kept.
     min_frames: int = field(default=3, metadata=meta(min=1, max=10_000))
     #: With a tracked first pass and an adapted body, the main pass takes each frame's facing from the first

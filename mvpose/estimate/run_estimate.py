@@ -58,7 +58,7 @@ from mvpose.errors import MvposeError
 from mvpose.estimate.estimate_config import EstimateConfig
 from mvpose.estimate.frames_ahead import FramesAhead, parallel_kernels_threadsafe
 from mvpose.estimate.single_frame import STAGES, FrameResult, SingleFramePipeline
-from mvpose.export.results_folder import ResultsFolder, RunIdentity, UncheckedResumeWarning
+from mvpose.export.results_folder import HYPOTHESES, ResultsFolder, RunIdentity, UncheckedResumeWarning
 
 #: Stages of temporal integration and texture adaptation timed per frame (Table 4).
 TEMPORAL_STAGES = ("temporal_integration", "prediction", "texture")
@@ -835,6 +835,33 @@ def _keep_facing(r: FrameResult, reference, penalty: float) -> FrameResult:
 FIRST_PASS_DIR = "body_first_pass"
 
 
+#: The groups of hypotheses.h5 that hold a run's finished frames and its texture model.
+_RUN_GROUPS = ("frames", "texture", "texture_next", "texture_snapshots")
+
+
+def _reuse_first_pass(folder: ResultsFolder, pipeline: SingleFramePipeline, sub: Path) -> int:
+    """Start the main pass from the tracked first pass's frames when the body stayed the generic one.
+
+    The first pass is this run with the library's body over the first frames, so with the generic body kept its
+    frames are the main pass's, bit for bit, and the main pass resumes from them (a resumed run is the same as
+    one never stopped; ``tests/estimate/test_run_estimate_resume.py``).  Returns how many frames it took."""
+    import h5py
+
+    if pipeline.model.fingerprint() != pipeline.library_model.fingerprint() or folder.finished_frames():
+        return 0
+    path = sub / HYPOTHESES
+    if not ResultsFolder.has_finished_frames(sub):
+        return 0
+    with h5py.File(path, "r") as src, folder.writing():
+        for name in _RUN_GROUPS:
+            if name in src:
+                if name in folder.h5:
+                    del folder.h5[name]
+                src.copy(src[name], folder.h5, name=name)
+        n = len(src["frames"])
+    return n
+
+
 def _facing_reference(out: Path, config: EstimateConfig, body: dict | None) -> tuple[dict | None, float]:
     """The first pass's pose per frame (frame -> (13,) rad) and the penalty with which the main pass keeps its
     facing (``[body_adaptation] facing_penalty``), when a tracked first pass adapted the body; else (None, 0)."""
@@ -902,11 +929,12 @@ def _adapted_body(
         if run_first_pass is None:  # pragma: no cover - estimate_sequence always passes it
             raise ValueError("first_pass = 'tracked' needs run_first_pass")
         table = read_pose_table(run_first_pass(indices[-1] + 1))
-        indices = raised_arm_frames(table, ba.frames, ba.raised_wrist_m)
+        indices = raised_arm_frames(table, ba.frames, ba.raised_wrist_m, ba.raised_wrists)
     if len(indices) < ba.min_frames:
         # Too little to tell the subject's arms from the generic body's: estimate with the generic body.
         record = {"source": "generic", "calibration_frames": [int(f) for f in indices],
-                  "reason": f"{len(indices)} frame(s) of the first pass with a wrist raised at least "
+                  "reason": f"{len(indices)} frame(s) of the first pass with "
+                  f"{'both wrists' if ba.raised_wrists == 2 else 'a wrist'} raised at least "
                   f"{ba.raised_wrist_m:g} m above the torso centre; the fit needs {ba.min_frames}",
                   "fingerprint": pipeline.library_model.fingerprint()}  # fmt: skip
         write_body_toml(path, pipeline.library_model, "The generic body: " + record["reason"] + ".")
@@ -1041,6 +1069,10 @@ def estimate_sequence(
                 body_record = _adapted_body(
                     pipeline, folder, seq, config, n_jobs, step("calibration frames"), step("fit"), first_pass
                 )
+                if config.body_adaptation.first_pass == "tracked":
+                    taken = _reuse_first_pass(folder, pipeline, out / FIRST_PASS_DIR)
+                    if taken:
+                        body_record = {**body_record, "frames_from_first_pass": taken}
             reference, penalty = _facing_reference(out, config, body_record)
             run = _CascadeRun(
                 seq, pipeline, pipeline.config, transition, folder, library=library, source_h5=source_h5,

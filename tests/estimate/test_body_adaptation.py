@@ -222,6 +222,40 @@ def test_the_arm_search_lets_the_fit_find_the_body_from_hypotheses_with_the_arms
     assert off > 0.15
 
 
+def test_the_first_sweep_searches_shoulder_width_and_arm_length_together(monkeypatch):
+    """E with a narrow valley at the right body (shoulders 0.72, arms 0.70) and a wide one at a worse body
+    (1.03, 1.30), as the rig-check's E had: one factor at a time from the generic body the search ends in the
+    wide valley; the joint grid of the first sweep finds the narrow one."""
+
+    class Landscape(ba._Objective):
+        def __init__(self, *args, **kwargs):
+            self.cache, self.trace, self.progress = {}, [], None
+
+        def per_frame(self, values):
+            key = tuple(round(float(v), 6) for v in values)
+            if key not in self.cache:
+                sw, arm = key[2], key[3]
+                right = 1.32 + 40.0 * ((sw - 0.72) ** 2 + (arm - 0.70) ** 2)
+                wrong = 1.44 + ((sw - 1.03) ** 2 + (arm - 1.30) ** 2)
+                value = min(right, wrong)
+                self.cache[key] = (value, np.full(3, value))
+                self.trace.append((key, value))
+            return self.cache[key]
+
+    monkeypatch.setattr(ba, "_Objective", Landscape)
+    frames = [ba.CalibrationFrame(0, [object()], np.zeros((1, 13)), np.zeros((1, 3)))]
+    settings = BodyAdaptationConfig(torso_length=(1.0, 1.0), confidence=0.0, tolerance=0.01)
+    fit = ba.fit_body(GENERIC, frames, CascadeConfig(), library_scale=60.0, settings=settings)
+    assert fit.fitted_scales.shoulder_width == pytest.approx(0.72, abs=0.02)
+    assert fit.fitted_scales.arm_length == pytest.approx(0.70, abs=0.02)
+    assert fit.n_evaluations <= ba.expected_evaluations(settings)
+    # Without the joint grid (no coupled pair is free) the same landscape holds the search in the wide valley.
+    monkeypatch.setattr(ba, "COUPLED", ("torso_size", "girth"))
+    apart = ba.fit_body(GENERIC, frames, CascadeConfig(), library_scale=60.0, settings=settings)
+    assert apart.fitted_scales.arm_length > 1.2
+    assert apart.n_evaluations <= ba.expected_evaluations(settings)
+
+
 def test_fit_without_usable_frames_says_so():
     with pytest.raises(MvposeError, match="no calibration frame"):
         ba.fit_body(GENERIC, [], CascadeConfig(), library_scale=60.0)
@@ -331,6 +365,22 @@ def test_a_resumed_run_reuses_the_stored_body(adapted, tmp_path, monkeypatch):
         estimate_sequence(seq, lib, out, config=_adapting_config(), n_jobs=2, resume=True)
 
 
+def test_calibration_frames_among_raised_wrists():
+    """``raised_arm_frames``: frames whose wrists (both, or either) are at least ``raised_wrist_m`` above the torso
+    centre, ``n_frames`` of them evenly spread; non-finite keypoints never count."""
+    lift = np.array([[-0.3, -0.3], [0.1, -0.3], [0.2, 0.1], [-0.2, 0.4], [0.3, 0.3], [np.nan, 0.5], [0.05, 0.6]])
+    kp = np.zeros((len(lift), 8, 3))
+    kp[:, 0, 2] = 1.2  # torso centre
+    kp[:, 4, 2], kp[:, 7, 2] = 1.2 + lift[:, 0], 1.2 + lift[:, 1]
+    table = SimpleNamespace(frame=np.arange(10, 10 + len(lift)), keypoints=kp)
+    assert ba.raised_arm_frames(table, 10, 0.0, wrists=2) == [12, 14, 16]
+    assert ba.raised_arm_frames(table, 10, 0.0, wrists=1) == [11, 12, 13, 14, 16]
+    assert ba.raised_arm_frames(table, 10, 0.15, wrists=2) == [14]
+    assert ba.raised_arm_frames(table, 3, 0.0, wrists=1) == [11, 13, 16]
+    with pytest.raises(ValueError, match="1 or 2"):
+        ba.raised_arm_frames(table, 3, 0.0, wrists=3)
+
+
 def test_a_tracked_first_pass_gives_the_fit_its_trajectory_poses(adapted, tmp_path):
     """``first_pass = "tracked"``: the run with the generic body over the frames up to the last calibration frame
     goes to OUT/body_first_pass, and each calibration frame's hypotheses are its trajectory pose and the twin."""
@@ -365,6 +415,25 @@ def test_a_tracked_first_pass_gives_the_fit_its_trajectory_poses(adapted, tmp_pa
         np.testing.assert_array_equal(f.pose[0], first.pose[first.frame == f.frame][0])
         np.testing.assert_array_equal(f.pose[1], twin_poses(f.pose[:1])[0])
         assert len(f.features) >= 2
+
+
+def test_with_the_generic_body_kept_the_main_pass_resumes_from_the_first_pass(adapted, tmp_path):
+    """Too few calibration frames keep the generic body; the tracked first pass then is the main pass's start (its
+    frames are taken, not estimated again), and the run's poses are those of a run without the adaptation."""
+    from mvpose.estimate.run_estimate import FIRST_PASS_DIR, estimate_sequence
+
+    _, lib, seq, _, _ = adapted
+    config = _adapting_config()
+    kept = dataclasses.replace(config.body_adaptation, first_pass="tracked", raised_wrist_m=-2.0, min_frames=1000)
+    report = estimate_sequence(seq, lib, tmp_path / "kept", config=dataclasses.replace(config, body_adaptation=kept),
+                               n_jobs=2)  # fmt: skip
+    assert report.body["source"] == "generic" and "both wrists" in report.body["reason"]
+    first = read_pose_table(tmp_path / "kept" / FIRST_PASS_DIR / "poses.csv")
+    assert report.resumed_frames == len(first.frame) == 3 and report.n_frames == 5
+    plain = dataclasses.replace(config, body_adaptation=dataclasses.replace(kept, enabled=False))
+    estimate_sequence(seq, lib, tmp_path / "plain", config=plain, n_jobs=2)
+    for name in ("poses.csv", "poses_online.csv", "poses_single_frame.csv"):
+        assert (tmp_path / "kept" / name).read_bytes() == (tmp_path / "plain" / name).read_bytes(), name
 
 
 def test_estimate_with_a_given_body(adapted, tmp_path):
