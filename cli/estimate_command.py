@@ -119,8 +119,9 @@ class FrameRange(click.ParamType):
     type=click.Path(exists=True, dir_okay=False, path_type=Path),
     default=None,
     metavar="FILE",
-    help="Body TOML to estimate with instead of the generic body (e.g. OUT/body.toml of a run with "
-    "[body_adaptation] enabled = true; docs/body_adaptation.md). The library keeps its own body for matching.",
+    help="Body TOML to estimate with instead of the generic body (e.g. OUT/body.toml of an earlier run of the "
+    "same subject; docs/body_adaptation.md); the preset's body adaptation is then skipped. The library keeps its "
+    "own body for matching.",
 )
 @click.option(
     "--start-xy",

@@ -219,11 +219,13 @@ def _prepared(pipeline, seq, wanted: set[int], progress=None):
             progress(i + 1, last + 1 - first)
 
 
-def raised_arm_frames(table, n_frames: int, raised_wrist_m: float = 0.0, wrists: int = 2) -> list[int]:
+def raised_arm_frames(
+    table, n_frames: int, raised_wrist_m: float = 0.0, wrists: int = 2, min_gap: int = 1
+) -> list[int]:
     """The calibration frames of a tracked first pass: ``n_frames`` of ``table``'s frames (a
     :class:`~mvpose.sequence.pose_table.PoseTable`), evenly spread over those where ``wrists`` wrists (1: either,
-    2: both) are at least ``raised_wrist_m`` (m, world z) above the torso centre; all of them when there are
-    fewer."""
+    2: both) are at least ``raised_wrist_m`` (m, world z) above the torso centre and each at least ``min_gap``
+    frames after the one before (taken in order from the first); all of them when there are fewer."""
     if wrists not in (1, 2):
         raise ValueError(f"wrists must be 1 or 2, got {wrists!r}")
     kp = np.asarray(table.keypoints, dtype=np.float64)
@@ -233,10 +235,13 @@ def raised_arm_frames(table, n_frames: int, raised_wrist_m: float = 0.0, wrists:
     # Keypoint order of eq. 7: torso centre 0, left wrist 4, right wrist 7.
     both = np.stack([kp[:, 4, 2], kp[:, 7, 2]], axis=1)
     raise_m = (both.max(axis=1) if wrists == 1 else both.min(axis=1)) - kp[:, 0, 2]
-    ok = np.flatnonzero(np.isfinite(raise_m) & (raise_m >= float(raised_wrist_m)))
-    if ok.size <= int(n_frames):
+    ok = []
+    for i in np.flatnonzero(np.isfinite(raise_m) & (raise_m >= float(raised_wrist_m))):
+        if not ok or frames[i] - frames[ok[-1]] >= int(min_gap):
+            ok.append(int(i))
+    if len(ok) <= int(n_frames):
         return [int(frames[i]) for i in ok]
-    pick = np.unique(np.round(np.linspace(0, ok.size - 1, int(n_frames))).astype(int))
+    pick = np.unique(np.round(np.linspace(0, len(ok) - 1, int(n_frames))).astype(int))
     return [int(frames[ok[i]]) for i in pick]
 
 

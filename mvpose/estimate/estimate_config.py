@@ -343,6 +343,9 @@ class BodyAdaptationConfig:
     #: against the hips and thighs, and the fit rewards it for reaching them: on the real trial (one arm raised
     #: at a time) E was lowest with arms 1.08 times the generic length where the detections show about 0.9.
     raised_wrists: int = field(default=2, metadata=meta(min=1, max=2))
+    #: ...and at least this far apart (s): frames a few hundredths of a second apart show one pose, so they are
+    #: one observation of the body, not several (the significance test below takes its frames as independent).
+    min_gap_s: float = field(default=0.15, metadata=meta(unit="s", min=0.0, max=3600.0))
     #: Fewer such frames than this: no fit, the generic body is kept.
     min_frames: int = field(default=3, metadata=meta(min=1, max=10_000))
     #: With a tracked first pass and an adapted body, the main pass takes each frame's facing from the first

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import platform
 import time
 import warnings
@@ -802,11 +803,6 @@ def _given_body(path, config: EstimateConfig, settings: dict):
         settings["config"].pop("body_adaptation", None)
     if path is None:
         return None
-    if config.body_adaptation.enabled:
-        raise MvposeError(
-            f"--body {path} gives the body to estimate with, and [body_adaptation] enabled = true would fit one: "
-            "give one of them"
-        )
     model = load_body_model(path)
     settings["body"] = model.fingerprint()
     return model
@@ -929,13 +925,15 @@ def _adapted_body(
         if run_first_pass is None:  # pragma: no cover - estimate_sequence always passes it
             raise ValueError("first_pass = 'tracked' needs run_first_pass")
         table = read_pose_table(run_first_pass(indices[-1] + 1))
-        indices = raised_arm_frames(table, ba.frames, ba.raised_wrist_m, ba.raised_wrists)
+        gap = max(1, math.ceil(ba.min_gap_s * seq.frame_rate - 1e-9))
+        indices = raised_arm_frames(table, ba.frames, ba.raised_wrist_m, ba.raised_wrists, gap)
     if len(indices) < ba.min_frames:
         # Too little to tell the subject's arms from the generic body's: estimate with the generic body.
         record = {"source": "generic", "calibration_frames": [int(f) for f in indices],
                   "reason": f"{len(indices)} frame(s) of the first pass with "
                   f"{'both wrists' if ba.raised_wrists == 2 else 'a wrist'} raised at least "
-                  f"{ba.raised_wrist_m:g} m above the torso centre; the fit needs {ba.min_frames}",
+                  f"{ba.raised_wrist_m:g} m above the torso centre, {ba.min_gap_s:g} s apart; the fit needs "
+                  f"{ba.min_frames}",
                   "fingerprint": pipeline.library_model.fingerprint()}  # fmt: skip
         write_body_toml(path, pipeline.library_model, "The generic body: " + record["reason"] + ".")
         with folder.writing():
@@ -984,6 +982,7 @@ def estimate_sequence(
     checkpoint_seconds: float | None = CHECKPOINT_SECONDS,
     body: str | Path | None = None,
     body_progress: Callable[[str, int, int], None] | None = None,
+    _shared_pipeline: SingleFramePipeline | None = None,
 ) -> EstimateReport:
     """Run the whole system (``config.mode``, Table 1) over ``frames`` of ``seq_dir``; write the results folder.
 
@@ -1002,23 +1001,33 @@ def estimate_sequence(
     ``checkpoint_seconds``: how often the pose files are rewritten while the run goes on (None: only at the end).
     ``body``: a body TOML (:func:`~mvpose.body.body_model.load_body_model`) to estimate with instead of the
     generic body (rendering verification, local optimisation, texture, output keypoints; the library keeps its
-    own body for the detections).  ``config.body_adaptation.enabled`` instead fits the body to the subject
+    own body for the detections; ``[body_adaptation]`` is then off).  Else ``config.body_adaptation.enabled`` fits
+    the body to the subject
     first (:func:`_adapted_body`, docs/body_adaptation.md); ``body_progress(step, i, n)`` reports it: ``step``
     ``"first pass"`` (the frames of a tracked first pass), ``"calibration frames"`` (the frames pre-processed for
     the fit), ``"fit"`` (evaluations of the fit's objective, of at most ``n``).
     Either way the body is written to ``out_dir/body.toml`` and described in run.json (``body``).
+    ``_shared_pipeline`` (internal, the adaptation's first pass): a pipeline of the same library and settings whose
+    opened library, tree and caches this run uses (:meth:`SingleFramePipeline.fresh_pass`) instead of opening them.
     An interrupt (KeyboardInterrupt) writes the pose files of the finished frames and raises
     :class:`~mvpose.export.errors.RunInterrupted`; a failed write raises :class:`~mvpose.errors.OutputWriteError`.
     """
     from mvpose.sequence.sequence_folder import open_sequence, sequence_identity
 
     config = config or EstimateConfig()
+    if body is not None and config.body_adaptation.enabled:
+        # A given body is the subject's: nothing to fit (fast.toml turns the adaptation on).
+        config = replace(config, body_adaptation=replace(config.body_adaptation, enabled=False))
     out = Path(out_dir)
     start = time.perf_counter()
     ResultsFolder.refuse_existing(out, resume)
     seq = open_sequence(seq_dir, frames=frames)
     with seq:
-        pipeline = SingleFramePipeline(library, seq, config, n_jobs=n_jobs)
+        if _shared_pipeline is not None:
+            pipeline = _shared_pipeline.fresh_pass(seq)
+            pipeline.config = replace(config, preprocess=_shared_pipeline.config.preprocess)
+        else:
+            pipeline = SingleFramePipeline(library, seq, config, n_jobs=n_jobs)
         settings = {"config": config.to_dict(), "library": pipeline.library.attrs.get("content_sha256")}
         given_body = _given_body(body, config, settings)
         if keypoints2d is not None:
@@ -1060,6 +1069,7 @@ def estimate_sequence(
                         resume=ResultsFolder.has_finished_frames(sub), n_jobs=n_jobs,
                         progress=report,
                         start_xy=start_xy, keypoints2d=keypoints2d, checkpoint_seconds=checkpoint_seconds,
+                        _shared_pipeline=pipeline,
                     )  # fmt: skip
                     return sub / "poses.csv"
 

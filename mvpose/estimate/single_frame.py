@@ -213,6 +213,7 @@ class SingleFramePipeline:
         matcher, leaf-DT cache, meshes and settings (nothing read again), a pre-processor of its own (its
         background models and tracking prior start afresh) and no 2D keypoint cue (silhouettes only)."""
         other = copy.copy(self)
+        other._sequence = sequence
         other.preprocessor = self.config.preprocess.preprocessor(sequence, self.library_scale, n_threads=self.n_jobs)
         other.keypoint_cue = None
         other.last_features = other.last_full_cameras = other.last_full_images = None

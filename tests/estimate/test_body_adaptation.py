@@ -262,8 +262,10 @@ def test_fit_without_usable_frames_says_so():
 
 
 # -- configuration --------------------------------------------------------------------------------------------
-def test_body_adaptation_config_is_off_by_default_and_validated():
-    assert load_estimate_config(FAST).body_adaptation == BodyAdaptationConfig()
+def test_body_adaptation_config_is_off_by_default_on_in_the_fast_preset_and_validated():
+    # fast.toml turns it on with the defaults; the paper's preset leaves it off (the paper has one generic body).
+    assert load_estimate_config(FAST).body_adaptation == BodyAdaptationConfig(enabled=True)
+    assert not load_estimate_config(ROOT / "configs" / "estimate" / "paper.toml").body_adaptation.enabled
     assert not BodyAdaptationConfig().enabled
     c = estimate_config_from_dict({"body_adaptation": {"enabled": True, "frames": 4, "girth": [1.0, 1.0]}}, "x.toml")
     assert c.body_adaptation.enabled and c.body_adaptation.frames == 4
@@ -283,6 +285,10 @@ def test_body_adaptation_config_is_off_by_default_and_validated():
         estimate_config_from_dict({"body_adaptation": {"girth": [0.1, 1.0]}}, "x.toml")
     with pytest.raises(ConfigError, match="stride"):
         estimate_config_from_dict({"body_adaptation": {"stride": 0}}, "x.toml")
+    with pytest.raises(ConfigError, match="raised_wrists"):
+        estimate_config_from_dict({"body_adaptation": {"raised_wrists": 3}}, "x.toml")
+    with pytest.raises(ConfigError, match="min_gap_s"):
+        estimate_config_from_dict({"body_adaptation": {"min_gap_s": -0.1}}, "x.toml")
 
 
 # -- mvpose estimate with an adapted or a given body ------------------------------------------------------------
@@ -367,7 +373,7 @@ def test_a_resumed_run_reuses_the_stored_body(adapted, tmp_path, monkeypatch):
 
 def test_calibration_frames_among_raised_wrists():
     """``raised_arm_frames``: frames whose wrists (both, or either) are at least ``raised_wrist_m`` above the torso
-    centre, ``n_frames`` of them evenly spread; non-finite keypoints never count."""
+    centre and ``min_gap`` frames apart, ``n_frames`` of them evenly spread; non-finite keypoints never count."""
     lift = np.array([[-0.3, -0.3], [0.1, -0.3], [0.2, 0.1], [-0.2, 0.4], [0.3, 0.3], [np.nan, 0.5], [0.05, 0.6]])
     kp = np.zeros((len(lift), 8, 3))
     kp[:, 0, 2] = 1.2  # torso centre
@@ -377,6 +383,9 @@ def test_calibration_frames_among_raised_wrists():
     assert ba.raised_arm_frames(table, 10, 0.0, wrists=1) == [11, 12, 13, 14, 16]
     assert ba.raised_arm_frames(table, 10, 0.15, wrists=2) == [14]
     assert ba.raised_arm_frames(table, 3, 0.0, wrists=1) == [11, 13, 16]
+    # At least min_gap frames apart, in order from the first: 11, (12 too close), 13, (14), 16.
+    assert ba.raised_arm_frames(table, 10, 0.0, wrists=1, min_gap=2) == [11, 13, 16]
+    assert ba.raised_arm_frames(table, 10, 0.0, wrists=2, min_gap=3) == [12, 16]
     with pytest.raises(ValueError, match="1 or 2"):
         ba.raised_arm_frames(table, 3, 0.0, wrists=3)
 
@@ -392,7 +401,7 @@ def test_a_tracked_first_pass_gives_the_fit_its_trajectory_poses(adapted, tmp_pa
     _, lib, seq, _, _ = adapted
     config = _adapting_config()
     tracked = dataclasses.replace(config.body_adaptation, first_pass="tracked", raised_wrist_m=-2.0,
-                                  confidence=0.0, facing_penalty=1000.0)  # fmt: skip
+                                  min_gap_s=0.0, confidence=0.0, facing_penalty=1000.0)  # fmt: skip
     config = dataclasses.replace(config, body_adaptation=tracked)
     calls = []
     out = tmp_path / "tracked"
@@ -455,16 +464,9 @@ def test_estimate_with_a_given_body(adapted, tmp_path):
     est = read_pose_table(out / "poses.csv")
     np.testing.assert_allclose(est.keypoints, keypoints(body, est.pose, est.root), atol=1e-9)
     assert _shoulder_distance(est.keypoints) == pytest.approx(0.7 * 0.38)
-    # Both a given body and adaptation: refused, before any folder is made.
-    adapt = tmp_path / "adapt.toml"
-    adapt.write_text("[body_adaptation]\nenabled = true\n")
-    result = CliRunner().invoke(
-        cli,
-        ["estimate", "--seq", str(seq), "--library", str(lib), "--out", str(tmp_path / "both"), "--config",
-         str(adapt), "--body", str(given)],
-    )  # fmt: skip
-    assert result.exit_code != 0 and "give one of them" in result.output
-    assert not (tmp_path / "both").exists()
+    # A given body and a preset that adapts (fast.toml): the given body, nothing fitted, no first pass.
+    assert run["config"]["body_adaptation"]["enabled"] is False
+    assert not (out / "body_first_pass").exists()
 
 
 def test_gain_significance_is_the_one_sided_paired_t_test():

@@ -159,7 +159,8 @@ def test_estimate_command(setup, tmp_path):
     ]
     result = CliRunner().invoke(cli, args)
     assert result.exit_code == 0, result.output
-    assert "2 frames (0 resumed), subject found in 2" in result.output
+    # fast.toml adapts the body: its first pass over frame 1 (the only calibration frame) starts the main pass.
+    assert "2 frames (1 from the body adaptation's first pass), subject found in 2" in result.output
     bad = CliRunner().invoke(cli, [*args[:-4], "--frames", "5:2"])
     assert bad.exit_code == 2 and "need 0 <= A < B" in bad.output
 
