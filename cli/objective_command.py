@@ -80,10 +80,12 @@ def check_objective_command(
       mvpose triangulate-keypoints --seq trial --keypoints2d trial/keypoints2d-blazepose --out out/tri
       mvpose check-objective --seq trial --results out/real --reference out/tri/poses.csv --every 5
     """
+    from mvpose.body.body_model import load_body_model
     from mvpose.errors import MvposeError
     from mvpose.estimate.estimate_config import estimate_config_from_dict
     from mvpose.estimate.single_frame import SingleFramePipeline
     from mvpose.evaluate.objective_check import check_objective
+    from mvpose.export.results_folder import results_body
     from mvpose.sequence.pose_table import read_pose_table
     from mvpose.sequence.sequence_folder import open_sequence
 
@@ -101,6 +103,9 @@ def check_objective_command(
     estimate = read_pose_table(results_dir / "poses.csv")
     reference = read_pose_table(reference_path)
     pipeline = SingleFramePipeline(library, sequence, config, n_jobs=jobs)
+    body = results_body(results_dir)
+    if body is not None:  # the body the run estimated with (given, or adapted to the subject)
+        pipeline.use_body(load_body_model(body))
     bar = StepProgress()
     try:
         rows = check_objective(

@@ -69,7 +69,8 @@ from mvpose_cli.progress import StepProgress
     "--body",
     type=click.Path(exists=True, dir_okay=False, path_type=Path),
     default=None,
-    help="Body-model TOML the poses were estimated with, for the silhouettes (default: the generic body).",
+    help="Body-model TOML the poses were estimated with, for the silhouettes (default: RESULTS/body.toml when "
+    "the run wrote one, else the generic body).",
 )
 @click.option(
     "--stages",

@@ -59,7 +59,7 @@ from mvpose.errors import MvposeError
 from mvpose.estimate.estimate_config import EstimateConfig
 from mvpose.estimate.frames_ahead import FramesAhead, parallel_kernels_threadsafe
 from mvpose.estimate.single_frame import STAGES, FrameResult, SingleFramePipeline
-from mvpose.export.results_folder import HYPOTHESES, ResultsFolder, RunIdentity, UncheckedResumeWarning
+from mvpose.export.results_folder import BODY_TOML, HYPOTHESES, ResultsFolder, RunIdentity, UncheckedResumeWarning
 
 #: Stages of temporal integration and texture adaptation timed per frame (Table 4).
 TEMPORAL_STAGES = ("temporal_integration", "prediction", "texture")
@@ -788,7 +788,6 @@ class _CascadeRun:
 
 
 #: The body a run estimated with, in its results folder (a given or adapted body; none for the generic body).
-BODY_TOML = "body.toml"
 #: hypotheses.h5 attribute with the JSON figures of the body adaptation (run.json's ``body``), kept for a resume.
 BODY_ATTR = "body_adaptation"
 

@@ -43,12 +43,23 @@ from mvpose.export.errors import RunInterrupted
 
 HYPOTHESES = "hypotheses.h5"
 RUN_JSON = "run.json"
+#: The body the run estimated with, when it was given one (``--body``) or adapted one (``[body_adaptation]``).
+BODY_TOML = "body.toml"
 #: Root-level group a frame is written into before it is moved into ``frames``.
 FRAME_IN_PROGRESS = "frame_in_progress"
 #: Free space kept before a frame is written: at least this, and four times the largest frame so far.
 MIN_FREE_BYTES = 4 << 20
 #: The PAPF baseline's files before run identities were recorded carried this ``format``.
 _PAPF_FORMAT = "mvpose.papf_hypotheses/1"
+
+
+def results_body(results: str | Path, body: str | Path | None = None) -> Path | None:
+    """The body TOML that the poses of the results folder ``results`` belong to: ``body`` when given, else the
+    folder's ``body.toml`` when it has one, else None (the generic body)."""
+    if body is not None:
+        return Path(body)
+    path = Path(results) / BODY_TOML
+    return path if path.is_file() else None
 
 
 class UncheckedResumeWarning(UserWarning):

@@ -251,12 +251,14 @@ def render_results(
     exclusive (``None``: the frames the pose table covers).  ``height``: tile height of each camera view
     in px (default :data:`DEFAULT_HEIGHT`, or the tallest image's height when that is smaller).
     ``png_every``: also write every N-th frame as PNG into ``overlay_frames/`` (earlier ``frame_*.png``
-    there are removed first).  ``body``: body-model TOML of the estimate (default: the generic
-    body).  ``progress(done, total)`` is called after each frame.
+    there are removed first).  ``body``: body-model TOML of the estimate (default: the results
+    folder's ``body.toml`` when it has one, else the generic body).  ``progress(done, total)`` is called
+    after each frame.
     """
     import cv2
 
     from mvpose.body.body_model import load_body_model
+    from mvpose.export.results_folder import results_body
     from mvpose.sequence.pose_table import read_pose_table
     from mvpose.sequence.sequence_folder import open_sequence
     from mvpose.visualise.trajectory_plot import plot_keypoint_trajectories, require_matplotlib
@@ -273,7 +275,7 @@ def render_results(
     run = _read_run(results)
     if trajectory_plot:
         require_matplotlib()
-    model = load_body_model(body)
+    model = load_body_model(results_body(results, body))
     out = Path(out_dir) if out_dir is not None else results
 
     seq = open_sequence(seq_dir)

@@ -460,11 +460,12 @@ def render_stages(
     ``run.json`` names, else :data:`DEFAULT_LIBRARY_SCALE`).  ``height``: tile height per camera in px
     (default :data:`DEFAULT_STAGE_HEIGHT`, or the tallest image's height when that is smaller).
     ``n_hypotheses``: how many of each stage's best to draw (1 to :data:`MAX_HYPOTHESES`).  ``body``:
-    body-model TOML of the estimate.  ``n_threads``: threads of the pre-processing's cameras (the same
-    pictures).  ``progress(done, total)`` is called after each pre-processed frame, the frames before the
-    first drawn one included.
+    body-model TOML of the estimate (default: the results folder's ``body.toml``, else the generic body).
+    ``n_threads``: threads of the pre-processing's cameras (the same pictures).  ``progress(done, total)`` is
+    called after each pre-processed frame, the frames before the first drawn one included.
     """
     from mvpose.body.body_model import load_body_model
+    from mvpose.export.results_folder import results_body
     from mvpose.sequence.sequence_folder import open_sequence
     from mvpose.visualise.render_results import _check_estimated_on, _frame_range, _read_run
 
@@ -492,7 +493,7 @@ def render_stages(
         first = run.get("frames", {}).get("first") if isinstance(run.get("frames"), dict) else None
         first_frame = first if isinstance(first, int) and not isinstance(first, bool) else 0
     scale, library_path = _library_scale(library, run, results)
-    model = load_body_model(body)
+    model = load_body_model(results_body(results, body))
     out = Path(out_dir) if out_dir is not None else results
 
     seq = open_sequence(seq_dir)

@@ -149,6 +149,24 @@ def test_keypoints_from_another_body_warn(sequence_dir, tmp_path, model):
         render_results(sequence_dir, results, out_dir=tmp_path / "o", height=32, video=False, png_every=5)
 
 
+def test_a_results_folder_with_a_body_is_drawn_with_it(sequence_dir, tmp_path, model):
+    """Poses of an adapted (or given) body: the folder's body.toml is the default --body, so the skeletons and
+    silhouettes agree; without it the generic body's keypoints differ and the render says so."""
+    import warnings
+
+    from mvpose.estimate.body_adaptation import BodyScales, scaled_body, write_body_toml
+
+    narrow = scaled_body(model, BodyScales(shoulder_width=0.6, arm_length=0.8))
+    results = write_results(tmp_path / "r", poses_table(narrow), sequence_dir)
+    write_body_toml(results / "body.toml", narrow)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RenderWarning)
+        render_results(sequence_dir, results, out_dir=tmp_path / "o", height=32, video=False, png_every=5)
+    (results / "body.toml").unlink()
+    with pytest.warns(RenderWarning, match="pass the body model of these poses"):
+        render_results(sequence_dir, results, out_dir=tmp_path / "o2", height=32, video=False, png_every=5)
+
+
 def test_bad_sequence_folder(results_dir, tmp_path):
     with pytest.raises(SequenceError, match="does not exist"):
         render_results(tmp_path / "noseq", results_dir, out_dir=tmp_path)
