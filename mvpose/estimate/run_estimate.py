@@ -59,6 +59,7 @@ from mvpose.errors import MvposeError
 from mvpose.estimate.estimate_config import EstimateConfig
 from mvpose.estimate.frames_ahead import FramesAhead, parallel_kernels_threadsafe
 from mvpose.estimate.single_frame import STAGES, FrameResult, SingleFramePipeline
+from mvpose.export.errors import RunInterrupted
 from mvpose.export.results_folder import BODY_TOML, HYPOTHESES, ResultsFolder, RunIdentity, UncheckedResumeWarning
 
 #: Stages of temporal integration and texture adaptation timed per frame (Table 4).
@@ -1075,9 +1076,21 @@ def estimate_sequence(
                 def step(name):
                     return None if body_progress is None else (lambda i, n: body_progress(name, i, n))
 
-                body_record = _adapted_body(
-                    pipeline, folder, seq, config, n_jobs, step("calibration frames"), step("fit"), first_pass
-                )
+                try:
+                    body_record = _adapted_body(
+                        pipeline, folder, seq, config, n_jobs, step("calibration frames"), step("fit"), first_pass
+                    )
+                except KeyboardInterrupt as exc:
+                    if isinstance(exc, RunInterrupted):  # the first pass said what it kept
+                        raise
+                    kept = (
+                        f"the first pass is kept in {out / FIRST_PASS_DIR}; "
+                        if ResultsFolder.has_finished_frames(out / FIRST_PASS_DIR) else ""
+                    )  # fmt: skip
+                    raise RunInterrupted(
+                        "stopped while fitting the body to the subject, before the first frame of the main pass; "
+                        f"{kept}continue with the same command and --resume (the fit starts again)"
+                    ) from None
                 if config.body_adaptation.first_pass == "tracked":
                     taken = _reuse_first_pass(folder, pipeline, out / FIRST_PASS_DIR)
                     if taken:

@@ -390,6 +390,26 @@ def test_calibration_frames_among_raised_wrists():
         ba.raised_arm_frames(table, 3, 0.0, wrists=3)
 
 
+def test_an_interrupt_during_the_fit_says_how_to_resume_and_the_resumed_run_is_the_same(adapted, tmp_path, monkeypatch):
+    from mvpose.estimate.run_estimate import estimate_sequence
+    from mvpose.export.errors import RunInterrupted
+
+    root, lib, seq, _, _ = adapted
+    real_fit = ba.fit_body
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ba, "fit_body", interrupted)
+    out = tmp_path / "int"
+    with pytest.raises(RunInterrupted, match=r"while fitting the body.*--resume"):
+        estimate_sequence(seq, lib, out, config=_adapting_config(), n_jobs=2)
+    monkeypatch.setattr(ba, "fit_body", real_fit)
+    estimate_sequence(seq, lib, out, config=_adapting_config(), n_jobs=2, resume=True)
+    for name in ("poses.csv", "body.toml"):
+        assert (out / name).read_bytes() == (root / "ref" / name).read_bytes(), name
+
+
 def test_a_tracked_first_pass_gives_the_fit_its_trajectory_poses(adapted, tmp_path):
     """``first_pass = "tracked"``: the run with the generic body over the frames up to the last calibration frame
     goes to OUT/body_first_pass, and each calibration frame's hypotheses are its trajectory pose and the twin."""
