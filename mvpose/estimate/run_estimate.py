@@ -788,7 +788,6 @@ class _CascadeRun:
         return self.finish(complete=True)
 
 
-#: The body a run estimated with, in its results folder (a given or adapted body; none for the generic body).
 #: hypotheses.h5 attribute with the JSON figures of the body adaptation (run.json's ``body``), kept for a resume.
 BODY_ATTR = "body_adaptation"
 
@@ -1002,8 +1001,8 @@ def estimate_sequence(
     ``body``: a body TOML (:func:`~mvpose.body.body_model.load_body_model`) to estimate with instead of the
     generic body (rendering verification, local optimisation, texture, output keypoints; the library keeps its
     own body for the detections; ``[body_adaptation]`` is then off).  Else ``config.body_adaptation.enabled`` fits
-    the body to the subject
-    first (:func:`_adapted_body`, docs/body_adaptation.md); ``body_progress(step, i, n)`` reports it: ``step``
+    the body to the subject first (:func:`_adapted_body`, docs/body_adaptation.md; where the generic body stays,
+    the main pass starts from the first pass's frames); ``body_progress(step, i, n)`` reports it: ``step``
     ``"first pass"`` (the frames of a tracked first pass), ``"calibration frames"`` (the frames pre-processed for
     the fit), ``"fit"`` (evaluations of the fit's objective, of at most ``n``).
     Either way the body is written to ``out_dir/body.toml`` and described in run.json (``body``).
