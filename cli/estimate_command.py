@@ -61,7 +61,8 @@ class FrameRange(click.ParamType):
     default=None,
     help=(
         "Estimate configuration (default: the paper's values, configs/estimate/paper.toml).  Faster presets: "
-        "configs/estimate/balanced.toml (the paper's K values, a pruned tree traversal) and fast.toml."
+        "configs/estimate/balanced.toml (the paper's K values, a pruned tree traversal) and fast.toml (with the "
+        "arm search and the body adaptation)."
     ),
 )
 @click.option("--frames", type=FrameRange(), default=None, help="Frame range A:B (0-based, end exclusive).")
@@ -182,6 +183,11 @@ def estimate_command(
     best single-frame pose per frame.
     Frames are written as they finish; --resume continues an interrupted run
     (Ctrl-C, SIGTERM, a full disk) with the same result as a run never stopped.
+
+    With fast.toml (its [body_adaptation]) the run first estimates the frames with the generic body into
+    OUT/body_first_pass/; where the subject holds both arms raised there, it fits the body's shoulder width and
+    arm length to those frames (OUT/body.toml) and estimates with it; otherwise it keeps the generic body and
+    starts from the first pass's frames (docs/body_adaptation.md). --body FILE gives the body instead.
 
     \b
     Examples:
