@@ -266,14 +266,13 @@ def estimate_command(
     body = getattr(report, "body", None)
     taken = int((body or {}).get("frames_from_first_pass", 0))
     resumed = report.resumed_frames - taken
-    origin = ", ".join(
-        part for part in (f"{resumed} resumed" if resumed or not taken else "",
-                          f"{taken} from the body adaptation's first pass" if taken else "") if part
-    )  # fmt: skip
+    origin = [f"{resumed} resumed"] if resumed or not taken else []
+    if taken:
+        origin.append(f"{taken} from the body adaptation's first pass")
     per_frame = getattr(report, "wall_seconds_per_frame", 0.0) or report.seconds_per_frame
     in_all = f" ({elapsed / report.n_frames:.2f} s per frame in all)" if body and report.n_frames else ""
     click.echo(
-        f"[{report.mode}] {report.n_frames} frames ({origin}), subject found in {report.n_found}; "
+        f"[{report.mode}] {report.n_frames} frames ({', '.join(origin)}), subject found in {report.n_found}; "
         f"{elapsed:.1f} s{in_all}, {per_frame:.2f} s per frame estimated -> {report.out_dir}"
     )
     if body and body.get("source") == "generic":

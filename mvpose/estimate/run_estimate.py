@@ -842,12 +842,10 @@ def _reuse_first_pass(folder: ResultsFolder, pipeline: SingleFramePipeline, sub:
     one never stopped; ``tests/estimate/test_run_estimate_resume.py``).  Returns how many frames it took."""
     import h5py
 
-    if pipeline.model.fingerprint() != pipeline.library_model.fingerprint() or folder.finished_frames():
+    generic = pipeline.model.fingerprint() == pipeline.library_model.fingerprint()
+    if not generic or folder.finished_frames() or not ResultsFolder.has_finished_frames(sub):
         return 0
-    path = sub / HYPOTHESES
-    if not ResultsFolder.has_finished_frames(sub):
-        return 0
-    with h5py.File(path, "r") as src, folder.writing():
+    with h5py.File(sub / HYPOTHESES, "r") as src, folder.writing():
         for name in _RUN_GROUPS:
             if name in src:
                 if name in folder.h5:
